@@ -1,0 +1,108 @@
+cmake_minimum_required(VERSION 3.20)
+project(meshcvd VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(MESHCVD_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(MESHCVD_BUILD_BENCH "Build the benchmarks" ON)
+option(MESHCVD_BUILD_FUZZ "Build libFuzzer targets (clang only)" OFF)
+option(MESHCVD_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+
+include(GNUInstallDirs)
+find_package(Threads REQUIRED)
+find_package(TBB REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(embree 3 REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(DEFLATE REQUIRED IMPORTED_TARGET libdeflate)
+find_path(FAST_FLOAT_INCLUDE fast_float/fast_float.h REQUIRED)
+
+set(MESHCVD_WARNINGS -Wall -Wextra)
+if(MESHCVD_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# One file per stage (src/) and per format (io/); globbed so a new stage needs no CMake edit.
+file(GLOB MESHCVD_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*.cpp ${PROJECT_SOURCE_DIR}/io/*.cpp)
+add_library(meshcvd ${MESHCVD_SOURCES})
+add_library(meshcvd::meshcvd ALIAS meshcvd)
+target_compile_features(meshcvd PUBLIC cxx_std_17)
+target_compile_options(meshcvd PRIVATE ${MESHCVD_WARNINGS})
+target_include_directories(meshcvd
+  PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
+  PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/io ${FAST_FLOAT_INCLUDE})
+target_link_libraries(meshcvd PRIVATE TBB::tbb ZLIB::ZLIB PkgConfig::DEFLATE embree Threads::Threads)
+target_compile_definitions(meshcvd PRIVATE MESHCVD_VERSION="${PROJECT_VERSION}")
+set_target_properties(meshcvd PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+add_executable(meshcvd_cli tools/meshcvd.cpp)
+set_target_properties(meshcvd_cli PROPERTIES OUTPUT_NAME meshcvd)
+target_compile_options(meshcvd_cli PRIVATE ${MESHCVD_WARNINGS})
+target_link_libraries(meshcvd_cli PRIVATE meshcvd CLI11::CLI11)
+target_compile_definitions(meshcvd_cli PRIVATE MESHCVD_VERSION="${PROJECT_VERSION}")
+
+# Where the shared real meshes live (tests that need them skip, saying why, when it is absent).
+set(MESHCVD_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" CACHE PATH "Folder holding meshes/ and notes/")
+
+if(MESHCVD_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  file(GLOB MESHCVD_TESTS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tests/test_*.cpp)
+  foreach(src ${MESHCVD_TESTS})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_compile_options(${name} PRIVATE ${MESHCVD_WARNINGS})
+    target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/io ${PROJECT_SOURCE_DIR}/tests)
+    target_link_libraries(${name} PRIVATE meshcvd GTest::gtest_main TBB::tbb)
+    target_compile_definitions(${name} PRIVATE
+      MESHCVD_SHARED_DIR="${MESHCVD_SHARED_DIR}"
+      MESHCVD_CLI="$<TARGET_FILE:meshcvd_cli>")
+    add_dependencies(${name} meshcvd_cli)
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  endforeach()
+endif()
+
+if(MESHCVD_BUILD_BENCH)
+  file(GLOB MESHCVD_BENCHES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/bench/bench_*.cpp)
+  foreach(src ${MESHCVD_BENCHES})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_compile_options(${name} PRIVATE ${MESHCVD_WARNINGS})
+    target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/io)
+    target_link_libraries(${name} PRIVATE meshcvd TBB::tbb)
+    target_compile_definitions(${name} PRIVATE MESHCVD_SHARED_DIR="${MESHCVD_SHARED_DIR}")
+  endforeach()
+endif()
+
+if(MESHCVD_BUILD_FUZZ)
+  file(GLOB MESHCVD_FUZZERS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/fuzz/fuzz_*.cpp)
+  foreach(src ${MESHCVD_FUZZERS})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_compile_options(${name} PRIVATE -fsanitize=fuzzer)
+    target_link_options(${name} PRIVATE -fsanitize=fuzzer)
+    target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/io)
+    target_link_libraries(${name} PRIVATE meshcvd)
+  endforeach()
+endif()
+
+install(TARGETS meshcvd EXPORT meshcvdTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(TARGETS meshcvd_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY include/meshcvd DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(EXPORT meshcvdTargets NAMESPACE meshcvd:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/meshcvd)
+include(CMakePackageConfigHelpers)
+configure_package_config_file(cmake/meshcvdConfig.cmake.in ${PROJECT_BINARY_DIR}/meshcvdConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/meshcvd)
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/meshcvdConfigVersion.cmake COMPATIBILITY SameMajorVersion)
+install(FILES ${PROJECT_BINARY_DIR}/meshcvdConfig.cmake ${PROJECT_BINARY_DIR}/meshcvdConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/meshcvd)

@@ -1,0 +1,38 @@
+#pragma once
+// Flat (CSR) adjacency of a triangle mesh: the one shared representation every stage builds on.
+// 32-bit indices throughout; built in O(V + F) with counting sorts, no hashing, no per-element heap.
+
+#include <cstdint>
+#include <vector>
+
+#include "meshcvd/mesh.hpp"
+
+namespace meshcvd {
+
+struct Adjacency {
+    uint32_t num_vertices = 0, num_triangles = 0, num_edges = 0;
+
+    /// vertex -> incident triangles, ascending: vt_tris[vt_offsets[v] .. vt_offsets[v+1]).
+    std::vector<uint32_t> vt_offsets, vt_tris;
+
+    /// Undirected edges: edge e joins edge_verts[2e] < edge_verts[2e+1]. Edges are numbered by
+    /// (lower vertex, higher vertex), so numbering is independent of thread count.
+    std::vector<uint32_t> edge_verts;
+    /// tri_edges[3t+i] is the edge from corner i to corner (i+1)%3 of triangle t.
+    std::vector<uint32_t> tri_edges;
+    /// edge -> triangles, ascending: 1 for a boundary edge, 2 for a manifold one, more if non-manifold.
+    std::vector<uint32_t> et_offsets, et_tris;
+    /// tri_neighbors[3t+i]: the triangle across edge i of t, or kInvalid where that edge is a boundary
+    /// or non-manifold edge (so clustering never crosses a non-manifold edge).
+    std::vector<uint32_t> tri_neighbors;
+
+    uint32_t edge_degree(uint32_t e) const { return et_offsets[e + 1] - et_offsets[e]; }
+};
+
+/// Builds the full adjacency. Indices must be < num_vertices (checked by the caller: readers and clean).
+Adjacency build_adjacency(const Mesh& mesh);
+
+/// Only vertex -> triangles (cheaper, for stages that need nothing else).
+void build_vertex_triangles(const Mesh& mesh, std::vector<uint32_t>& offsets, std::vector<uint32_t>& tris);
+
+}  // namespace meshcvd
