@@ -1,0 +1,48 @@
+#pragma once
+// From a clustering to the coarse mesh (paper, section 6): one vertex per cluster, triangles where
+// clusters meet, made manifold by first making the clustering dual-friendly.
+
+#include <cstdint>
+#include <vector>
+
+#include "meshcvd/cluster.hpp"
+#include "meshcvd/mesh.hpp"
+
+namespace meshcvd {
+
+/// Where the vertex of a cluster goes.
+enum class Placement {
+    closest,  ///< the input vertex closest to the cluster centroid (paper, 6.1)
+    project,  ///< the centroid moved to the closest point of the input surface
+    qem,      ///< the minimizer of the quadric of the cluster's planes, kept inside the cluster
+};
+
+struct DualOptions {
+    bool manifold = true;            ///< repair the clustering so the dual is a manifold (N unchanged)
+    bool preserve_topology = false;  ///< keep genus and components (JobError naming the smallest N if impossible)
+    Placement placement = Placement::closest;
+};
+
+struct DualStats {
+    uint64_t cells_moved = 0;        ///< items moved between clusters by the dual-friendly repair
+    uint32_t repair_rounds = 0;
+    uint64_t violations_found = 0;   ///< closed-ball violations found before repair
+    uint64_t fallback_fixes = 0;     ///< local fixes done on the output when the repair did not converge
+    int64_t genus_in = -1, genus_out = -1;
+    uint64_t components_in = 0, components_out = 0;
+    uint64_t handles_closed = 0;     ///< genus_in - genus_out when both are known
+    double seconds_repair = 0, seconds_dual = 0;
+};
+
+struct DualResult {
+    Mesh mesh;                              ///< vertex i is cluster i; oriented like the input
+    std::vector<uint32_t> cluster_of_item;  ///< the clustering after repair (same N)
+    DualStats stats;
+};
+
+/// Builds the coarse mesh of a clustering of `input` (triangle or vertex items). With
+/// options.manifold, the result for a closed manifold input is closed, manifold, consistently oriented,
+/// free of degenerate and duplicate triangles, with exactly clustering.num_clusters vertices.
+DualResult build_dual(const Mesh& input, const Clustering& clustering, const DualOptions& options = {});
+
+}  // namespace meshcvd
