@@ -20,12 +20,17 @@ struct ItemGraph {
     ItemKind kind = ItemKind::triangles;
     std::vector<double> weight;                  ///< rho_j, one per item
     std::vector<double> point;                   ///< gamma_j, 3 per item
-    std::vector<uint32_t> nbr_offsets, nbrs;     ///< item -> neighbour items, ascending
+    std::vector<uint32_t> nbr_offsets, nbrs;     ///< item -> neighbour items
     /// Ring used by the local connectivity test (5.5): for each item the items "around" it in cyclic
     /// order, kInvalid separating runs (open fans, non-manifold spots). Triangles: the triangles sharing a
-    /// vertex with it, walked around its 3 corners; vertices: the one-ring. Filled by build_item_graph;
-    /// when empty, minimize() falls back to a slower BFS test restricted to the neighbourhood.
+    /// vertex with it, walked around its 3 corners; vertices: the one-ring. Filled by build_item_graph.
+    /// An item with an empty ring (or all items, if ring_offsets is empty) only leaves its cluster when it
+    /// has at most one neighbour there (a leaf: leaving cannot split).
     std::vector<uint32_t> ring_offsets, ring;
+
+    /// Ring entries with this bit set are also graph neighbours of the item (kInvalid has it too: test
+    /// for kInvalid first).
+    static constexpr uint32_t kRingNeighbour = 0x80000000u;
 
     uint32_t num_items() const { return static_cast<uint32_t>(weight.size()); }
 };

@@ -1,2 +1,305 @@
-// placeholder until the CLI lands
-int main() { return 0; }
+// The meshcvd command: parses arguments, calls the library, prints, maps errors to exit codes
+// (0 success, 1 a problem with the input, the output or the job, 2 a usage error).
+
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+#include <map>
+#include <string>
+
+#include "meshcvd/coarsen.hpp"
+#include "meshcvd/error.hpp"
+#include "meshcvd/generate.hpp"
+#include "meshcvd/io.hpp"
+#include "meshcvd/quality.hpp"
+#include "meshcvd/report.hpp"
+
+#ifndef MESHCVD_VERSION
+#define MESHCVD_VERSION "unknown"
+#endif
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t0) {
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// Renders library progress on a terminal as one rewritten line; silent when stderr is not a tty.
+struct ProgressLine {
+    bool enabled = false;
+    std::string last;
+    void operator()(const char* stage, double fraction) {
+        if (!enabled) return;
+        int pct = static_cast<int>(fraction * 100.0 + 0.5);
+        std::string line = std::string(stage) + " " + std::to_string(pct) + "%";
+        if (line == last) return;
+        last = line;
+        std::fprintf(stderr, "\r\033[K%s", line.c_str());
+        std::fflush(stderr);
+    }
+    void clear() {
+        if (enabled && !last.empty()) std::fprintf(stderr, "\r\033[K");
+        last.clear();
+    }
+};
+
+// Colour per cluster for --clusters: a hash of the id, so neighbours rarely look alike.
+void cluster_colour(uint32_t id, uint8_t* rgb) {
+    uint32_t h = id * 2654435761u;
+    h ^= h >> 15;
+    h *= 2246822519u;
+    h ^= h >> 13;
+    rgb[0] = static_cast<uint8_t>(64 + (h & 0xbf));
+    rgb[1] = static_cast<uint8_t>(64 + ((h >> 8) & 0xbf));
+    rgb[2] = static_cast<uint8_t>(64 + ((h >> 16) & 0xbf));
+}
+
+int fail(const std::string& message) {
+    std::fprintf(stderr, "meshcvd: error: %s\n", message.c_str());
+    return 1;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"meshcvd " MESHCVD_VERSION
+                 ": uniform coarsening and remeshing of triangle meshes with Approximated Centroidal Voronoi "
+                 "Diagrams (Valette & Chassery 2004).\n"
+                 "  meshcvd IN -n N -o OUT     coarsen IN to exactly N vertices\n"
+                 "  meshcvd IN -o OUT          convert IN unchanged (PLY, OBJ, OFF, STL, each also .gz)\n"
+                 "  meshcvd --demo -o OUT      coarsen a generated irregular mesh and print its report\n"
+                 "  meshcvd stats IN OUT       measure OUT against IN (Table 1 figures, Hausdorff distance)"};
+    app.set_version_flag("--version", "meshcvd " MESHCVD_VERSION);
+    app.require_subcommand(0, 1);
+
+    std::string input, output, clusters_path;
+    uint32_t n = 0;
+    uint64_t seed = 0;
+    int threads = 0;
+    bool quiet = false, json = false, demo = false, stats = false, ascii = false;
+    std::string items = "triangles", placement = "qem";
+    meshcvd::Options opt;
+    uint64_t samples = 300000;
+
+    app.add_option("input", input, "Input mesh (.ply .obj .off .stl, optionally .gz)");
+    app.add_option("-n,--vertices", n, "Number of output vertices N (omit to convert unchanged)");
+    app.add_option("-o,--output", output, "Output mesh; format from the extension");
+    app.add_option("--seed", seed, "Random seed of the initial clusters")->capture_default_str();
+    app.add_option("--threads", threads, "Worker threads (0 = all cores); output never depends on it")
+        ->capture_default_str();
+    app.add_flag("--quiet", quiet, "Print nothing but errors");
+    app.add_flag("--json", json, "Print one machine-readable JSON summary on stdout");
+    app.add_flag("--demo", demo, "Use a generated irregular torus (200k triangles) as input, N = 2000 by default");
+    app.add_flag("--stats", stats, "After coarsening, print the quality report (angles, Q, Hausdorff)");
+    app.add_option("--samples", samples, "Points sampled per surface for the Hausdorff distance")
+        ->capture_default_str();
+    app.add_flag("--ascii", ascii, "Write ascii PLY / STL instead of binary");
+    app.add_option("--items", items, "Clustered items: triangles (the paper) or vertices")
+        ->check(CLI::IsMember({"triangles", "vertices"}))
+        ->capture_default_str();
+    app.add_option("--gradation", opt.gradation, "Adapt size to curvature: density = curvature^G (0 = uniform)")
+        ->check(CLI::Range(0.0, 10.0))
+        ->capture_default_str();
+    app.add_option("--placement", placement, "Vertex placement: closest, project or qem")
+        ->check(CLI::IsMember({"closest", "project", "qem"}))
+        ->capture_default_str();
+    app.add_flag("--preserve-topology", opt.preserve_topology,
+                 "Keep genus and component count (error naming the smallest N if N is too small)");
+    app.add_flag("--keep-small-components", opt.keep_small_components,
+                 "Keep every component, each with the few vertices it needs");
+    bool no_clean = false, no_manifold = false;
+    app.add_flag("--no-clean", no_clean, "Skip the clean-up stage (weld, drop degenerate, cut non-manifold, orient)");
+    app.add_flag("--no-manifold-repair", no_manifold, "Dualize the clustering as the paper does, without repair");
+    app.add_option("--flips", opt.flip_passes, "Edge-flip passes of the final clean-up")->capture_default_str();
+    app.add_option("--smooth", opt.smoothing_steps, "Tangential smoothing steps projected to the input")
+        ->capture_default_str();
+    app.add_option("--clusters", clusters_path,
+                   "Also write the input mesh with a cluster id and colour per triangle (PLY)");
+
+    auto* stats_cmd = app.add_subcommand("stats", "Measure a coarse mesh against its input");
+    std::string stats_in, stats_out;
+    stats_cmd->add_option("input", stats_in, "Reference (input) mesh")->required();
+    stats_cmd->add_option("output", stats_out, "Mesh to measure (output)")->required();
+    stats_cmd->add_option("--samples", samples, "Points sampled per surface")->capture_default_str();
+    stats_cmd->add_option("--threads", threads, "Worker threads (0 = all cores)")->capture_default_str();
+    stats_cmd->add_flag("--json", json, "Print one JSON object on stdout");
+
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::CallForHelp& e) {
+        return app.exit(e);
+    } catch (const CLI::CallForAllHelp& e) {
+        return app.exit(e);
+    } catch (const CLI::CallForVersion& e) {
+        return app.exit(e);
+    } catch (const CLI::ParseError& e) {
+        std::fprintf(stderr, "meshcvd: usage error: %s (see meshcvd --help)\n", e.what());
+        return 2;
+    }
+
+    ProgressLine progress;
+    progress.enabled = !quiet && !json && isatty(STDERR_FILENO);
+
+    try {
+        if (*stats_cmd) {
+            meshcvd::Mesh a = meshcvd::read_mesh(stats_in);
+            meshcvd::Mesh b = meshcvd::read_mesh(stats_out);
+            meshcvd::MeshReport ra = meshcvd::measure_mesh(a), rb = meshcvd::measure_mesh(b);
+            meshcvd::DistanceOptions dopt;
+            dopt.samples = samples;
+            dopt.threads = threads;
+            meshcvd::Distance d = meshcvd::measure_distance(a, b, dopt);
+            if (json)
+                std::printf("%s\n", meshcvd::comparison_json(&ra, rb, &d).c_str());
+            else
+                std::printf("%s", meshcvd::comparison_text(&ra, rb, &d).c_str());
+            return 0;
+        }
+
+        if (demo) {
+            if (!input.empty()) {
+                std::fprintf(stderr, "meshcvd: usage error: --demo takes no input file\n");
+                return 2;
+            }
+            if (n == 0) n = 2000;
+            stats = true;
+        } else if (input.empty()) {
+            std::fprintf(stderr, "meshcvd: usage error: no input mesh given (see meshcvd --help)\n");
+            return 2;
+        }
+        if (output.empty() && clusters_path.empty() && !(demo || stats || json)) {
+            std::fprintf(stderr, "meshcvd: usage error: no output given (-o OUT)\n");
+            return 2;
+        }
+        // Check output formats before the work, so a bad name fails fast.
+        if (!output.empty()) meshcvd::format_from_path(output);
+        if (!clusters_path.empty()) meshcvd::format_from_path(clusters_path);
+
+        auto t0 = Clock::now();
+        meshcvd::Mesh mesh;
+        if (demo) {
+            mesh = meshcvd::make_torus(200000, 0.35, 0.8, seed + 1);
+            input = "demo torus (generated, 200k triangles)";
+        } else {
+            progress("read", 0.0);
+            mesh = meshcvd::read_mesh(input);
+        }
+        double t_read = seconds_since(t0);
+        meshcvd::WriteOptions wopt;
+        wopt.ascii = ascii;
+
+        if (n == 0) {  // conversion only
+            auto t1 = Clock::now();
+            if (!output.empty()) meshcvd::write_mesh(output, mesh, wopt);
+            double t_write = seconds_since(t1);
+            if (json) {
+                std::printf("{\"input_file\": \"%s\", \"output_file\": \"%s\", \"vertices\": %zu, "
+                            "\"triangles\": %zu, \"seconds_read\": %.6f, \"seconds_write\": %.6f}\n",
+                            input.c_str(), output.c_str(), mesh.num_vertices(), mesh.num_triangles(), t_read,
+                            t_write);
+            } else if (!quiet) {
+                std::printf("converted %s -> %s: %zu vertices, %zu triangles (read %.3f s, write %.3f s)\n",
+                            input.c_str(), output.c_str(), mesh.num_vertices(), mesh.num_triangles(), t_read,
+                            t_write);
+            }
+            return 0;
+        }
+
+        opt.num_vertices = n;
+        opt.seed = seed;
+        opt.threads = threads;
+        opt.items = items == "vertices" ? meshcvd::ItemKind::vertices : meshcvd::ItemKind::triangles;
+        opt.placement = placement == "closest"   ? meshcvd::Placement::closest
+                        : placement == "project" ? meshcvd::Placement::project
+                                                 : meshcvd::Placement::qem;
+        opt.clean = !no_clean;
+        opt.manifold = !no_manifold;
+        opt.progress = [&progress](const char* stage, double f) { progress(stage, f); };
+
+        meshcvd::Result result = meshcvd::coarsen(mesh, opt);
+        auto t2 = Clock::now();
+        if (!output.empty()) meshcvd::write_mesh(output, result.mesh, wopt);
+        if (!clusters_path.empty()) {
+            meshcvd::FaceAttributes fa;
+            meshcvd::Mesh tagged = mesh;
+            if (result.items == meshcvd::ItemKind::triangles) {
+                fa.cluster.resize(mesh.num_triangles());
+                fa.rgb.resize(3 * mesh.num_triangles());
+                for (size_t t = 0; t < mesh.num_triangles(); ++t) {
+                    uint32_t c = result.cluster_of_item[t];
+                    fa.cluster[t] = c == meshcvd::kInvalid ? -1 : static_cast<int32_t>(c);
+                    if (c == meshcvd::kInvalid)
+                        fa.rgb[3 * t] = fa.rgb[3 * t + 1] = fa.rgb[3 * t + 2] = 0;
+                    else
+                        cluster_colour(c, &fa.rgb[3 * t]);
+                }
+            } else {
+                // Vertex items: colour each triangle by its first corner's cluster.
+                fa.cluster.resize(mesh.num_triangles());
+                fa.rgb.resize(3 * mesh.num_triangles());
+                for (size_t t = 0; t < mesh.num_triangles(); ++t) {
+                    uint32_t c = result.cluster_of_item[mesh.triangles[3 * t]];
+                    fa.cluster[t] = c == meshcvd::kInvalid ? -1 : static_cast<int32_t>(c);
+                    if (c == meshcvd::kInvalid)
+                        fa.rgb[3 * t] = fa.rgb[3 * t + 1] = fa.rgb[3 * t + 2] = 0;
+                    else
+                        cluster_colour(c, &fa.rgb[3 * t]);
+                }
+            }
+            meshcvd::write_mesh(clusters_path, tagged, wopt, fa);
+        }
+        double t_write = seconds_since(t2);
+        double t_total = seconds_since(t0);
+        progress.clear();
+
+        meshcvd::MeshReport rin, rout;
+        meshcvd::Distance dist;
+        bool have_quality = stats;
+        if (have_quality) {
+            progress("measure", 0.0);
+            rin = meshcvd::measure_mesh(mesh);
+            rout = meshcvd::measure_mesh(result.mesh);
+            meshcvd::DistanceOptions dopt;
+            dopt.samples = samples;
+            dopt.threads = threads;
+            dist = meshcvd::measure_distance(mesh, result.mesh, dopt);
+            progress.clear();
+        }
+        if (json) {
+            std::string s = "{\"input_file\": \"" + input + "\", \"output_file\": \"" + output + "\"";
+            char buf[256];
+            std::snprintf(buf, sizeof buf, ", \"seconds_read\": %.6f, \"seconds_write\": %.6f, \"seconds_total\": %.6f",
+                          t_read, t_write, t_total);
+            s += buf;
+            s += ", \"run\": " + meshcvd::stats_json(result.stats);
+            if (have_quality) {
+                std::string c = meshcvd::comparison_json(&rin, rout, &dist);
+                // splice the comparison object's members into this one
+                s += ", " + c.substr(1, c.size() - 2);
+            }
+            s += "}";
+            std::printf("%s\n", s.c_str());
+        } else if (!quiet) {
+            std::printf("meshcvd %s: %s -> %s\n", MESHCVD_VERSION, input.c_str(),
+                        output.empty() ? "(not written)" : output.c_str());
+            std::printf("%s", meshcvd::stats_text(result.stats).c_str());
+            std::printf("read %.3f s, write %.3f s, whole command %.3f s\n", t_read, t_write, t_total);
+            if (have_quality) std::printf("\n%s", meshcvd::comparison_text(&rin, rout, &dist).c_str());
+        }
+        return 0;
+    } catch (const meshcvd::Error& e) {
+        progress.clear();
+        return fail(e.what());
+    } catch (const std::bad_alloc&) {
+        progress.clear();
+        return fail((input.empty() ? std::string("meshcvd") : input) + ": out of memory");
+    } catch (const std::exception& e) {
+        progress.clear();
+        return fail(std::string("internal error: ") + e.what());
+    }
+}

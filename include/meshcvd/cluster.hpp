@@ -20,6 +20,9 @@ struct ClusterOptions {
     double gradation = 0.0;                 ///< rho = curvature^gradation (0: uniform density)
     uint32_t max_passes = 1000;             ///< safety cap on minimization passes
     ProgressFn progress;                    ///< optional
+    /// Initial cells (5.4). weighted_seeds: N seed items drawn with probability proportional to their
+    /// weight (area x density), then null-cluster growth; random_seeds: the paper's uniform pick over items.
+    enum class Init { weighted_seeds, random_seeds } init = Init::weighted_seeds;
 };
 
 struct ClusterStats {
@@ -28,13 +31,20 @@ struct ClusterStats {
     uint32_t connectivity_rounds = 0;     ///< 5.5 repair rounds needed
     double energy = 0.0;                  ///< final F (eq. 7)
     double seconds_adjacency = 0, seconds_init = 0, seconds_minimize = 0, seconds_connectivity = 0;
+    double seconds_item_graph = 0;        ///< weights, points, neighbours, rings (after adjacency)
+    uint32_t components = 0;              ///< connected components of the item graph with nonzero weight
+    /// When N < components, the smallest components get no cluster: their items stay kInvalid.
+    uint32_t components_without_cluster = 0;
+    uint64_t items_without_cluster = 0;   ///< items left kInvalid (those, plus isolated zero-area items)
 };
 
 struct Clustering {
     ItemKind items = ItemKind::triangles;
     uint32_t num_clusters = 0;
     /// Cluster id of every item (triangle or vertex of the mesh given), in [0, num_clusters), or
-    /// kInvalid for an item that carries no weight and touches nothing (isolated, unreferenced).
+    /// kInvalid for an item that carries no weight and touches nothing (isolated zero-area triangle,
+    /// unreferenced vertex), or that lies in a component given no cluster because N < components
+    /// (see ClusterStats::components_without_cluster).
     std::vector<uint32_t> cluster_of_item;
     ClusterStats stats;
 };

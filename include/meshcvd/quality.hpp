@@ -22,10 +22,15 @@ struct Topology {
     uint64_t inconsistent_edges = 0;    ///< manifold edges whose two triangles traverse it the same way
     int64_t euler = 0;                  ///< V - E + F over referenced vertices
     int64_t genus = -1;                 ///< for a closed orientable manifold: sum over components; else -1
-    bool closed = false, manifold = false, oriented = false;
+    /// closed: triangles and no boundary edge. manifold: no non-manifold edge or vertex and no triangle
+    /// with a repeated index. oriented: manifold and no inconsistent edge. orientable: manifold and
+    /// could be oriented consistently (flipping triangles), so genus is defined even for a flipped one.
+    bool closed = false, manifold = false, oriented = false, orientable = false;
 };
 
-/// Counts everything in Topology. O(V + F).
+/// Counts everything in Topology. O(V + F) (plus a sort of F keys). Conventions (V counts referenced
+/// vertices, fans, boundary loops at pinched vertices): see src/topology.cpp. Throws InputError for an
+/// index out of range.
 Topology check_topology(const Mesh& mesh);
 
 struct Quality {
@@ -34,7 +39,9 @@ struct Quality {
     double avg_min_angle_deg = 0;       ///< mean over triangles of each triangle's smallest angle
     double pct_min_angle_below_30 = 0;  ///< percentage of triangles whose smallest angle is < 30
     double q_min = 0, q_avg = 0;
-    std::vector<uint64_t> valence_histogram;  ///< [k] = number of vertices of valence k (last bin: >=)
+    /// [k] = number of vertices (all, unreferenced ones at 0) with k distinct neighbours; 21 bins, the
+    /// last one (20) counting valence >= 20.
+    std::vector<uint64_t> valence_histogram;
     double area = 0;
     std::array<double, 3> bbox_min{}, bbox_max{};
     double bbox_diagonal = 0;

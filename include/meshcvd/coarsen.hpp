@@ -1,0 +1,69 @@
+#pragma once
+// The whole job: clean -> refine (if coarse) -> cluster -> make dual-friendly -> dual -> place -> improve.
+// Each stage is also reachable on its own (clean.hpp, cluster.hpp, dual.hpp, quality.hpp).
+
+#include <cstdint>
+#include <vector>
+
+#include "meshcvd/clean.hpp"
+#include "meshcvd/cluster.hpp"
+#include "meshcvd/dual.hpp"
+#include "meshcvd/mesh.hpp"
+#include "meshcvd/progress.hpp"
+
+namespace meshcvd {
+
+struct Options {
+    uint32_t num_vertices = 0;             ///< N: the output has exactly N vertices (JobError if impossible)
+    ItemKind items = ItemKind::triangles;  ///< what is clustered (paper: triangles)
+    uint64_t seed = 0;                     ///< seed of the random initial cells; same seed, same output
+    int threads = 0;                       ///< 0 = all cores; the output never depends on it
+    double gradation = 0.0;                ///< > 0: smaller triangles where curvature is high (rho = curv^G)
+    Placement placement = Placement::qem;  ///< where each cluster's vertex goes (README table)
+    bool manifold = true;                  ///< make the clustering dual-friendly (manifold output)
+    bool preserve_topology = false;        ///< keep genus and component count (JobError if N too small)
+    bool clean = true;                     ///< run the clean-up stage (clean_options) first
+    CleanOptions clean_options;
+    /// Components too small to carry `min_component_vertices` output vertices (by their area share
+    /// of N) are dropped and counted, unless keep_small_components.
+    bool keep_small_components = false;
+    uint32_t min_component_vertices = 4;
+    /// Refine the input first when it has fewer than this many items per requested vertex.
+    double min_items_per_vertex = 10.0;
+    uint64_t max_triangles = 200000000;  ///< memory limit for refinement (JobError beyond)
+    uint32_t flip_passes = 10;           ///< edge-flip passes of the clean-up (0: none)
+    uint32_t smoothing_steps = 3;        ///< tangential smoothing steps projected to the input (0: none)
+    uint32_t max_passes = 1000;          ///< safety cap on minimization passes
+    ProgressFn progress;                 ///< optional; the library never prints
+};
+
+/// What was done, with timings: the "clear account" the CLI prints.
+struct Stats {
+    CleanReport clean;
+    uint64_t input_vertices = 0, input_triangles = 0;
+    uint64_t cleaned_vertices = 0, cleaned_triangles = 0;
+    uint64_t refined_triangles = 0;     ///< triangles clustered (after refinement)
+    uint32_t long_edge_splits = 0, subdivisions = 0;
+    uint64_t small_components_dropped = 0, small_component_triangles_dropped = 0;
+    ClusterStats cluster;
+    DualStats dual;
+    uint64_t flips = 0;
+    uint32_t smoothing_steps = 0;
+    double seconds_clean = 0, seconds_refine = 0, seconds_cluster = 0, seconds_dual = 0,
+           seconds_placement = 0, seconds_improve = 0, seconds_total = 0;
+};
+
+struct Result {
+    Mesh mesh;                              ///< exactly options.num_vertices vertices
+    ItemKind items = ItemKind::triangles;
+    /// Output vertex (= cluster) of every item of the mesh given to coarsen() (its triangles or its
+    /// vertices, as options.items), or kInvalid for an item the clean-up dropped.
+    std::vector<uint32_t> cluster_of_item;
+    Stats stats;
+};
+
+/// Coarsens `mesh` to options.num_vertices vertices. Throws InputError for an unusable mesh
+/// (non-finite coordinates, bad indices, no triangles) and JobError for an impossible request.
+Result coarsen(const Mesh& mesh, const Options& options);
+
+}  // namespace meshcvd

@@ -1,0 +1,251 @@
+#include "closest_point.hpp"
+
+#include <embree3/rtcore.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+#include <string>
+
+#include "meshcvd/error.hpp"
+
+namespace meshcvd {
+
+namespace {
+
+inline double dot3(const double* u, const double* v) { return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]; }
+
+// Closest point on segment [a, b]; returns t in [0, 1].
+double closest_on_segment(const double p[3], const double a[3], const double b[3], double out[3]) {
+    double ab[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
+    double ap[3] = {p[0] - a[0], p[1] - a[1], p[2] - a[2]};
+    double l2 = dot3(ab, ab);
+    double t = l2 > 0 ? std::clamp(dot3(ap, ab) / l2, 0.0, 1.0) : 0.0;
+    for (int k = 0; k < 3; ++k) out[k] = a[k] + t * ab[k];
+    return t;
+}
+
+inline double dist2(const double* u, const double* v) {
+    double d0 = u[0] - v[0], d1 = u[1] - v[1], d2 = u[2] - v[2];
+    return d0 * d0 + d1 * d1 + d2 * d2;
+}
+
+}  // namespace
+
+double closest_point_on_triangle(const double p[3], const double a[3], const double b[3], const double c[3],
+                                 double out[3], double bary[3]) {
+    double ab[3], ac[3], ap[3], bp[3], cp[3];
+    for (int k = 0; k < 3; ++k) {
+        ab[k] = b[k] - a[k];
+        ac[k] = c[k] - a[k];
+        ap[k] = p[k] - a[k];
+        bp[k] = p[k] - b[k];
+        cp[k] = p[k] - c[k];
+    }
+    double n[3] = {ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2], ab[0] * ac[1] - ab[1] * ac[0]};
+    double u = 1, v = 0, w = 0;  // barycentric weights of a, b, c
+    if (dot3(n, n) == 0) {
+        // Degenerate: the triangle is its edges (or a point); the region tests below would divide by 0.
+        double q[3][3], t[3];
+        t[0] = closest_on_segment(p, a, b, q[0]);
+        t[1] = closest_on_segment(p, b, c, q[1]);
+        t[2] = closest_on_segment(p, c, a, q[2]);
+        int best = 0;
+        double d[3] = {dist2(p, q[0]), dist2(p, q[1]), dist2(p, q[2])};
+        for (int i = 1; i < 3; ++i)
+            if (d[i] < d[best]) best = i;
+        if (best == 0) u = 1 - t[0], v = t[0], w = 0;
+        if (best == 1) u = 0, v = 1 - t[1], w = t[1];
+        if (best == 2) u = t[2], v = 0, w = 1 - t[2];
+    } else {
+        // Ericson 5.1.5: find the Voronoi region of the triangle (3 vertices, 3 edges, face) holding p.
+        double d1 = dot3(ab, ap), d2 = dot3(ac, ap);
+        double d3 = dot3(ab, bp), d4 = dot3(ac, bp);
+        double d5 = dot3(ab, cp), d6 = dot3(ac, cp);
+        double vc = d1 * d4 - d3 * d2, vb = d5 * d2 - d1 * d6, va = d3 * d6 - d5 * d4;
+        if (d1 <= 0 && d2 <= 0) {
+            u = 1, v = 0, w = 0;
+        } else if (d3 >= 0 && d4 <= d3) {
+            u = 0, v = 1, w = 0;
+        } else if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+            v = d1 / (d1 - d3);
+            u = 1 - v, w = 0;
+        } else if (d6 >= 0 && d5 <= d6) {
+            u = 0, v = 0, w = 1;
+        } else if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+            w = d2 / (d2 - d6);
+            u = 1 - w, v = 0;
+        } else if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) {
+            w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+            u = 0, v = 1 - w;
+        } else {
+            double s = va + vb + vc;  // = |n|^2 > 0 here
+            v = vb / s;
+            w = vc / s;
+            u = 1 - v - w;
+        }
+    }
+    for (int k = 0; k < 3; ++k) out[k] = u * a[k] + v * b[k] + w * c[k];
+    if (bary) bary[0] = u, bary[1] = v, bary[2] = w;
+    return dist2(p, out);
+}
+
+struct ClosestPointIndex::Impl {
+    RTCDevice device = nullptr;
+    RTCScene scene = nullptr;
+    const float* verts = nullptr;     // Embree's own (padded) copy, read by the callback
+    const uint32_t* tris = nullptr;
+    std::size_t nf = 0;
+    double diag = 0;
+    double abs_slack = 0;  // absolute widening of the search radius, so exact ties are never culled
+
+    ~Impl() {
+        if (scene) rtcReleaseScene(scene);
+        if (device) rtcReleaseDevice(device);
+    }
+};
+
+namespace {
+
+struct QueryState {
+    const ClosestPointIndex::Impl* impl;
+    double p[3];
+    double best_d2;
+    double best[3];
+    uint32_t best_tri;
+};
+
+bool query_callback(RTCPointQueryFunctionArguments* args) {
+    auto* q = static_cast<QueryState*>(args->userPtr);
+    const auto* impl = q->impl;
+    uint32_t t = args->primID;
+    const uint32_t* T = impl->tris + 3 * std::size_t(t);
+    double v[3][3];
+    for (int i = 0; i < 3; ++i)
+        for (int k = 0; k < 3; ++k) v[i][k] = impl->verts[3 * std::size_t(T[i]) + k];
+    double out[3];
+    double d2 = closest_point_on_triangle(q->p, v[0], v[1], v[2], out);
+    if (d2 < q->best_d2 || (d2 == q->best_d2 && t < q->best_tri)) {
+        q->best_d2 = d2;
+        q->best_tri = t;
+        q->best[0] = out[0], q->best[1] = out[1], q->best[2] = out[2];
+        // Embree culls boxes farther than the radius in float; widen it a little so that a triangle at
+        // exactly the same distance (shared edge or vertex) is still visited and the tie rule applies.
+        float r = static_cast<float>(std::sqrt(d2) * (1 + 1e-5) + impl->abs_slack);
+        if (r < args->query->radius) {
+            args->query->radius = r;
+            return true;
+        }
+    }
+    return false;
+}
+
+}  // namespace
+
+ClosestPointIndex::ClosestPointIndex(const Mesh& mesh) : impl_(std::make_unique<Impl>()) {
+    Impl& m = *impl_;
+    const std::size_t nv = mesh.num_vertices(), nf = mesh.num_triangles();
+    m.nf = nf;
+    double lo[3] = {HUGE_VAL, HUGE_VAL, HUGE_VAL}, hi[3] = {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL};
+    for (std::size_t i = 0; i < nv; ++i)
+        for (int k = 0; k < 3; ++k) {
+            lo[k] = std::min(lo[k], double(mesh.positions[3 * i + k]));
+            hi[k] = std::max(hi[k], double(mesh.positions[3 * i + k]));
+        }
+    if (nv > 0) m.diag = std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) +
+                                   (hi[2] - lo[2]) * (hi[2] - lo[2]));
+    m.abs_slack = 1e-7 * m.diag;
+    if (nf == 0) return;
+
+    m.device = rtcNewDevice(nullptr);
+    if (!m.device) throw JobError("", "cannot create the Embree device for closest-point queries");
+    m.scene = rtcNewScene(m.device);
+    // Measured on make_torus(1M) (bench_improve): MEDIUM builds ~2x faster than HIGH and queries run
+    // within a few percent of it; LOW builds fastest but queries slow down more than the build saves.
+    rtcSetSceneBuildQuality(m.scene, RTC_BUILD_QUALITY_MEDIUM);
+    RTCGeometry geom = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_TRIANGLE);
+    auto* vb = static_cast<float*>(
+        rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
+    auto* ib = static_cast<uint32_t*>(
+        rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), nf));
+    if (!vb || !ib) {
+        rtcReleaseGeometry(geom);
+        throw JobError("", "out of memory building the closest-point index (" + std::to_string(nf) +
+                               " triangles)");
+    }
+    std::copy(mesh.positions.begin(), mesh.positions.begin() + 3 * nv, vb);
+    for (std::size_t i = 0; i < 3 * nf; ++i) {
+        assert(mesh.triangles[i] < nv);
+        ib[i] = mesh.triangles[i];
+    }
+    m.verts = vb;
+    m.tris = ib;
+    rtcSetGeometryBuildQuality(geom, RTC_BUILD_QUALITY_MEDIUM);
+    rtcCommitGeometry(geom);
+    rtcAttachGeometry(m.scene, geom);
+    rtcReleaseGeometry(geom);
+    rtcCommitScene(m.scene);
+    RTCError err = rtcGetDeviceError(m.device);
+    if (err != RTC_ERROR_NONE)
+        throw JobError("", "Embree failed to build the closest-point index (error " +
+                               std::to_string(static_cast<int>(err)) + ")");
+}
+
+ClosestPointIndex::~ClosestPointIndex() = default;
+
+std::size_t ClosestPointIndex::num_triangles() const { return impl_->nf; }
+double ClosestPointIndex::diagonal() const { return impl_->diag; }
+
+ClosestPointIndex::HitD ClosestPointIndex::closest_within(const double p[3], double radius) const {
+    HitD hit{{p[0], p[1], p[2]}, kInvalid, HUGE_VAL};
+    if (impl_->nf == 0 || !(radius >= 0)) return hit;
+    QueryState q{impl_.get(), {p[0], p[1], p[2]}, HUGE_VAL, {p[0], p[1], p[2]}, kInvalid};
+    if (std::isfinite(radius)) q.best_d2 = radius * radius;
+    RTCPointQuery query;
+    query.x = static_cast<float>(p[0]);
+    query.y = static_cast<float>(p[1]);
+    query.z = static_cast<float>(p[2]);
+    query.time = 0.f;
+    query.radius = std::isfinite(radius) ? static_cast<float>(radius * (1 + 1e-5) + impl_->abs_slack)
+                                         : std::numeric_limits<float>::infinity();
+    RTCPointQueryContext ctx;
+    rtcInitPointQueryContext(&ctx);
+    rtcPointQuery(impl_->scene, &query, &ctx, query_callback, &q);
+    if (q.best_tri == kInvalid) return hit;
+    hit.point[0] = q.best[0], hit.point[1] = q.best[1], hit.point[2] = q.best[2];
+    hit.triangle = q.best_tri;
+    hit.distance2 = q.best_d2;
+    return hit;
+}
+
+ClosestPointIndex::HitD ClosestPointIndex::closest(const double p[3]) const { return closest_within(p, HUGE_VAL); }
+
+ClosestPointIndex::Hit ClosestPointIndex::closest(const float p[3]) const {
+    double pd[3] = {p[0], p[1], p[2]};
+    HitD h = closest(pd);
+    Hit r;
+    for (int k = 0; k < 3; ++k) r.point[k] = static_cast<float>(h.point[k]);
+    r.triangle = h.triangle;
+    r.distance2 = static_cast<float>(h.distance2);
+    return r;
+}
+
+void ClosestPointIndex::closest_batch(const float* points, std::size_t n, Hit* hits, int threads) const {
+    auto body = [&] {
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024),
+                          [&](const tbb::blocked_range<std::size_t>& r) {
+                              for (std::size_t i = r.begin(); i != r.end(); ++i) hits[i] = closest(points + 3 * i);
+                          });
+    };
+    if (threads > 0) {
+        tbb::task_arena arena(threads);
+        arena.execute(body);
+    } else {
+        body();
+    }
+}
+
+}  // namespace meshcvd

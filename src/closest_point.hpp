@@ -1,0 +1,63 @@
+#pragma once
+// Closest point on a triangle mesh: an exact point-triangle routine and an index over a whole mesh
+// (Embree 3 BVH point queries). Used to put coarse vertices back on the input surface (placement,
+// tangential smoothing) and shareable with the distance measurements.
+
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <memory>
+
+#include "meshcvd/mesh.hpp"
+
+namespace meshcvd {
+
+/// Closest point to p on triangle (a, b, c) by Voronoi regions of the triangle (Ericson, Real-Time
+/// Collision Detection, 5.1.5), in double. Degenerate triangles (zero area, repeated vertices) are
+/// handled as their longest edge / a point. Writes the point to out and returns the squared distance.
+/// If bary is given, writes the barycentric weights of out (sum 1).
+double closest_point_on_triangle(const double p[3], const double a[3], const double b[3], const double c[3],
+                                 double out[3], double bary[3] = nullptr);
+
+class ClosestPointIndex {
+public:
+    /// Builds the BVH over all triangles of `mesh` (indices must be valid; copies what it needs, so
+    /// `mesh` may go away afterwards). Throws JobError if Embree cannot build.
+    explicit ClosestPointIndex(const Mesh& mesh);
+    ~ClosestPointIndex();
+    ClosestPointIndex(const ClosestPointIndex&) = delete;
+    ClosestPointIndex& operator=(const ClosestPointIndex&) = delete;
+
+    struct Hit {
+        float point[3];
+        uint32_t triangle;  ///< kInvalid when nothing was found (empty mesh, or nothing within radius)
+        float distance2;
+    };
+    struct HitD {
+        double point[3];
+        uint32_t triangle;
+        double distance2;
+    };
+
+    /// Nearest point on the surface. Thread-safe. Ties (a point equally close to two triangles, as
+    /// at a shared edge) go to the lower triangle index, so the answer does not depend on the BVH.
+    Hit closest(const float p[3]) const;
+    HitD closest(const double p[3]) const;
+    /// Nearest point within distance `radius` of p; triangle == kInvalid if there is none. Much faster
+    /// than closest() when p is known to be near the surface.
+    HitD closest_within(const double p[3], double radius) const;
+    /// closest() for n points (3 floats each) in parallel; hits[i] for points[3i..3i+2]. threads: 0 =
+    /// all cores. Each result is independent of the thread count.
+    void closest_batch(const float* points, std::size_t n, Hit* hits, int threads = 0) const;
+
+    std::size_t num_triangles() const;
+    /// Bounding-box diagonal of the indexed mesh (0 if empty).
+    double diagonal() const;
+
+    struct Impl;
+
+private:
+    std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace meshcvd

@@ -1,0 +1,47 @@
+#pragma once
+// Internal: the end-state check of the coarse mesh (the promise of build_dual) and the cheap topology
+// of a cleaned input read off its adjacency. Sort-based, no hashing; the output is small (2N triangles).
+
+#include <cstdint>
+
+#include "adjacency.hpp"
+#include "meshcvd/mesh.hpp"
+
+namespace meshcvd {
+
+struct DualCheck {
+    uint64_t vertices = 0, triangles = 0, edges = 0;
+    uint64_t unreferenced_vertices = 0;
+    uint64_t degenerate_triangles = 0;   ///< repeated index
+    uint64_t duplicate_triangles = 0;    ///< same vertex set as an earlier triangle
+    uint64_t boundary_edges = 0, boundary_loops = 0;
+    uint64_t nonmanifold_edges = 0;      ///< more than two triangles
+    uint64_t nonmanifold_vertices = 0;   ///< more than one fan (or a boundary pinch)
+    uint64_t inconsistent_edges = 0;     ///< two triangles traversing an edge the same way
+    uint64_t components = 0;
+    int64_t genus = -1;                  ///< when manifold and oriented
+    bool manifold = false, oriented = false;
+
+    bool clean() const {
+        return manifold && oriented && unreferenced_vertices == 0 && degenerate_triangles == 0 &&
+               duplicate_triangles == 0;
+    }
+};
+
+/// Full check of a (small) mesh: O(F log F).
+DualCheck check_dual_mesh(const Mesh& mesh);
+
+struct InputTopology {
+    uint64_t components = 0, boundary_loops = 0;
+    int64_t euler = 0, genus = 0;
+};
+
+/// Topology of a cleaned manifold input from its adjacency: O(V + F), no sorting.
+InputTopology input_topology(const Mesh& mesh, const Adjacency& adj);
+
+/// Smallest vertex count of a triangulation with this topology (per closed component of genus g: the
+/// Jungerman-Ringel bound ceil((7 + sqrt(1 + 48 g)) / 2), 10 for g = 2, 4 for a sphere; open components
+/// need 3 + 3 per extra loop). A lower bound: edge contraction may stop a few vertices above it.
+uint64_t min_vertices_for(const InputTopology& topo);
+
+}  // namespace meshcvd

@@ -1,0 +1,330 @@
+// Items of the ACVD clustering (paper 5.1): weights rho_j, points gamma_j, neighbours, and the cyclic
+// rings used by the local connectivity test (5.5).
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/partitioner.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+
+#include "clustering.hpp"
+
+namespace meshcvd {
+namespace {
+
+constexpr uint32_t kRingFlag = ItemGraph::kRingNeighbour;
+constexpr size_t kGrain = 8192;              // fixed chunks: per-item results never depend on scheduling
+
+template <class F>
+void parallel_items(uint32_t n, F&& f) {
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, kGrain),
+                      [&](const tbb::blocked_range<uint32_t>& r) {
+                          for (uint32_t i = r.begin(); i < r.end(); ++i) f(i);
+                      },
+                      tbb::simple_partitioner());
+}
+
+struct Tri {
+    const uint32_t* T;
+    const uint32_t* across;  // Adjacency::tri_neighbors
+    // The triangle across the edge {v, o} of x, or kInvalid.
+    uint32_t across_edge(uint32_t x, uint32_t v, uint32_t o) const {
+        const uint32_t* c = T + 3 * x;
+        for (int i = 0; i < 3; ++i) {
+            uint32_t a = c[i], b = c[(i + 1) % 3];
+            if ((a == v && b == o) || (a == o && b == v)) return across[3 * x + i];
+        }
+        return kInvalid;
+    }
+    // The corner of x that is neither v nor s (kInvalid for a degenerate triangle).
+    uint32_t third(uint32_t x, uint32_t v, uint32_t s) const {
+        const uint32_t* c = T + 3 * x;
+        for (int i = 0; i < 3; ++i)
+            if (c[i] != v && c[i] != s) return c[i];
+        return kInvalid;
+    }
+};
+
+// Ring of triangle t: its edge neighbours (flagged) and the triangles around its corners in between, in
+// cyclic order, so consecutive entries share a manifold edge; kInvalid where the walk is interrupted.
+template <class Emit>
+void triangle_ring(const Tri& m, uint32_t t, Emit&& emit) {
+    const uint32_t* c = m.T + 3 * t;
+    constexpr int kCap = 64;
+    for (int e = 0; e < 3; ++e) {
+        uint32_t a = m.across[3 * t + e], b = m.across[3 * t + (e + 1) % 3];
+        uint32_t s = c[e], v = c[(e + 1) % 3];  // edge e = (s, v); walk around v from a to b
+        if (a == kInvalid) {
+            emit(kInvalid);
+            continue;
+        }
+        emit(a | kRingFlag);
+        uint32_t cur = a;
+        bool ok = false;
+        for (int step = 0; step < kCap; ++step) {
+            uint32_t o = m.third(cur, v, s);
+            if (o == kInvalid) break;
+            uint32_t nxt = m.across_edge(cur, v, o);
+            if (nxt == b && b != kInvalid) {
+                ok = true;
+                break;
+            }
+            if (nxt == kInvalid || nxt == t) break;
+            emit(nxt);
+            s = o;
+            cur = nxt;
+        }
+        if (!ok) emit(kInvalid);
+    }
+}
+
+// Ring of vertex v: its one-ring vertices, fan by fan, in cyclic order (consecutive entries share a mesh
+// edge); fans are separated by kInvalid, a single closed fan has none. Returns false if the star is
+// too tangled to walk (the item then gets an empty ring and a conservative test).
+template <class Emit>
+bool vertex_ring(const Tri& m, const uint32_t* vt, uint32_t nvt, uint32_t v, uint32_t* visited, Emit&& emit) {
+    uint32_t num_visited = 0;
+    auto is_visited = [&](uint32_t x) {
+        for (uint32_t i = 0; i < num_visited; ++i)
+            if (visited[i] == x) return true;
+        return false;
+    };
+    uint32_t fans = 0;
+    bool any_open = false;
+    for (uint32_t k = 0; k < nvt; ++k) {
+        uint32_t t0 = vt[k];
+        if (is_visited(t0)) continue;
+        const uint32_t* c = m.T + 3 * t0;
+        int ci = c[0] == v ? 0 : c[1] == v ? 1 : 2;
+        uint32_t a = c[(ci + 1) % 3], b = c[(ci + 2) % 3];
+        if (a == v || b == v || a == b) {  // degenerate: no fan through it
+            visited[num_visited++] = t0;
+            continue;
+        }
+        // Walk across {v, a} to the end of the fan (or around to t0 if it is closed).
+        uint32_t cur = t0, out = a, first = b;
+        bool closed = false;
+        for (uint32_t step = 0;; ++step) {
+            if (step > nvt) return false;
+            uint32_t y = m.across_edge(cur, v, out);
+            if (y == kInvalid) break;
+            if (y == t0) {
+                closed = true;
+                break;
+            }
+            uint32_t nv = m.third(y, v, out);
+            if (nv == kInvalid) return false;
+            first = out;
+            out = nv;
+            cur = y;
+        }
+        // Emit from that end back the other way: its free vertex `out` first, then across {v, first}.
+        uint32_t start = cur;
+        uint32_t emit_first = closed ? b : out;
+        uint32_t next_v = closed ? a : first;
+        if (closed) start = t0;
+        if (fans > 0) emit(kInvalid);
+        emit(emit_first | kRingFlag);
+        emit(next_v | kRingFlag);
+        visited[num_visited++] = start;
+        uint32_t x = start, shared = next_v;
+        for (uint32_t step = 0;; ++step) {
+            if (step > nvt) return false;
+            uint32_t y = m.across_edge(x, v, shared);
+            if (y == kInvalid || y == start) break;
+            if (is_visited(y)) return false;
+            uint32_t nv = m.third(y, v, shared);
+            if (nv == kInvalid) return false;
+            visited[num_visited++] = y;
+            if (!(closed && nv == emit_first)) emit(nv | kRingFlag);
+            x = y;
+            shared = nv;
+        }
+        ++fans;
+        any_open = any_open || !closed;
+    }
+    // A single closed fan is cyclic; anything else must not wrap around.
+    if (fans > 1 || any_open) emit(kInvalid);
+    return true;
+}
+
+}  // namespace
+
+ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind, double gradation, int threads) {
+    ItemGraph g;
+    g.kind = kind;
+    const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
+    const uint32_t nf = static_cast<uint32_t>(mesh.num_triangles());
+    const uint32_t* T = mesh.triangles.data();
+    const float* P = mesh.positions.data();
+    const uint32_t n = kind == ItemKind::triangles ? nf : nv;
+    assert(n < kRingFlag);
+    tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+    arena.execute([&] {
+        // Triangle areas and normals (unit, zero for degenerate ones).
+        std::vector<double> area(nf), normal(3ull * nf);
+        parallel_items(nf, [&](uint32_t t) {
+            const float* a = P + 3ull * T[3 * t];
+            const float* b = P + 3ull * T[3 * t + 1];
+            const float* c = P + 3ull * T[3 * t + 2];
+            double u[3], w[3];
+            for (int k = 0; k < 3; ++k) {
+                u[k] = double(b[k]) - a[k];
+                w[k] = double(c[k]) - a[k];
+            }
+            double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
+            double len = std::sqrt(x * x + y * y + z * z);
+            area[t] = 0.5 * len;
+            double inv = len > 0 ? 1.0 / len : 0.0;
+            normal[3 * t] = x * inv;
+            normal[3 * t + 1] = y * inv;
+            normal[3 * t + 2] = z * inv;
+        });
+
+        // Curvature per vertex (adaptive mode, like ACVD's gradation): mean angle between the incident
+        // triangles' normals and the vertex normal, divided by the local length scale sqrt(area).
+        std::vector<double> density;
+        if (gradation > 0) {
+            std::vector<double> curv(nv, 0.0);
+            parallel_items(nv, [&](uint32_t v) {
+                uint32_t b = adj.vt_offsets[v], e = adj.vt_offsets[v + 1];
+                double s[3] = {0, 0, 0}, ar = 0;
+                for (uint32_t i = b; i < e; ++i) {
+                    uint32_t t = adj.vt_tris[i];
+                    for (int k = 0; k < 3; ++k) s[k] += area[t] * normal[3 * t + k];
+                    ar += area[t];
+                }
+                double len = std::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
+                if (len <= 0 || ar <= 0) return;
+                double ang = 0;
+                for (uint32_t i = b; i < e; ++i) {
+                    uint32_t t = adj.vt_tris[i];
+                    double d = (s[0] * normal[3 * t] + s[1] * normal[3 * t + 1] + s[2] * normal[3 * t + 2]) / len;
+                    ang += area[t] * std::acos(std::clamp(d, -1.0, 1.0));
+                }
+                // Mean angle over the star, per unit length (the star spans ~ sqrt(area)).
+                curv[v] = ang / ar / std::sqrt(ar / double(e - b));
+            });
+            // eps: a small fraction of the mean curvature, so flat parts keep some density.
+            double mean = 0;
+            for (uint32_t v = 0; v < nv; ++v) mean += curv[v];
+            mean = nv ? mean / nv : 0;
+            const double eps = 1e-2 * mean + 1e-300;
+            density.resize(n);
+            if (kind == ItemKind::triangles) {
+                parallel_items(nf, [&](uint32_t t) {
+                    double k = (curv[T[3 * t]] + curv[T[3 * t + 1]] + curv[T[3 * t + 2]]) / 3.0;
+                    density[t] = std::pow(k + eps, gradation);
+                });
+            } else {
+                parallel_items(nv, [&](uint32_t v) { density[v] = std::pow(curv[v] + eps, gradation); });
+            }
+        }
+
+        g.weight.assign(n, 0.0);
+        g.point.assign(3ull * n, 0.0);
+        Tri m{T, adj.tri_neighbors.data()};
+        if (kind == ItemKind::triangles) {
+            parallel_items(nf, [&](uint32_t t) {
+                g.weight[t] = area[t] * (density.empty() ? 1.0 : density[t]);
+                for (int k = 0; k < 3; ++k)
+                    g.point[3ull * t + k] = (double(P[3ull * T[3 * t] + k]) + P[3ull * T[3 * t + 1] + k] +
+                                             P[3ull * T[3 * t + 2] + k]) / 3.0;
+            });
+            // Neighbours across manifold edges only.
+            g.nbr_offsets.assign(nf + 1, 0);
+            for (uint32_t t = 0; t < nf; ++t) {
+                uint32_t c = 0;
+                for (int k = 0; k < 3; ++k) c += adj.tri_neighbors[3 * t + k] != kInvalid;
+                g.nbr_offsets[t + 1] = g.nbr_offsets[t] + c;
+            }
+            g.nbrs.resize(g.nbr_offsets[nf]);
+            parallel_items(nf, [&](uint32_t t) {
+                uint32_t w = g.nbr_offsets[t];
+                for (int k = 0; k < 3; ++k)
+                    if (adj.tri_neighbors[3 * t + k] != kInvalid) g.nbrs[w++] = adj.tri_neighbors[3 * t + k];
+            });
+        } else {
+            parallel_items(nv, [&](uint32_t v) {
+                double a = 0;
+                for (uint32_t i = adj.vt_offsets[v]; i < adj.vt_offsets[v + 1]; ++i) a += area[adj.vt_tris[i]];
+                g.weight[v] = a / 3.0 * (density.empty() ? 1.0 : density[v]);
+                for (int k = 0; k < 3; ++k) g.point[3ull * v + k] = P[3ull * v + k];
+            });
+            // Neighbours along mesh edges (edges are numbered by lower vertex, so this is a counting sort).
+            g.nbr_offsets.assign(nv + 1, 0);
+            for (uint32_t e = 0; e < adj.num_edges; ++e) {
+                uint32_t a = adj.edge_verts[2 * e], b = adj.edge_verts[2 * e + 1];
+                if (a == b) continue;
+                ++g.nbr_offsets[a + 1];
+                ++g.nbr_offsets[b + 1];
+            }
+            for (uint32_t v = 0; v < nv; ++v) g.nbr_offsets[v + 1] += g.nbr_offsets[v];
+            g.nbrs.resize(g.nbr_offsets[nv]);
+            std::vector<uint32_t> fill(g.nbr_offsets.begin(), g.nbr_offsets.end() - 1);
+            for (uint32_t e = 0; e < adj.num_edges; ++e) {
+                uint32_t a = adj.edge_verts[2 * e], b = adj.edge_verts[2 * e + 1];
+                if (a == b) continue;
+                g.nbrs[fill[a]++] = b;
+                g.nbrs[fill[b]++] = a;
+            }
+        }
+
+        // Clamp weights like ACVD: zero-area items still move, huge ones cannot dominate. Items with no
+        // neighbour and no weight stay at 0 and are never given a cluster.
+        double total = 0;
+        for (uint32_t i = 0; i < n; ++i) total += g.weight[i];
+        const double mean = n ? total / n : 0;
+        if (mean > 0) {
+            const double lo = mean * 1e-5, hi = mean * 1e5;
+            parallel_items(n, [&](uint32_t i) {
+                double w = g.weight[i];
+                if (w == 0 && g.nbr_offsets[i] == g.nbr_offsets[i + 1]) return;
+                g.weight[i] = std::clamp(w, lo, hi);
+            });
+        }
+
+        // Rings for the local connectivity test, in two passes (count, then fill) over fixed chunks.
+        std::vector<uint32_t> counts(n + 1, 0);
+        auto ring_of = [&](uint32_t i, uint32_t* out, uint32_t* scratch) -> uint32_t {
+            uint32_t len = 0;
+            auto emit = [&](uint32_t x) {
+                if (out) out[len] = x;
+                ++len;
+            };
+            if (kind == ItemKind::triangles) {
+                triangle_ring(m, i, emit);
+            } else {
+                uint32_t b = adj.vt_offsets[i], e = adj.vt_offsets[i + 1];
+                if (!vertex_ring(m, adj.vt_tris.data() + b, e - b, i, scratch, emit)) return 0;
+            }
+            return len;
+        };
+        uint32_t max_deg = 0;
+        for (uint32_t v = 0; v < nv; ++v) max_deg = std::max(max_deg, adj.vt_offsets[v + 1] - adj.vt_offsets[v]);
+        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, kGrain),
+                          [&](const tbb::blocked_range<uint32_t>& r) {
+                              std::vector<uint32_t> scratch(max_deg + 1);
+                              for (uint32_t i = r.begin(); i < r.end(); ++i)
+                                  counts[i + 1] = ring_of(i, nullptr, scratch.data());
+                          },
+                          tbb::simple_partitioner());
+        g.ring_offsets.resize(n + 1);
+        g.ring_offsets[0] = 0;
+        for (uint32_t i = 0; i < n; ++i) g.ring_offsets[i + 1] = g.ring_offsets[i] + counts[i + 1];
+        g.ring.resize(g.ring_offsets[n]);
+        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, kGrain),
+                          [&](const tbb::blocked_range<uint32_t>& r) {
+                              std::vector<uint32_t> scratch(max_deg + 1);
+                              for (uint32_t i = r.begin(); i < r.end(); ++i)
+                                  ring_of(i, g.ring.data() + g.ring_offsets[i], scratch.data());
+                          },
+                          tbb::simple_partitioner());
+    });
+    return g;
+}
+
+}  // namespace meshcvd

@@ -1,0 +1,230 @@
+#include "placement.hpp"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+#include <memory>
+
+#include "meshcvd/error.hpp"
+
+namespace meshcvd {
+
+namespace {
+
+// Eigenvalues of the cluster quadric below this fraction of the largest are treated as zero, so a
+// direction along which the planes do not vary (flat cluster, along a crease) keeps the centroid.
+// 1e-2 keeps creases of ~30 degrees (eigenvalue ~ 0.04 of the largest even with unbalanced sides) while
+// normal noise of a scanned flat patch (5 degrees: ~0.008) is ignored.
+constexpr double kQemCutoff = 1e-2;
+
+template <class F>
+void run_in_arena(int threads, F&& f) {
+    if (threads > 0) {
+        tbb::task_arena arena(threads);
+        arena.execute(f);
+    } else {
+        f();
+    }
+}
+
+struct TriGeom {
+    double area;
+    double normal[3];  // unit (0 if degenerate)
+};
+
+TriGeom tri_geom(const Mesh& m, uint32_t t) {
+    const float* P = m.positions.data();
+    const uint32_t* T = m.triangles.data() + 3 * std::size_t(t);
+    double a[3], b[3], c[3];
+    for (int k = 0; k < 3; ++k) {
+        a[k] = P[3 * std::size_t(T[0]) + k];
+        b[k] = P[3 * std::size_t(T[1]) + k];
+        c[k] = P[3 * std::size_t(T[2]) + k];
+    }
+    double u[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]}, v[3] = {c[0] - a[0], c[1] - a[1], c[2] - a[2]};
+    double n[3] = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+    double l = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    TriGeom g{0.5 * l, {0, 0, 0}};
+    if (l > 0)
+        for (int k = 0; k < 3; ++k) g.normal[k] = n[k] / l;
+    return g;
+}
+
+}  // namespace
+
+std::vector<float> place_vertices(const Mesh& input, ItemKind kind, const std::vector<uint32_t>& cluster_of_item,
+                                  uint32_t num_clusters, Placement placement, const ClosestPointIndex* index,
+                                  int threads) {
+    const uint32_t nv = static_cast<uint32_t>(input.num_vertices());
+    const uint32_t nf = static_cast<uint32_t>(input.num_triangles());
+    const bool tri_items = kind == ItemKind::triangles;
+    const uint32_t num_items = tri_items ? nf : nv;
+    if (cluster_of_item.size() != num_items)
+        throw JobError("", "placement: clustering has " + std::to_string(cluster_of_item.size()) +
+                               " items, the mesh " + std::to_string(num_items));
+    const float* P = input.positions.data();
+    const uint32_t* T = input.triangles.data();
+
+    // Contributions per cluster (CSR, ascending code, so every sum runs in a fixed order). A code is a
+    // triangle (triangle items) or a corner 3t+i (vertex items: the triangle's area and plane count a
+    // third for the cluster of each of its vertices).
+    std::vector<uint32_t> off(std::size_t(num_clusters) + 1, 0), codes;
+    auto cluster_of_code = [&](uint32_t code) {
+        return tri_items ? cluster_of_item[code] : cluster_of_item[T[code]];
+    };
+    const uint32_t num_codes = tri_items ? nf : 3 * nf;
+    for (uint32_t code = 0; code < num_codes; ++code) {
+        uint32_t c = cluster_of_code(code);
+        if (c == kInvalid) continue;
+        if (c >= num_clusters) throw JobError("", "placement: cluster id out of range", "item " + std::to_string(code));
+        ++off[c + 1];
+    }
+    for (uint32_t c = 0; c < num_clusters; ++c) off[c + 1] += off[c];
+    codes.resize(off[num_clusters]);
+    {
+        std::vector<uint32_t> fill(off.begin(), off.end() - 1);
+        for (uint32_t code = 0; code < num_codes; ++code) {
+            uint32_t c = cluster_of_code(code);
+            if (c != kInvalid) codes[fill[c]++] = code;
+        }
+    }
+    // Vertex items: also each cluster's own vertices (a vertex may have no triangle yet a cluster).
+    std::vector<uint32_t> voff, vlist;
+    if (!tri_items) {
+        voff.assign(std::size_t(num_clusters) + 1, 0);
+        for (uint32_t v = 0; v < nv; ++v) {
+            uint32_t c = cluster_of_item[v];
+            if (c == kInvalid) continue;
+            if (c >= num_clusters) throw JobError("", "placement: cluster id out of range", "vertex " + std::to_string(v));
+            ++voff[c + 1];
+        }
+        for (uint32_t c = 0; c < num_clusters; ++c) voff[c + 1] += voff[c];
+        vlist.resize(voff[num_clusters]);
+        std::vector<uint32_t> fill(voff.begin(), voff.end() - 1);
+        for (uint32_t v = 0; v < nv; ++v)
+            if (cluster_of_item[v] != kInvalid) vlist[fill[cluster_of_item[v]]++] = v;
+    }
+
+    std::unique_ptr<ClosestPointIndex> own_index;
+    if (placement != Placement::closest && !index) {
+        own_index = std::make_unique<ClosestPointIndex>(input);
+        index = own_index.get();
+    }
+
+    std::vector<float> out(3 * std::size_t(num_clusters), 0.f);
+    auto place_one = [&](uint32_t c) {
+        const uint32_t b = off[c], e = off[c + 1];
+        // Candidate points of the cluster: vertices of its triangles, or its own vertices.
+        auto for_each_point = [&](auto&& f) {
+            if (tri_items) {
+                for (uint32_t i = b; i < e; ++i)
+                    for (int k = 0; k < 3; ++k) f(T[3 * std::size_t(codes[i]) + k]);
+            } else {
+                for (uint32_t i = voff[c]; i < voff[c + 1]; ++i) f(vlist[i]);
+            }
+        };
+        // Area-weighted centroid (eq. 6 with uniform density).
+        double sw = 0, s[3] = {0, 0, 0};
+        for (uint32_t i = b; i < e; ++i) {
+            uint32_t code = codes[i];
+            uint32_t t = tri_items ? code : code / 3;
+            double w = tri_geom(input, t).area;
+            const uint32_t* tv = T + 3 * std::size_t(t);
+            if (tri_items) {
+                for (int k = 0; k < 3; ++k)
+                    s[k] += w * (double(P[3 * std::size_t(tv[0]) + k]) + P[3 * std::size_t(tv[1]) + k] +
+                                 P[3 * std::size_t(tv[2]) + k]) / 3.0;
+            } else {
+                w /= 3.0;
+                for (int k = 0; k < 3; ++k) s[k] += w * P[3 * std::size_t(T[code]) + k];
+            }
+            sw += w;
+        }
+        double cen[3] = {0, 0, 0};
+        if (sw > 0) {
+            for (int k = 0; k < 3; ++k) cen[k] = s[k] / sw;
+        } else {
+            // No area at all: plain mean of the cluster's points.
+            uint64_t n = 0;
+            for_each_point([&](uint32_t v) {
+                for (int k = 0; k < 3; ++k) cen[k] += P[3 * std::size_t(v) + k];
+                ++n;
+            });
+            if (n == 0) return;  // empty cluster: stays at the origin
+            for (int k = 0; k < 3; ++k) cen[k] /= double(n);
+        }
+        auto d2_to = [&](uint32_t v, const double* q) {
+            double d = 0;
+            for (int k = 0; k < 3; ++k) {
+                double x = P[3 * std::size_t(v) + k] - q[k];
+                d += x * x;
+            }
+            return d;
+        };
+        double pos[3] = {cen[0], cen[1], cen[2]};
+        if (placement == Placement::closest) {
+            // Paper 6.1: the input vertex nearest the centroid (ties: lowest index).
+            uint32_t best = kInvalid;
+            double bd = HUGE_VAL;
+            for_each_point([&](uint32_t v) {
+                double d = d2_to(v, cen);
+                if (d < bd || (d == bd && v < best)) bd = d, best = v;
+            });
+            if (best != kInvalid)
+                for (int k = 0; k < 3; ++k) pos[k] = P[3 * std::size_t(best) + k];
+        } else {
+            if (placement == Placement::qem && sw > 0) {
+                // Quadric of the cluster's planes about the centroid: sum w (n.(x - p0))^2 with x = cen + y
+                // gives A y = r, A = sum w n n^T, r = -sum w n (n.(cen - p0)).
+                Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+                Eigen::Vector3d r = Eigen::Vector3d::Zero();
+                for (uint32_t i = b; i < e; ++i) {
+                    uint32_t code = codes[i];
+                    uint32_t t = tri_items ? code : code / 3;
+                    TriGeom g = tri_geom(input, t);
+                    double w = tri_items ? g.area : g.area / 3.0;
+                    Eigen::Vector3d n(g.normal[0], g.normal[1], g.normal[2]);
+                    const float* p0 = P + 3 * std::size_t(T[3 * std::size_t(t)]);
+                    double off_c = n[0] * (cen[0] - p0[0]) + n[1] * (cen[1] - p0[1]) + n[2] * (cen[2] - p0[2]);
+                    A += w * n * n.transpose();
+                    r -= w * off_c * n;
+                }
+                Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(A);
+                const Eigen::Vector3d& lam = es.eigenvalues();  // ascending
+                const double lmax = lam[2];
+                Eigen::Vector3d y = Eigen::Vector3d::Zero();
+                if (es.info() == Eigen::Success && lmax > 0)
+                    for (int i = 0; i < 3; ++i)
+                        if (lam[i] > kQemCutoff * lmax) {
+                            Eigen::Vector3d vi = es.eigenvectors().col(i);
+                            y += vi * (vi.dot(r) / lam[i]);
+                        }
+                double r2 = 0;
+                for_each_point([&](uint32_t v) { r2 = std::max(r2, d2_to(v, cen)); });
+                // Kept inside the cluster: a minimizer beyond the cluster's radius is the quadric being
+                // ill-conditioned, not a feature of this cluster.
+                if (y.squaredNorm() <= r2 && std::isfinite(y.squaredNorm()))
+                    for (int k = 0; k < 3; ++k) pos[k] = cen[k] + y[k];
+            }
+            ClosestPointIndex::HitD h = index->closest(pos);
+            if (h.triangle != kInvalid)
+                for (int k = 0; k < 3; ++k) pos[k] = h.point[k];
+        }
+        for (int k = 0; k < 3; ++k) out[3 * std::size_t(c) + k] = static_cast<float>(pos[k]);
+    };
+
+    run_in_arena(threads, [&] {
+        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, num_clusters, 64),
+                          [&](const tbb::blocked_range<uint32_t>& rg) {
+                              for (uint32_t c = rg.begin(); c != rg.end(); ++c) place_one(c);
+                          });
+    });
+    return out;
+}
+
+}  // namespace meshcvd
