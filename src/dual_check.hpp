@@ -34,14 +34,14 @@ DualCheck check_dual_mesh(const Mesh& mesh);
 struct InputTopology {
     uint64_t components = 0, boundary_loops = 0;
     int64_t euler = 0, genus = 0;
+    /// Smallest vertex count of a triangulation with this topology, summed over components: closed genus g
+    /// needs ceil((7 + sqrt(1 + 48 g)) / 2) (Jungerman-Ringel; 10 for g = 2; 4 for a sphere); an open
+    /// component 3 per boundary loop plus 6 per handle (an estimate). A lower bound: edge contraction may
+    /// stop a few vertices above it, which build_dual then reports.
+    uint64_t min_vertices = 0;
 };
 
 /// Topology of a cleaned manifold input from its adjacency: O(V + F), no sorting.
 InputTopology input_topology(const Mesh& mesh, const Adjacency& adj);
-
-/// Smallest vertex count of a triangulation with this topology (per closed component of genus g: the
-/// Jungerman-Ringel bound ceil((7 + sqrt(1 + 48 g)) / 2), 10 for g = 2, 4 for a sphere; open components
-/// need 3 + 3 per extra loop). A lower bound: edge contraction may stop a few vertices above it.
-uint64_t min_vertices_for(const InputTopology& topo);
 
 }  // namespace meshcvd

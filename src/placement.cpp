@@ -4,7 +4,8 @@
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
-#include <Eigen/Dense>
+// Eigen3 is not yet a CMake dependency (find_package(Eigen3)); its headers include each other relatively.
+#include <eigen3/Eigen/Dense>
 #include <algorithm>
 #include <cassert>
 #include <cmath>
