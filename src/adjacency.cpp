@@ -3,16 +3,18 @@
 #include <algorithm>
 #include <cassert>
 
+#include "cluster_memory.hpp"
+
 namespace meshcvd {
 
 void build_vertex_triangles(const Mesh& mesh, std::vector<uint32_t>& offsets, std::vector<uint32_t>& tris) {
     const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
     const uint32_t nf = static_cast<uint32_t>(mesh.num_triangles());
     const uint32_t* T = mesh.triangles.data();
-    offsets.assign(nv + 1, 0);
+    huge_assign(offsets, size_t(nv) + 1, 0u);
     for (uint32_t i = 0; i < 3 * nf; ++i) ++offsets[T[i] + 1];
     for (uint32_t v = 0; v < nv; ++v) offsets[v + 1] += offsets[v];
-    tris.resize(3ull * nf);
+    huge_assign(tris, 3ull * nf, 0u);
     std::vector<uint32_t> fill(offsets.begin(), offsets.end() - 1);
     // Triangles in ascending order per vertex because t ascends.
     for (uint32_t t = 0; t < nf; ++t)
@@ -47,7 +49,8 @@ Adjacency build_adjacency(const Mesh& mesh) {
     // Half-edge h = 3t + i goes from corner i to corner i+1. Bucket half-edges by their lower vertex
     // (counting sort), then within a bucket group equal higher vertices: buckets hold ~3 entries.
     const uint32_t nh = 3 * nf;
-    std::vector<uint32_t> off(nv + 1, 0);
+    std::vector<uint32_t> off;
+    huge_assign(off, size_t(nv) + 1, 0u);
     auto lo_of = [&](uint32_t h) {
         uint32_t t = h / 3, i = h % 3;
         return std::min(T[3 * t + i], T[3 * t + (i + 1) % 3]);
@@ -58,19 +61,19 @@ Adjacency build_adjacency(const Mesh& mesh) {
     };
     for (uint32_t h = 0; h < nh; ++h) ++off[lo_of(h) + 1];
     for (uint32_t v = 0; v < nv; ++v) off[v + 1] += off[v];
-    std::vector<uint32_t> bucket(nh);
+    std::vector<uint32_t> bucket;
+    huge_assign(bucket, nh, 0u);
     {
         std::vector<uint32_t> fill(off.begin(), off.end() - 1);
         for (uint32_t h = 0; h < nh; ++h) bucket[fill[lo_of(h)]++] = h;
     }
     // Sort each bucket by (hi, h); h ascending already, so a stable insertion sort on hi suffices.
-    a.tri_edges.resize(nh);
-    a.edge_verts.clear();
-    a.edge_verts.reserve(nh);  // upper bound 2 * (nh / 2) for a closed mesh; shrunk below
-    a.et_offsets.clear();
-    a.et_offsets.reserve(nh / 2 + nh / 8 + 2);
+    // Room for the worst case (every half-edge its own edge); only what is used gets touched.
+    huge_assign(a.tri_edges, nh, 0u);
+    huge_reserve(a.edge_verts, 2ull * nh);
+    huge_reserve(a.et_offsets, size_t(nh) + 1);
     a.et_offsets.push_back(0);
-    a.et_tris.resize(nh);
+    huge_assign(a.et_tris, nh, 0u);
     uint32_t ne = 0, w = 0;
     for (uint32_t v = 0; v < nv; ++v) {
         uint32_t b = off[v], e = off[v + 1];
@@ -95,11 +98,9 @@ Adjacency build_adjacency(const Mesh& mesh) {
             i = j;
         }
     }
-    a.num_edges = ne;
-    a.edge_verts.shrink_to_fit();
-    a.et_offsets.shrink_to_fit();
+    a.num_edges = ne;  // no shrink_to_fit: it would copy into fresh memory; unused capacity is untouched
 
-    a.tri_neighbors.assign(nh, kInvalid);
+    huge_assign(a.tri_neighbors, nh, kInvalid);
     for (uint32_t h = 0; h < nh; ++h) {
         uint32_t e = a.tri_edges[h];
         if (a.edge_degree(e) != 2) continue;

@@ -45,7 +45,8 @@ double closest_point_on_triangle(const double p[3], const double a[3], const dou
         bp[k] = p[k] - b[k];
         cp[k] = p[k] - c[k];
     }
-    double n[3] = {ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2], ab[0] * ac[1] - ab[1] * ac[0]};
+    double n[3] = {ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2],
+                   ab[0] * ac[1] - ab[1] * ac[0]};
     double u = 1, v = 0, w = 0;  // barycentric weights of a, b, c
     if (dot3(n, n) == 0) {
         // Degenerate: the triangle is its edges (or a point); the region tests below would divide by 0.
@@ -145,7 +146,7 @@ bool query_callback(RTCPointQueryFunctionArguments* args) {
 
 }  // namespace
 
-ClosestPointIndex::ClosestPointIndex(const Mesh& mesh) : impl_(std::make_unique<Impl>()) {
+ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality) : impl_(std::make_unique<Impl>()) {
     Impl& m = *impl_;
     const std::size_t nv = mesh.num_vertices(), nf = mesh.num_triangles();
     m.nf = nf;
@@ -163,9 +164,10 @@ ClosestPointIndex::ClosestPointIndex(const Mesh& mesh) : impl_(std::make_unique<
     m.device = rtcNewDevice(nullptr);
     if (!m.device) throw JobError("", "cannot create the Embree device for closest-point queries");
     m.scene = rtcNewScene(m.device);
-    // Measured on make_torus(1M) (bench_improve): MEDIUM builds ~2x faster than HIGH and queries run
-    // within a few percent of it; LOW builds fastest but queries slow down more than the build saves.
-    rtcSetSceneBuildQuality(m.scene, RTC_BUILD_QUALITY_MEDIUM);
+    const RTCBuildQuality bq = quality == IndexQuality::low    ? RTC_BUILD_QUALITY_LOW
+                               : quality == IndexQuality::high ? RTC_BUILD_QUALITY_HIGH
+                                                               : RTC_BUILD_QUALITY_MEDIUM;
+    rtcSetSceneBuildQuality(m.scene, bq);
     RTCGeometry geom = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_TRIANGLE);
     auto* vb = static_cast<float*>(
         rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
@@ -183,7 +185,7 @@ ClosestPointIndex::ClosestPointIndex(const Mesh& mesh) : impl_(std::make_unique<
     }
     m.verts = vb;
     m.tris = ib;
-    rtcSetGeometryBuildQuality(geom, RTC_BUILD_QUALITY_MEDIUM);
+    rtcSetGeometryBuildQuality(geom, bq);
     rtcCommitGeometry(geom);
     rtcAttachGeometry(m.scene, geom);
     rtcReleaseGeometry(geom);
@@ -195,6 +197,53 @@ ClosestPointIndex::ClosestPointIndex(const Mesh& mesh) : impl_(std::make_unique<
 }
 
 ClosestPointIndex::~ClosestPointIndex() = default;
+
+namespace {
+
+struct GatherState {
+    const ClosestPointIndex::Impl* impl;
+    double p[3];
+    double r2;
+    std::vector<uint32_t>* out;
+};
+
+bool gather_callback(RTCPointQueryFunctionArguments* args) {
+    auto* q = static_cast<GatherState*>(args->userPtr);
+    const uint32_t* T = q->impl->tris + 3 * std::size_t(args->primID);
+    double v[3][3], out[3];
+    for (int i = 0; i < 3; ++i)
+        for (int k = 0; k < 3; ++k) v[i][k] = q->impl->verts[3 * std::size_t(T[i]) + k];
+    if (closest_point_on_triangle(q->p, v[0], v[1], v[2], out) <= q->r2) q->out->push_back(args->primID);
+    return false;  // the radius never shrinks: all triangles within it are wanted
+}
+
+}  // namespace
+
+void ClosestPointIndex::triangles_within(const double p[3], double radius, std::vector<uint32_t>& out) const {
+    if (impl_->nf == 0 || !(radius >= 0) || !std::isfinite(radius)) return;
+    const std::size_t first = out.size();
+    GatherState q{impl_.get(), {p[0], p[1], p[2]}, radius * radius, &out};
+    RTCPointQuery query;
+    query.x = static_cast<float>(p[0]);
+    query.y = static_cast<float>(p[1]);
+    query.z = static_cast<float>(p[2]);
+    query.time = 0.f;
+    query.radius = static_cast<float>(radius * (1 + 1e-5) + impl_->abs_slack);
+    RTCPointQueryContext ctx;
+    rtcInitPointQueryContext(&ctx);
+    rtcPointQuery(impl_->scene, &query, &ctx, gather_callback, &q);
+    std::sort(out.begin() + first, out.end());  // BVH order is not the caller's business
+}
+
+void ClosestPointIndex::triangle(uint32_t t, double a[3], double b[3], double c[3]) const {
+    assert(t < impl_->nf);
+    const uint32_t* T = impl_->tris + 3 * std::size_t(t);
+    for (int k = 0; k < 3; ++k) {
+        a[k] = impl_->verts[3 * std::size_t(T[0]) + k];
+        b[k] = impl_->verts[3 * std::size_t(T[1]) + k];
+        c[k] = impl_->verts[3 * std::size_t(T[2]) + k];
+    }
+}
 
 std::size_t ClosestPointIndex::num_triangles() const { return impl_->nf; }
 double ClosestPointIndex::diagonal() const { return impl_->diag; }
@@ -221,7 +270,9 @@ ClosestPointIndex::HitD ClosestPointIndex::closest_within(const double p[3], dou
     return hit;
 }
 
-ClosestPointIndex::HitD ClosestPointIndex::closest(const double p[3]) const { return closest_within(p, HUGE_VAL); }
+ClosestPointIndex::HitD ClosestPointIndex::closest(const double p[3]) const {
+    return closest_within(p, HUGE_VAL);
+}
 
 ClosestPointIndex::Hit ClosestPointIndex::closest(const float p[3]) const {
     double pd[3] = {p[0], p[1], p[2]};
@@ -237,7 +288,8 @@ void ClosestPointIndex::closest_batch(const float* points, std::size_t n, Hit* h
     auto body = [&] {
         tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1024),
                           [&](const tbb::blocked_range<std::size_t>& r) {
-                              for (std::size_t i = r.begin(); i != r.end(); ++i) hits[i] = closest(points + 3 * i);
+                              for (std::size_t i = r.begin(); i != r.end(); ++i)
+                                  hits[i] = closest(points + 3 * i);
                           });
     };
     if (threads > 0) {

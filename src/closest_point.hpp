@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <limits>
 #include <memory>
+#include <vector>
 
 #include "meshcvd/mesh.hpp"
 
@@ -19,11 +20,14 @@ namespace meshcvd {
 double closest_point_on_triangle(const double p[3], const double a[3], const double b[3], const double c[3],
                                  double out[3], double bary[3] = nullptr);
 
+/// Embree BVH build quality (RTC_BUILD_QUALITY_*): a trade between build time and query time.
+enum class IndexQuality { low, medium, high };
+
 class ClosestPointIndex {
 public:
     /// Builds the BVH over all triangles of `mesh` (indices must be valid; copies what it needs, so
     /// `mesh` may go away afterwards). Throws JobError if Embree cannot build.
-    explicit ClosestPointIndex(const Mesh& mesh);
+    explicit ClosestPointIndex(const Mesh& mesh, IndexQuality quality = IndexQuality::medium);
     ~ClosestPointIndex();
     ClosestPointIndex(const ClosestPointIndex&) = delete;
     ClosestPointIndex& operator=(const ClosestPointIndex&) = delete;
@@ -49,6 +53,11 @@ public:
     /// closest() for n points (3 floats each) in parallel; hits[i] for points[3i..3i+2]. threads: 0 =
     /// all cores. Each result is independent of the thread count.
     void closest_batch(const float* points, std::size_t n, Hit* hits, int threads = 0) const;
+
+    /// Appends to `out` every triangle within distance `radius` of p, ascending. Thread-safe.
+    void triangles_within(const double p[3], double radius, std::vector<uint32_t>& out) const;
+    /// The corners of triangle t of the indexed mesh.
+    void triangle(uint32_t t, double a[3], double b[3], double c[3]) const;
 
     std::size_t num_triangles() const;
     /// Bounding-box diagonal of the indexed mesh (0 if empty).

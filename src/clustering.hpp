@@ -21,12 +21,16 @@ struct ItemGraph {
     std::vector<double> weight;                  ///< rho_j, one per item
     std::vector<double> point;                   ///< gamma_j, 3 per item
     std::vector<uint32_t> nbr_offsets, nbrs;     ///< item -> neighbour items
-    /// Ring used by the local connectivity test (5.5): for each item the items "around" it in cyclic
-    /// order, kInvalid separating runs (open fans, non-manifold spots). Triangles: the triangles sharing a
-    /// vertex with it, walked around its 3 corners; vertices: the one-ring. Filled by build_item_graph.
-    /// An item with an empty ring (or all items, if ring_offsets is empty) only leaves its cluster when it
-    /// has at most one neighbour there (a leaf: leaving cannot split).
+    /// For the local connectivity test (5.5), vertex items: the one-ring of each vertex in fan order
+    /// (consecutive entries share a mesh edge), kInvalid separating fans / closing open fans.
     std::vector<uint32_t> ring_offsets, ring;
+    /// For the same test, triangle items: the mesh's corners (Mesh::triangles) and triangles across each
+    /// edge (Adjacency::tri_neighbors), walked around the triangle's corners. Not owned: they point into
+    /// the mesh and adjacency given to build_item_graph, which must outlive the graph.
+    const uint32_t* corners = nullptr;
+    const uint32_t* across = nullptr;
+    /// Without that data (empty ring, null pointers) an item only leaves its cluster when it has at most
+    /// one neighbour there (a leaf: leaving cannot split it).
 
     /// Ring entries with this bit set are also graph neighbours of the item (kInvalid has it too: test
     /// for kInvalid first).
@@ -43,6 +47,7 @@ struct MinimizeOptions {
     uint32_t max_passes = 1000;
     const std::vector<uint8_t>* frozen = nullptr;  ///< items with frozen[i] != 0 never move (may be null)
     bool keep_connected = true;                    ///< refuse moves that split or empty a cluster
+    int threads = 0;                               ///< 0 = default; the result never depends on it
 };
 struct MinimizeResult {
     uint32_t passes = 0;

@@ -5,12 +5,13 @@
 // coherent); every sample is matched with its exact closest point on the other surface.
 //
 // Closest points come from Embree 3's BVH point queries (rtcPointQuery with our own closest-point-on-
-// triangle callback, computed in double). Why Embree and not a compact BVH of our own: its builder is
-// parallel and its traversal is tuned; with a warm start (the previous sample's closest point bounds the
-// search radius) the Dragon (871k triangles) against a 20k-vertex mesh, 300k samples a side, takes
-// about 0.3 s on 2 cores including both BVH builds (bench/bench_quality), which is already well under the
-// one-second target, so a hand-written BVH had nothing left to win.
-//
+// triangle callback, computed in double), with a warm start: the previous sample's closest point bounds
+// the search radius. Why Embree: a compact BVH of our own (LBVH over Morton-sorted centroids, 4-triangle
+// leaves, outward-rounded float boxes, nearest-child-first traversal, same warm start) was written and
+// compared on the Dragon (871k triangles) against a 20k-vertex mesh, 300k samples a side: bitwise the
+// same figures, but its queries took ~1.5x longer and its serial build saved only ~20% of Embree's
+// parallel build, so it lost overall (1.63 vs 1.54 s CPU on a loaded machine). Embree's total there is
+// ~0.5 s wall on 2 idle cores (bench/bench_quality), within the one-second target.
 // Determinism: the sample set depends only on the mesh, `samples` and `seed` (one splitmix64 stream per
 // sample index, no std:: distributions); each sample's distance is an exact minimum over triangles, so
 // it does not depend on traversal order or on the warm start; sums are taken per fixed chunk of samples
@@ -282,7 +283,7 @@ public:
         }
         // Embree drops triangles with non-finite corners itself, so they are never queried.
         for (std::size_t i = 0; i < 3 * nv; ++i) v[i] = static_cast<float>(s.X[i]);
-        std::copy(s.T, s.T + 3ull * s.nf, t);
+        std::copy(s.T, s.T + 3ull * s.nf, t);  // a copy: Embree may pad or reorder its own buffer
         rtcCommitGeometry(g);
         rtcAttachGeometry(scene_, g);
         rtcReleaseGeometry(g);

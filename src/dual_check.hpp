@@ -41,6 +41,10 @@ struct InputTopology {
     uint64_t min_vertices = 0;
 };
 
+/// True when every edge has at most two triangles traversing it in opposite directions and the triangles
+/// around every vertex form one fan: what the link-condition contraction needs. O(V + F).
+bool is_oriented_manifold(const Mesh& mesh, const Adjacency& adj);
+
 /// Topology of a cleaned manifold input from its adjacency: O(V + F), no sorting.
 InputTopology input_topology(const Mesh& mesh, const Adjacency& adj);
 

@@ -10,6 +10,7 @@
 #include <cassert>
 #include <cmath>
 
+#include "cluster_memory.hpp"
 #include "clustering.hpp"
 
 namespace meshcvd {
@@ -47,39 +48,6 @@ struct Tri {
         return kInvalid;
     }
 };
-
-// Ring of triangle t: its edge neighbours (flagged) and the triangles around its corners in between, in
-// cyclic order, so consecutive entries share a manifold edge; kInvalid where the walk is interrupted.
-template <class Emit>
-void triangle_ring(const Tri& m, uint32_t t, Emit&& emit) {
-    const uint32_t* c = m.T + 3 * t;
-    constexpr int kCap = 64;
-    for (int e = 0; e < 3; ++e) {
-        uint32_t a = m.across[3 * t + e], b = m.across[3 * t + (e + 1) % 3];
-        uint32_t s = c[e], v = c[(e + 1) % 3];  // edge e = (s, v); walk around v from a to b
-        if (a == kInvalid) {
-            emit(kInvalid);
-            continue;
-        }
-        emit(a | kRingFlag);
-        uint32_t cur = a;
-        bool ok = false;
-        for (int step = 0; step < kCap; ++step) {
-            uint32_t o = m.third(cur, v, s);
-            if (o == kInvalid) break;
-            uint32_t nxt = m.across_edge(cur, v, o);
-            if (nxt == b && b != kInvalid) {
-                ok = true;
-                break;
-            }
-            if (nxt == kInvalid || nxt == t) break;
-            emit(nxt);
-            s = o;
-            cur = nxt;
-        }
-        if (!ok) emit(kInvalid);
-    }
-}
 
 // Ring of vertex v: its one-ring vertices, fan by fan, in cyclic order (consecutive entries share a mesh
 // edge); fans are separated by kInvalid, a single closed fan has none. Returns false if the star is
@@ -162,115 +130,142 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
     const float* P = mesh.positions.data();
     const uint32_t n = kind == ItemKind::triangles ? nf : nv;
     assert(n < kRingFlag);
+    // Twice the area and the unit normal of triangle t (recomputed where needed: cheaper than
+    // storing them, since fresh memory is what costs here).
+    auto cross = [&](uint32_t t, double* nrm) {
+        const float* a = P + 3ull * T[3 * t];
+        const float* b = P + 3ull * T[3 * t + 1];
+        const float* c = P + 3ull * T[3 * t + 2];
+        double u[3], w[3];
+        for (int k = 0; k < 3; ++k) {
+            u[k] = double(b[k]) - a[k];
+            w[k] = double(c[k]) - a[k];
+        }
+        const double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
+        const double len = std::sqrt(x * x + y * y + z * z);
+        if (nrm) {
+            const double inv = len > 0 ? 1.0 / len : 0.0;
+            nrm[0] = x * inv;
+            nrm[1] = y * inv;
+            nrm[2] = z * inv;
+        }
+        return len;
+    };
     tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
     arena.execute([&] {
-        // Triangle areas and normals (unit, zero for degenerate ones).
-        std::vector<double> area(nf), normal(3ull * nf);
-        parallel_items(nf, [&](uint32_t t) {
-            const float* a = P + 3ull * T[3 * t];
-            const float* b = P + 3ull * T[3 * t + 1];
-            const float* c = P + 3ull * T[3 * t + 2];
-            double u[3], w[3];
-            for (int k = 0; k < 3; ++k) {
-                u[k] = double(b[k]) - a[k];
-                w[k] = double(c[k]) - a[k];
-            }
-            double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
-            double len = std::sqrt(x * x + y * y + z * z);
-            area[t] = 0.5 * len;
-            double inv = len > 0 ? 1.0 / len : 0.0;
-            normal[3 * t] = x * inv;
-            normal[3 * t + 1] = y * inv;
-            normal[3 * t + 2] = z * inv;
-        });
-
         // Curvature per vertex (adaptive mode, like ACVD's gradation): mean angle between the incident
-        // triangles' normals and the vertex normal, divided by the local length scale sqrt(area).
-        std::vector<double> density;
+        // triangles' normals and the vertex normal, per unit length (the star spans ~ sqrt(its area)).
+        std::vector<double> curv;
+        double eps = 0;
         if (gradation > 0) {
-            std::vector<double> curv(nv, 0.0);
+            huge_assign(curv, nv, 0.0);
             parallel_items(nv, [&](uint32_t v) {
-                uint32_t b = adj.vt_offsets[v], e = adj.vt_offsets[v + 1];
-                double s[3] = {0, 0, 0}, ar = 0;
+                const uint32_t b = adj.vt_offsets[v], e = adj.vt_offsets[v + 1];
+                double s[3] = {0, 0, 0}, ar = 0, nrm[3];
                 for (uint32_t i = b; i < e; ++i) {
-                    uint32_t t = adj.vt_tris[i];
-                    for (int k = 0; k < 3; ++k) s[k] += area[t] * normal[3 * t + k];
-                    ar += area[t];
+                    const double a = cross(adj.vt_tris[i], nrm);
+                    for (int k = 0; k < 3; ++k) s[k] += a * nrm[k];
+                    ar += a;
                 }
-                double len = std::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
+                const double len = std::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
                 if (len <= 0 || ar <= 0) return;
                 double ang = 0;
                 for (uint32_t i = b; i < e; ++i) {
-                    uint32_t t = adj.vt_tris[i];
-                    double d = (s[0] * normal[3 * t] + s[1] * normal[3 * t + 1] + s[2] * normal[3 * t + 2]) / len;
-                    ang += area[t] * std::acos(std::clamp(d, -1.0, 1.0));
+                    const double a = cross(adj.vt_tris[i], nrm);
+                    const double d = (s[0] * nrm[0] + s[1] * nrm[1] + s[2] * nrm[2]) / len;
+                    ang += a * std::acos(std::clamp(d, -1.0, 1.0));
                 }
-                // Mean angle over the star, per unit length (the star spans ~ sqrt(area)).
-                curv[v] = ang / ar / std::sqrt(ar / double(e - b));
+                curv[v] = ang / ar / std::sqrt(0.5 * ar / double(e - b));
             });
             // eps: a small fraction of the mean curvature, so flat parts keep some density.
             double mean = 0;
             for (uint32_t v = 0; v < nv; ++v) mean += curv[v];
             mean = nv ? mean / nv : 0;
-            const double eps = 1e-2 * mean + 1e-300;
-            density.resize(n);
-            if (kind == ItemKind::triangles) {
-                parallel_items(nf, [&](uint32_t t) {
-                    double k = (curv[T[3 * t]] + curv[T[3 * t + 1]] + curv[T[3 * t + 2]]) / 3.0;
-                    density[t] = std::pow(k + eps, gradation);
-                });
-            } else {
-                parallel_items(nv, [&](uint32_t v) { density[v] = std::pow(curv[v] + eps, gradation); });
-            }
+            eps = 1e-2 * mean + 1e-300;
         }
+        auto density_tri = [&](uint32_t t) {
+            if (curv.empty()) return 1.0;
+            return std::pow((curv[T[3 * t]] + curv[T[3 * t + 1]] + curv[T[3 * t + 2]]) / 3.0 + eps, gradation);
+        };
 
-        g.weight.assign(n, 0.0);
-        g.point.assign(3ull * n, 0.0);
-        Tri m{T, adj.tri_neighbors.data()};
+        huge_assign(g.weight, n, 0.0);
+        huge_assign(g.point, 3ull * n, 0.0);
         if (kind == ItemKind::triangles) {
             parallel_items(nf, [&](uint32_t t) {
-                g.weight[t] = area[t] * (density.empty() ? 1.0 : density[t]);
+                g.weight[t] = 0.5 * cross(t, nullptr) * density_tri(t);
                 for (int k = 0; k < 3; ++k)
                     g.point[3ull * t + k] = (double(P[3ull * T[3 * t] + k]) + P[3ull * T[3 * t + 1] + k] +
                                              P[3ull * T[3 * t + 2] + k]) / 3.0;
             });
             // Neighbours across manifold edges only.
-            g.nbr_offsets.assign(nf + 1, 0);
+            huge_assign(g.nbr_offsets, size_t(nf) + 1, 0u);
             for (uint32_t t = 0; t < nf; ++t) {
                 uint32_t c = 0;
                 for (int k = 0; k < 3; ++k) c += adj.tri_neighbors[3 * t + k] != kInvalid;
                 g.nbr_offsets[t + 1] = g.nbr_offsets[t] + c;
             }
-            g.nbrs.resize(g.nbr_offsets[nf]);
+            huge_assign(g.nbrs, g.nbr_offsets[nf], 0u);
             parallel_items(nf, [&](uint32_t t) {
                 uint32_t w = g.nbr_offsets[t];
                 for (int k = 0; k < 3; ++k)
                     if (adj.tri_neighbors[3 * t + k] != kInvalid) g.nbrs[w++] = adj.tri_neighbors[3 * t + k];
             });
+            g.corners = T;
+            g.across = adj.tri_neighbors.data();
         } else {
             parallel_items(nv, [&](uint32_t v) {
                 double a = 0;
-                for (uint32_t i = adj.vt_offsets[v]; i < adj.vt_offsets[v + 1]; ++i) a += area[adj.vt_tris[i]];
-                g.weight[v] = a / 3.0 * (density.empty() ? 1.0 : density[v]);
+                for (uint32_t i = adj.vt_offsets[v]; i < adj.vt_offsets[v + 1]; ++i)
+                    a += 0.5 * cross(adj.vt_tris[i], nullptr);
+                g.weight[v] = a / 3.0 * (curv.empty() ? 1.0 : std::pow(curv[v] + eps, gradation));
                 for (int k = 0; k < 3; ++k) g.point[3ull * v + k] = P[3ull * v + k];
             });
             // Neighbours along mesh edges (edges are numbered by lower vertex, so this is a counting sort).
-            g.nbr_offsets.assign(nv + 1, 0);
+            huge_assign(g.nbr_offsets, size_t(nv) + 1, 0u);
             for (uint32_t e = 0; e < adj.num_edges; ++e) {
-                uint32_t a = adj.edge_verts[2 * e], b = adj.edge_verts[2 * e + 1];
+                const uint32_t a = adj.edge_verts[2 * e], b = adj.edge_verts[2 * e + 1];
                 if (a == b) continue;
                 ++g.nbr_offsets[a + 1];
                 ++g.nbr_offsets[b + 1];
             }
             for (uint32_t v = 0; v < nv; ++v) g.nbr_offsets[v + 1] += g.nbr_offsets[v];
-            g.nbrs.resize(g.nbr_offsets[nv]);
+            huge_assign(g.nbrs, g.nbr_offsets[nv], 0u);
             std::vector<uint32_t> fill(g.nbr_offsets.begin(), g.nbr_offsets.end() - 1);
             for (uint32_t e = 0; e < adj.num_edges; ++e) {
-                uint32_t a = adj.edge_verts[2 * e], b = adj.edge_verts[2 * e + 1];
+                const uint32_t a = adj.edge_verts[2 * e], b = adj.edge_verts[2 * e + 1];
                 if (a == b) continue;
                 g.nbrs[fill[a]++] = b;
                 g.nbrs[fill[b]++] = a;
             }
+            // Rings (one-rings in fan order) for the local connectivity test, counted then filled.
+            Tri m{T, adj.tri_neighbors.data()};
+            uint32_t max_deg = 0;
+            for (uint32_t v = 0; v < nv; ++v)
+                max_deg = std::max(max_deg, adj.vt_offsets[v + 1] - adj.vt_offsets[v]);
+            huge_assign(g.ring_offsets, size_t(nv) + 1, 0u);
+            auto ring_pass = [&](bool fill_ring) {
+                tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nv, kGrain),
+                                  [&](const tbb::blocked_range<uint32_t>& r) {
+                                      std::vector<uint32_t> scratch(max_deg + 1);
+                                      for (uint32_t v = r.begin(); v < r.end(); ++v) {
+                                          uint32_t* out = fill_ring ? g.ring.data() + g.ring_offsets[v] : nullptr;
+                                          uint32_t len = 0;
+                                          auto emit = [&](uint32_t x) {
+                                              if (out) out[len] = x;
+                                              ++len;
+                                          };
+                                          const uint32_t b = adj.vt_offsets[v], e = adj.vt_offsets[v + 1];
+                                          if (!vertex_ring(m, adj.vt_tris.data() + b, e - b, v, scratch.data(), emit))
+                                              len = 0;
+                                          if (!fill_ring) g.ring_offsets[v + 1] = len;
+                                      }
+                                  },
+                                  tbb::simple_partitioner());
+            };
+            ring_pass(false);
+            for (uint32_t v = 0; v < nv; ++v) g.ring_offsets[v + 1] += g.ring_offsets[v];
+            huge_assign(g.ring, g.ring_offsets[nv], 0u);
+            ring_pass(true);
         }
 
         // Clamp weights like ACVD: zero-area items still move, huge ones cannot dominate. Items with no
@@ -281,48 +276,11 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
         if (mean > 0) {
             const double lo = mean * 1e-5, hi = mean * 1e5;
             parallel_items(n, [&](uint32_t i) {
-                double w = g.weight[i];
+                const double w = g.weight[i];
                 if (w == 0 && g.nbr_offsets[i] == g.nbr_offsets[i + 1]) return;
                 g.weight[i] = std::clamp(w, lo, hi);
             });
         }
-
-        // Rings for the local connectivity test, in two passes (count, then fill) over fixed chunks.
-        std::vector<uint32_t> counts(n + 1, 0);
-        auto ring_of = [&](uint32_t i, uint32_t* out, uint32_t* scratch) -> uint32_t {
-            uint32_t len = 0;
-            auto emit = [&](uint32_t x) {
-                if (out) out[len] = x;
-                ++len;
-            };
-            if (kind == ItemKind::triangles) {
-                triangle_ring(m, i, emit);
-            } else {
-                uint32_t b = adj.vt_offsets[i], e = adj.vt_offsets[i + 1];
-                if (!vertex_ring(m, adj.vt_tris.data() + b, e - b, i, scratch, emit)) return 0;
-            }
-            return len;
-        };
-        uint32_t max_deg = 0;
-        for (uint32_t v = 0; v < nv; ++v) max_deg = std::max(max_deg, adj.vt_offsets[v + 1] - adj.vt_offsets[v]);
-        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, kGrain),
-                          [&](const tbb::blocked_range<uint32_t>& r) {
-                              std::vector<uint32_t> scratch(max_deg + 1);
-                              for (uint32_t i = r.begin(); i < r.end(); ++i)
-                                  counts[i + 1] = ring_of(i, nullptr, scratch.data());
-                          },
-                          tbb::simple_partitioner());
-        g.ring_offsets.resize(n + 1);
-        g.ring_offsets[0] = 0;
-        for (uint32_t i = 0; i < n; ++i) g.ring_offsets[i + 1] = g.ring_offsets[i] + counts[i + 1];
-        g.ring.resize(g.ring_offsets[n]);
-        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, kGrain),
-                          [&](const tbb::blocked_range<uint32_t>& r) {
-                              std::vector<uint32_t> scratch(max_deg + 1);
-                              for (uint32_t i = r.begin(); i < r.end(); ++i)
-                                  ring_of(i, g.ring.data() + g.ring_offsets[i], scratch.data());
-                          },
-                          tbb::simple_partitioner());
     });
     return g;
 }

@@ -58,8 +58,9 @@ TriGeom tri_geom(const Mesh& m, uint32_t t) {
 
 }  // namespace
 
-std::vector<float> place_vertices(const Mesh& input, ItemKind kind, const std::vector<uint32_t>& cluster_of_item,
-                                  uint32_t num_clusters, Placement placement, const ClosestPointIndex* index,
+std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
+                                  const std::vector<uint32_t>& cluster_of_item, uint32_t num_clusters,
+                                  Placement placement, const ClosestPointIndex* index,
                                   int threads) {
     const uint32_t nv = static_cast<uint32_t>(input.num_vertices());
     const uint32_t nf = static_cast<uint32_t>(input.num_triangles());
@@ -82,7 +83,8 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind, const std::v
     for (uint32_t code = 0; code < num_codes; ++code) {
         uint32_t c = cluster_of_code(code);
         if (c == kInvalid) continue;
-        if (c >= num_clusters) throw JobError("", "placement: cluster id out of range", "item " + std::to_string(code));
+        if (c >= num_clusters)
+            throw JobError("", "placement: cluster id out of range", "item " + std::to_string(code));
         ++off[c + 1];
     }
     for (uint32_t c = 0; c < num_clusters; ++c) off[c + 1] += off[c];
@@ -101,7 +103,8 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind, const std::v
         for (uint32_t v = 0; v < nv; ++v) {
             uint32_t c = cluster_of_item[v];
             if (c == kInvalid) continue;
-            if (c >= num_clusters) throw JobError("", "placement: cluster id out of range", "vertex " + std::to_string(v));
+            if (c >= num_clusters)
+                throw JobError("", "placement: cluster id out of range", "vertex " + std::to_string(v));
             ++voff[c + 1];
         }
         for (uint32_t c = 0; c < num_clusters; ++c) voff[c + 1] += voff[c];
@@ -191,7 +194,8 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind, const std::v
                     double w = tri_items ? g.area : g.area / 3.0;
                     Eigen::Vector3d n(g.normal[0], g.normal[1], g.normal[2]);
                     const float* p0 = P + 3 * std::size_t(T[3 * std::size_t(t)]);
-                    double off_c = n[0] * (cen[0] - p0[0]) + n[1] * (cen[1] - p0[1]) + n[2] * (cen[2] - p0[2]);
+                    double off_c =
+                        n[0] * (cen[0] - p0[0]) + n[1] * (cen[1] - p0[1]) + n[2] * (cen[2] - p0[2]);
                     A += w * n * n.transpose();
                     r -= w * off_c * n;
                 }

@@ -20,8 +20,9 @@ namespace meshcvd {
 ///    centroid when it lands farther than the cluster's radius; then projected onto the surface.
 /// `index` (built on `input`) is used by project and qem; when null, one is built here.
 /// A cluster with no item keeps (0, 0, 0). Deterministic at any thread count (0 = all cores).
-std::vector<float> place_vertices(const Mesh& input, ItemKind kind, const std::vector<uint32_t>& cluster_of_item,
-                                  uint32_t num_clusters, Placement placement, const ClosestPointIndex* index,
+std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
+                                  const std::vector<uint32_t>& cluster_of_item, uint32_t num_clusters,
+                                  Placement placement, const ClosestPointIndex* index,
                                   int threads);
 
 }  // namespace meshcvd

@@ -11,6 +11,7 @@
 #include <tbb/partitioner.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -86,7 +87,7 @@ Quality measure_quality(const Mesh& mesh) {
         q.bbox_diagonal = f.scale * std::sqrt(d2);
     }
     if (nf == 0) {
-        q.min_angle_deg = 0;
+        q.valence_histogram[0] = nv;
         return q;
     }
 
@@ -168,17 +169,35 @@ Quality measure_quality(const Mesh& mesh) {
     q.area = area * f.scale * f.scale;
     if (!std::isfinite(q.area)) q.area = std::numeric_limits<double>::max();
 
-    // Valence = number of distinct neighbours = number of (non-loop) edges at the vertex.
-    std::vector<uint32_t> valence(nv, 0);
-    const Adjacency adj = build_adjacency(mesh);
-    for (uint32_t e = 0; e < adj.num_edges; ++e) {
-        uint32_t a = adj.edge_verts[2 * e], b = adj.edge_verts[2 * e + 1];
-        if (a == b) continue;
-        ++valence[a];
-        ++valence[b];
-    }
-    for (uint32_t v = 0; v < nv; ++v)
-        ++q.valence_histogram[std::min<std::size_t>(valence[v], kValenceBins - 1)];
+    // Valence = number of distinct neighbours, from the vertex -> triangles lists, in fixed chunks.
+    std::vector<uint32_t> vt_off, vt_tris;
+    build_vertex_triangles(mesh, vt_off, vt_tris);
+    constexpr uint32_t kVertexChunk = 1u << 13;
+    const uint32_t nvc = (nv + kVertexChunk - 1) / kVertexChunk;
+    std::vector<std::array<uint64_t, kValenceBins>> hist(nvc);
+    tbb::parallel_for(
+        tbb::blocked_range<uint32_t>(0, nvc, 1),
+        [&](const tbb::blocked_range<uint32_t>& range) {
+            std::vector<uint32_t> nb;
+            for (uint32_t c = range.begin(); c != range.end(); ++c) {
+                hist[c].fill(0);
+                const uint32_t v_end = std::min(nv, (c + 1) * kVertexChunk);
+                for (uint32_t v = c * kVertexChunk; v < v_end; ++v) {
+                    nb.clear();
+                    for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
+                        for (int k = 0; k < 3; ++k) {
+                            const uint32_t w = T[3ull * vt_tris[i] + k];
+                            if (w != v) nb.push_back(w);
+                        }
+                    std::sort(nb.begin(), nb.end());
+                    const std::size_t valence = std::unique(nb.begin(), nb.end()) - nb.begin();
+                    ++hist[c][std::min(valence, kValenceBins - 1)];
+                }
+            }
+        },
+        tbb::simple_partitioner());
+    for (const auto& h : hist)
+        for (std::size_t k = 0; k < kValenceBins; ++k) q.valence_histogram[k] += h[k];
     return q;
 }
 

@@ -10,11 +10,12 @@
 // - manifold = no non-manifold edge, no non-manifold vertex and no triangle with a repeated index.
 //   Zero-area triangles with three distinct indices and duplicate triangles are combinatorially fine
 //   (duplicates usually show up as non-manifold edges anyway); they are counted but do not clear it.
-// - Boundary loops: at each vertex, the boundary edges whose triangle lies in the same fan are paired
-//   (a manifold boundary vertex has exactly one such pair); a loop is a connected chain of paired
-//   boundary edges. So two holes touching at one vertex count as two loops, not one figure-eight. An
-//   edge end left unpaired (an odd count in a fan, possible only next to non-manifold edges) ends the
-//   chain there, and the open chain still counts as one loop.
+// - Boundary loops: the connected pieces of the graph formed by the boundary edges (degree 1), joined at
+//   shared vertices. On a manifold boundary each piece is one simple loop. At a pinched (non-manifold)
+//   boundary vertex, holes touching there count as one loop (a figure-eight is one loop), and open
+//   chains of boundary edges ending at non-manifold edges count as one loop each. This needs no
+//   orientation (flipped triangles do not break loops) and matches the independent checker that
+//   produced MANIFEST.md (ogre 12, truck 144); pairing boundary edges per fan gave 13 and 153.
 // - An empty mesh (no triangles) is neither closed, manifold nor oriented; its genus is -1.
 #include <algorithm>
 #include <array>
@@ -22,6 +23,11 @@
 #include <cmath>
 #include <numeric>
 #include <string>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
+#include <tbb/partitioner.h>
 
 #include "adjacency.hpp"
 #include "meshcvd/error.hpp"
@@ -97,8 +103,7 @@ bool has_repeated_index(const uint32_t* t) { return t[0] == t[1] || t[1] == t[2]
 Topology check_topology(const Mesh& mesh) {
     Topology r;
     const uint64_t nv64 = mesh.num_vertices(), nf64 = mesh.num_triangles();
-    if (nv64 >= kInvalid || nf64 >= kInvalid / 3)
-        throw InputError("", "mesh too large for 32-bit indices");
+    if (nv64 >= kInvalid || nf64 >= kInvalid / 3) throw InputError("", "mesh too large for 32-bit indices");
     const uint32_t nv = static_cast<uint32_t>(nv64), nf = static_cast<uint32_t>(nf64);
     const uint32_t* T = mesh.triangles.data();
     const float* P = mesh.positions.data();
@@ -109,9 +114,7 @@ Topology check_topology(const Mesh& mesh) {
     r.vertices = nv;
     r.triangles = nf;
 
-    const Adjacency adj = build_adjacency(mesh);
-
-    // Referenced vertices and components through shared vertices.
+    // Components through shared vertices (serial union-find, then flattened for read-only use).
     std::vector<uint8_t> referenced(nv, 0);
     DisjointSets vsets(nv);
     for (uint32_t t = 0; t < nf; ++t) {
@@ -119,166 +122,187 @@ Topology check_topology(const Mesh& mesh) {
         vsets.unite(T[3 * t], T[3 * t + 1]);
         vsets.unite(T[3 * t], T[3 * t + 2]);
     }
+    std::vector<uint32_t> comp(nv);
     uint64_t nref = 0;
     for (uint32_t v = 0; v < nv; ++v) {
+        comp[v] = vsets.find(v);
         nref += referenced[v];
-        if (referenced[v] && vsets.find(v) == v) ++r.components;
+        if (referenced[v] && comp[v] == v) ++r.components;
     }
     r.unreferenced_vertices = nv - nref;
 
-    // Triangle checks: repeated indices, zero area (exact, in double: float differences are exact in
-    // double, so a collinear triple of floats gives an exact zero far more often than in float), and
-    // duplicates (sorted index triples, sorted; no hashing).
-    uint64_t repeated = 0;
+    // Triangle checks in fixed chunks: repeated indices, zero area (exact test in double; float
+    // differences are exact in double, so collinear float corners give an exact zero), sorted keys.
+    constexpr uint32_t kTriChunk = 1u << 14;
+    const uint32_t ntc = (nf + kTriChunk - 1) / kTriChunk;
+    std::vector<uint64_t> repeated_in(ntc, 0), degenerate_in(ntc, 0);
     std::vector<std::array<uint32_t, 4>> keys(nf);
-    for (uint32_t t = 0; t < nf; ++t) {
-        const uint32_t* c = T + 3 * t;
-        if (has_repeated_index(c)) {
-            ++repeated;
-            ++r.degenerate_triangles;
-        } else {
-            double e1[3], e2[3];
-            for (int k = 0; k < 3; ++k) {
-                e1[k] = double(P[3 * c[1] + k]) - double(P[3 * c[0] + k]);
-                e2[k] = double(P[3 * c[2] + k]) - double(P[3 * c[0] + k]);
+    tbb::parallel_for(
+        tbb::blocked_range<uint32_t>(0, ntc, 1),
+        [&](const tbb::blocked_range<uint32_t>& range) {
+            for (uint32_t chunk = range.begin(); chunk != range.end(); ++chunk) {
+                const uint32_t end = std::min(nf, (chunk + 1) * kTriChunk);
+                for (uint32_t t = chunk * kTriChunk; t < end; ++t) {
+                    const uint32_t* c = T + 3 * t;
+                    if (has_repeated_index(c)) {
+                        ++repeated_in[chunk];
+                        ++degenerate_in[chunk];
+                    } else {
+                        double e1[3], e2[3];
+                        for (int k = 0; k < 3; ++k) {
+                            e1[k] = double(P[3 * c[1] + k]) - double(P[3 * c[0] + k]);
+                            e2[k] = double(P[3 * c[2] + k]) - double(P[3 * c[0] + k]);
+                        }
+                        double nx = e1[1] * e2[2] - e1[2] * e2[1];
+                        double ny = e1[2] * e2[0] - e1[0] * e2[2];
+                        double nz = e1[0] * e2[1] - e1[1] * e2[0];
+                        if (!(nx != 0 || ny != 0 || nz != 0)) ++degenerate_in[chunk];
+                    }
+                    std::array<uint32_t, 4> k{c[0], c[1], c[2], t};
+                    std::sort(k.begin(), k.begin() + 3);
+                    keys[t] = k;
+                }
             }
-            double nx = e1[1] * e2[2] - e1[2] * e2[1];
-            double ny = e1[2] * e2[0] - e1[0] * e2[2];
-            double nz = e1[0] * e2[1] - e1[1] * e2[0];
-            if (!(nx != 0 || ny != 0 || nz != 0)) ++r.degenerate_triangles;
-        }
-        std::array<uint32_t, 4> k{c[0], c[1], c[2], t};
-        std::sort(k.begin(), k.begin() + 3);
-        keys[t] = k;
+        },
+        tbb::simple_partitioner());
+    uint64_t repeated = 0;
+    for (uint32_t c = 0; c < ntc; ++c) {
+        repeated += repeated_in[c];
+        r.degenerate_triangles += degenerate_in[c];
     }
-    std::sort(keys.begin(), keys.end());
+    // Keys are unique (they carry t), so the sorted order does not depend on scheduling.
+    tbb::parallel_sort(keys.begin(), keys.end());
     for (uint32_t i = 1; i < nf; ++i)
         if (keys[i][0] == keys[i - 1][0] && keys[i][1] == keys[i - 1][1] && keys[i][2] == keys[i - 1][2])
             ++r.duplicate_triangles;
     keys.clear();
     keys.shrink_to_fit();
 
-    // Edges: distinct-triangle degree and traversal directions (a half-edge is "forward" when it goes
-    // from the lower to the higher vertex). Self-loop edges (a, a) are skipped.
-    const uint32_t ne = adj.num_edges;
-    std::vector<uint32_t> degree(ne, 0);
-    std::vector<uint8_t> is_edge(ne, 0);
-    uint64_t num_edges = 0;
-    for (uint32_t e = 0; e < ne; ++e) {
-        if (adj.edge_verts[2 * e] == adj.edge_verts[2 * e + 1]) continue;
-        is_edge[e] = 1;
-        ++num_edges;
-        uint32_t d = 0;
-        for (uint32_t i = adj.et_offsets[e]; i < adj.et_offsets[e + 1]; ++i)
-            d += (i == adj.et_offsets[e] || adj.et_tris[i] != adj.et_tris[i - 1]);
-        degree[e] = d;
-        if (d == 1) ++r.boundary_edges;
-        if (d > 2) ++r.nonmanifold_edges;
-    }
-    r.edges = num_edges;
+    // Everything about edges and fans from one pass over the vertices. At vertex v, every triangle t
+    // around it gives "spokes" (w, t) to its other corners w; the spokes to one w are the triangles of
+    // edge (v, w). The edge is counted at its lower end; fans link triangles with a common spoke.
+    std::vector<uint32_t> vt_off, vt_tris;
+    build_vertex_triangles(mesh, vt_off, vt_tris);
+    struct VertexChunk {
+        uint64_t edges = 0, boundary = 0, nonmanifold_edges = 0, nonmanifold_vertices = 0, inconsistent = 0;
+        std::vector<uint32_t> boundary_edges;          // pairs (v, w)
+        std::vector<std::array<uint32_t, 3>> relations;  // (t0, t1, 1 if same direction)
+    };
+    struct Spoke {
+        uint32_t w, local;
+        uint8_t forward;   // the triangle runs v -> w
+        uint8_t repeated;  // the triangle has a repeated index (no fan, no direction)
+        bool operator<(const Spoke& o) const { return w != o.w ? w < o.w : local < o.local; }
+    };
+    constexpr uint32_t kVertexChunk = 1u << 13;
+    const uint32_t nvc = (nv + kVertexChunk - 1) / kVertexChunk;
+    std::vector<VertexChunk> chunks(nvc);
+    std::vector<uint32_t> edges_at(nv, 0);  // edges counted at their lower end, for chi per component
+    tbb::parallel_for(
+        tbb::blocked_range<uint32_t>(0, nvc, 1),
+        [&](const tbb::blocked_range<uint32_t>& range) {
+            std::vector<Spoke> spokes;
+            std::vector<uint32_t> local;
+            for (uint32_t chunk = range.begin(); chunk != range.end(); ++chunk) {
+                VertexChunk& out = chunks[chunk];
+                const uint32_t v_end = std::min(nv, (chunk + 1) * kVertexChunk);
+                for (uint32_t v = chunk * kVertexChunk; v < v_end; ++v) {
+                    const uint32_t b = vt_off[v], k = vt_off[v + 1] - b;
+                    if (k == 0) continue;
+                    spokes.clear();
+                    local.resize(k);
+                    std::iota(local.begin(), local.end(), 0u);
+                    bool any_repeated = false;
+                    for (uint32_t i = 0; i < k; ++i) {
+                        const uint32_t* c = T + 3ull * vt_tris[b + i];
+                        if (has_repeated_index(c)) {
+                            any_repeated = true;
+                            // The distinct other corners, once each.
+                            for (int j = 0; j < 3; ++j) {
+                                bool seen = c[j] == v;
+                                for (int q = 0; q < j && !seen; ++q) seen = c[q] == c[j];
+                                if (!seen) spokes.push_back({c[j], i, 0, 1});
+                            }
+                            continue;
+                        }
+                        const int j = c[0] == v ? 0 : c[1] == v ? 1 : 2;
+                        spokes.push_back({c[(j + 1) % 3], i, 1, 0});
+                        spokes.push_back({c[(j + 2) % 3], i, 0, 0});
+                    }
+                    std::sort(spokes.begin(), spokes.end());
+                    auto root = [&](uint32_t x) {
+                        while (local[x] != x) x = local[x] = local[local[x]];
+                        return x;
+                    };
+                    for (std::size_t g = 0; g < spokes.size();) {
+                        std::size_t h = g + 1;
+                        while (h < spokes.size() && spokes[h].w == spokes[g].w) ++h;
+                        const uint32_t w = spokes[g].w, degree = static_cast<uint32_t>(h - g);
+                        // Fan links through this spoke (triangles with a repeated index take no part).
+                        uint32_t first = kInvalid;
+                        for (std::size_t q = g; q < h; ++q) {
+                            if (spokes[q].repeated) continue;
+                            if (first == kInvalid) {
+                                first = spokes[q].local;
+                                continue;
+                            }
+                            uint32_t x = root(first), y = root(spokes[q].local);
+                            if (x != y) local[std::max(x, y)] = std::min(x, y);
+                        }
+                        if (w > v) {
+                            ++out.edges;
+                            ++edges_at[v];
+                            if (degree == 1) {
+                                ++out.boundary;
+                                out.boundary_edges.push_back(v);
+                                out.boundary_edges.push_back(w);
+                            } else if (degree > 2) {
+                                ++out.nonmanifold_edges;
+                            } else if (!spokes[g].repeated && !spokes[g + 1].repeated) {
+                                const uint8_t same = spokes[g].forward == spokes[g + 1].forward;
+                                out.inconsistent += same;
+                                out.relations.push_back(
+                                    {vt_tris[b + spokes[g].local], vt_tris[b + spokes[g + 1].local], same});
+                            }
+                        }
+                        g = h;
+                    }
+                    uint32_t fans = 0;
+                    for (uint32_t i = 0; i < k; ++i) {
+                        if (any_repeated && has_repeated_index(T + 3ull * vt_tris[b + i])) continue;
+                        fans += root(i) == i;
+                    }
+                    if (fans > 1) ++out.nonmanifold_vertices;
+                }
+            }
+        },
+        tbb::simple_partitioner());
 
-    // Consistency of manifold edges, and orientability through them.
-    std::vector<uint8_t> fwd(ne, 0), bwd(ne, 0);
-    for (uint32_t h = 0; h < 3 * nf; ++h) {
-        uint32_t e = adj.tri_edges[h];
-        if (!is_edge[e] || degree[e] != 2) continue;
-        uint32_t a = T[h], b = T[3 * (h / 3) + (h % 3 + 1) % 3];
-        if (a < b) ++fwd[e];
-        else ++bwd[e];
-    }
+    // Ordered reduction; orientability and boundary loops by serial union-finds over the chunk lists.
     ParitySets tsets(nf);
     bool orientable = true;
-    for (uint32_t e = 0; e < ne; ++e) {
-        if (!is_edge[e] || degree[e] != 2) continue;
-        uint32_t b = adj.et_offsets[e], t0 = adj.et_tris[b], t1 = adj.et_tris[b + adj.edge_degree(e) - 1];
-        // An edge of degree 2 with more than two half-edges means one triangle uses it twice
-        // (a repeated index); such triangles already make the mesh non-manifold.
-        if (fwd[e] + bwd[e] != 2) continue;
-        uint8_t same = (fwd[e] == 2 || bwd[e] == 2);
-        if (same) ++r.inconsistent_edges;
+    DisjointSets bsets(nv);
+    std::vector<uint8_t> on_boundary(nv, 0);
+    uint64_t num_edges = 0;
+    for (VertexChunk& c : chunks) {
+        num_edges += c.edges;
+        r.boundary_edges += c.boundary;
+        r.nonmanifold_edges += c.nonmanifold_edges;
+        r.nonmanifold_vertices += c.nonmanifold_vertices;
+        r.inconsistent_edges += c.inconsistent;
         // Consistent neighbours keep equal orientation; a same-way edge asks for a flip of one of them.
-        if (!tsets.relate(t0, t1, same)) orientable = false;
-    }
-
-    // Fans around each vertex, non-manifold vertices, and pairing of boundary edge ends.
-    // fan_of[i] for slot i of vt_tris: the fan (local index of its first triangle) at that vertex.
-    std::vector<uint32_t> fan_of(adj.vt_tris.size(), kInvalid);
-    {
-        std::vector<std::pair<uint32_t, uint32_t>> spokes;  // (other vertex, local triangle index)
-        std::vector<uint32_t> local;
-        for (uint32_t v = 0; v < nv; ++v) {
-            const uint32_t b = adj.vt_offsets[v], k = adj.vt_offsets[v + 1] - b;
-            if (k == 0) continue;
-            spokes.clear();
-            local.resize(k);
-            std::iota(local.begin(), local.end(), 0u);
-            for (uint32_t i = 0; i < k; ++i) {
-                const uint32_t* c = T + 3 * adj.vt_tris[b + i];
-                if (has_repeated_index(c)) continue;
-                int j = c[0] == v ? 0 : c[1] == v ? 1 : 2;
-                spokes.push_back({c[(j + 1) % 3], i});
-                spokes.push_back({c[(j + 2) % 3], i});
-            }
-            std::sort(spokes.begin(), spokes.end());
-            auto root = [&](uint32_t x) {
-                while (local[x] != x) x = local[x] = local[local[x]];
-                return x;
-            };
-            for (std::size_t i = 1; i < spokes.size(); ++i)
-                if (spokes[i].first == spokes[i - 1].first) {
-                    uint32_t x = root(spokes[i].second), y = root(spokes[i - 1].second);
-                    if (x != y) local[std::max(x, y)] = std::min(x, y);
-                }
-            uint32_t fans = 0;
-            for (uint32_t i = 0; i < k; ++i) {
-                const uint32_t* c = T + 3 * adj.vt_tris[b + i];
-                if (has_repeated_index(c)) continue;
-                uint32_t x = root(i);
-                fan_of[b + i] = x;
-                fans += (x == i);
-            }
-            if (fans > 1) ++r.nonmanifold_vertices;
+        for (const auto& rel : c.relations)
+            if (!tsets.relate(rel[0], rel[1], static_cast<uint8_t>(rel[2]))) orientable = false;
+        // Boundary loops: connected pieces of the graph of boundary edges.
+        for (std::size_t i = 0; i < c.boundary_edges.size(); i += 2) {
+            const uint32_t u = c.boundary_edges[i], w = c.boundary_edges[i + 1];
+            on_boundary[u] = on_boundary[w] = 1;
+            bsets.unite(u, w);
         }
+        c = VertexChunk{};
     }
-
-    // Boundary loops: union boundary edges paired at a shared vertex within one fan.
-    if (r.boundary_edges > 0) {
-        // Compact ids for boundary edges.
-        std::vector<uint32_t> bid(ne, kInvalid);
-        uint32_t nb = 0;
-        for (uint32_t e = 0; e < ne; ++e)
-            if (is_edge[e] && degree[e] == 1) bid[e] = nb++;
-        // Boundary edge ends at each vertex: (vertex, fan, boundary id), via the triangle's half-edges.
-        std::vector<std::array<uint32_t, 3>> ends;
-        ends.reserve(2ull * nb);
-        auto fan_at = [&](uint32_t v, uint32_t t) {
-            const uint32_t* first = adj.vt_tris.data() + adj.vt_offsets[v];
-            const uint32_t* last = adj.vt_tris.data() + adj.vt_offsets[v + 1];
-            const uint32_t* it = std::lower_bound(first, last, t);
-            assert(it != last && *it == t);
-            return fan_of[it - adj.vt_tris.data()];
-        };
-        for (uint32_t h = 0; h < 3 * nf; ++h) {
-            uint32_t e = adj.tri_edges[h];
-            if (bid[e] == kInvalid) continue;
-            uint32_t t = h / 3, a = T[h], c = T[3 * t + (h % 3 + 1) % 3];
-            // kInvalid fan (repeated-index triangle): its own group, never paired.
-            uint32_t fa = fan_at(a, t), fc = fan_at(c, t);
-            ends.push_back({a, fa == kInvalid ? kInvalid - bid[e] : fa, bid[e]});
-            ends.push_back({c, fc == kInvalid ? kInvalid - bid[e] : fc, bid[e]});
-        }
-        std::sort(ends.begin(), ends.end());
-        DisjointSets bsets(nb);
-        for (std::size_t i = 0; i + 1 < ends.size();) {
-            if (ends[i][0] == ends[i + 1][0] && ends[i][1] == ends[i + 1][1]) {
-                bsets.unite(ends[i][2], ends[i + 1][2]);
-                i += 2;
-            } else {
-                i += 1;
-            }
-        }
-        for (uint32_t i = 0; i < nb; ++i) r.boundary_loops += (bsets.find(i) == i);
-    }
+    for (uint32_t v = 0; v < nv; ++v) r.boundary_loops += on_boundary[v] && bsets.find(v) == v;
+    r.edges = num_edges;
 
     r.euler = int64_t(nref) - int64_t(num_edges) + int64_t(nf);
     r.closed = nf > 0 && r.boundary_edges == 0;
@@ -291,13 +315,11 @@ Topology check_topology(const Mesh& mesh) {
     if (r.closed && r.manifold && r.orientable) {
         std::vector<int64_t> chi(nv, 0);
         for (uint32_t v = 0; v < nv; ++v)
-            if (referenced[v]) ++chi[vsets.find(v)];
-        for (uint32_t e = 0; e < ne; ++e)
-            if (is_edge[e]) --chi[vsets.find(adj.edge_verts[2 * e])];
-        for (uint32_t t = 0; t < nf; ++t) ++chi[vsets.find(T[3 * t])];
+            if (referenced[v]) chi[comp[v]] += 1 - int64_t(edges_at[v]);
+        for (uint32_t t = 0; t < nf; ++t) ++chi[comp[T[3 * t]]];
         int64_t genus = 0;
         for (uint32_t v = 0; v < nv; ++v) {
-            if (!referenced[v] || vsets.find(v) != v) continue;
+            if (!referenced[v] || comp[v] != v) continue;
             assert(chi[v] <= 2 && (2 - chi[v]) % 2 == 0);
             genus += (2 - chi[v]) / 2;
         }

@@ -167,7 +167,7 @@ int main(int argc, char** argv) {
                 return 2;
             }
             if (n == 0) n = 2000;
-            stats = true;
+            if (!quiet) stats = true;  // the demo's point is the report
         } else if (input.empty()) {
             std::fprintf(stderr, "meshcvd: usage error: no input mesh given (see meshcvd --help)\n");
             return 2;
@@ -198,10 +198,10 @@ int main(int argc, char** argv) {
             if (!output.empty()) meshcvd::write_mesh(output, mesh, wopt);
             double t_write = seconds_since(t1);
             if (json) {
-                std::printf("{\"input_file\": \"%s\", \"output_file\": \"%s\", \"vertices\": %zu, "
+                std::printf("{\"input_file\": %s, \"output_file\": %s, \"vertices\": %zu, "
                             "\"triangles\": %zu, \"seconds_read\": %.6f, \"seconds_write\": %.6f}\n",
-                            input.c_str(), output.c_str(), mesh.num_vertices(), mesh.num_triangles(), t_read,
-                            t_write);
+                            meshcvd::json_quote(input).c_str(), meshcvd::json_quote(output).c_str(),
+                            mesh.num_vertices(), mesh.num_triangles(), t_read, t_write);
             } else if (!quiet) {
                 std::printf("converted %s -> %s: %zu vertices, %zu triangles (read %.3f s, write %.3f s)\n",
                             input.c_str(), output.c_str(), mesh.num_vertices(), mesh.num_triangles(), t_read,
@@ -226,7 +226,6 @@ int main(int argc, char** argv) {
         if (!output.empty()) meshcvd::write_mesh(output, result.mesh, wopt);
         if (!clusters_path.empty()) {
             meshcvd::FaceAttributes fa;
-            meshcvd::Mesh tagged = mesh;
             if (result.items == meshcvd::ItemKind::triangles) {
                 fa.cluster.resize(mesh.num_triangles());
                 fa.rgb.resize(3 * mesh.num_triangles());
@@ -251,7 +250,7 @@ int main(int argc, char** argv) {
                         cluster_colour(c, &fa.rgb[3 * t]);
                 }
             }
-            meshcvd::write_mesh(clusters_path, tagged, wopt, fa);
+            meshcvd::write_mesh(clusters_path, mesh, wopt, fa);
         }
         double t_write = seconds_since(t2);
         double t_total = seconds_since(t0);
@@ -271,7 +270,8 @@ int main(int argc, char** argv) {
             progress.clear();
         }
         if (json) {
-            std::string s = "{\"input_file\": \"" + input + "\", \"output_file\": \"" + output + "\"";
+            std::string s = "{\"input_file\": " + meshcvd::json_quote(input) +
+                            ", \"output_file\": " + meshcvd::json_quote(output);
             char buf[256];
             std::snprintf(buf, sizeof buf, ", \"seconds_read\": %.6f, \"seconds_write\": %.6f, \"seconds_total\": %.6f",
                           t_read, t_write, t_total);

@@ -20,9 +20,10 @@ struct ClusterOptions {
     double gradation = 0.0;                 ///< rho = curvature^gradation (0: uniform density)
     uint32_t max_passes = 1000;             ///< safety cap on minimization passes
     ProgressFn progress;                    ///< optional
-    /// Initial cells (5.4). weighted_seeds: N seed items drawn with probability proportional to their
-    /// weight (area x density), then null-cluster growth; random_seeds: the paper's uniform pick over items.
-    enum class Init { weighted_seeds, random_seeds } init = Init::weighted_seeds;
+    /// Initial cells (5.4), then null-cluster growth. spread_seeds: one seed in each of N strata of equal
+    /// weight along a Morton curve (evenly spread); weighted_seeds: drawn with probability proportional to
+    /// weight (area x density); random_seeds: the paper's uniform pick over items.
+    enum class Init { spread_seeds, weighted_seeds, random_seeds } init = Init::spread_seeds;
 };
 
 struct ClusterStats {

@@ -30,4 +30,7 @@ std::string stats_text(const Stats& stats);
 /// The same as a JSON object (keys are the Stats field names, nested "clean", "cluster", "dual").
 std::string stats_json(const Stats& stats);
 
+/// `s` as a quoted JSON string (escapes quotes, backslashes and control characters).
+std::string json_quote(const std::string& s);
+
 }  // namespace meshcvd

@@ -1,0 +1,220 @@
+// Closest-point index (Embree point queries, against a small hand-written BVH) and coarse-mesh
+// improvement timings. Usage: bench_improve [triangles=1000000] [queries=1000000] [threads=2]
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <random>
+#include <vector>
+
+#include "closest_point.hpp"
+#include "improve.hpp"
+#include "meshcvd/generate.hpp"
+
+using namespace meshcvd;
+
+namespace {
+
+double now() {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// The alternative the brief asks to measure: a binary BVH, median split on the longest centroid axis,
+// leaves of <= 4 triangles, nearest-child-first traversal. Only here, for the comparison.
+class SimpleBvh {
+public:
+    explicit SimpleBvh(const Mesh& m) : m_(m) {
+        const size_t nf = m.num_triangles();
+        order_.resize(nf);
+        cen_.resize(3 * nf);
+        for (size_t t = 0; t < nf; ++t) {
+            order_[t] = uint32_t(t);
+            for (int k = 0; k < 3; ++k)
+                cen_[3 * t + k] = (P(t, 0)[k] + P(t, 1)[k] + P(t, 2)[k]) / 3.f;
+        }
+        nodes_.reserve(nf + 2);
+        nodes_.emplace_back();
+        build(0, uint32_t(nf), 0);
+    }
+
+    double closest(const double p[3], uint32_t* tri) const {
+        double best = HUGE_VAL;
+        uint32_t stack[128];
+        int sp = 0;
+        stack[sp++] = 0;
+        while (sp > 0) {
+            const Node& n = nodes_[stack[--sp]];
+            if (box_d2(n, p) >= best) continue;
+            if (n.count > 0) {
+                for (uint32_t i = n.first; i < n.first + n.count; ++i) {
+                    uint32_t t = order_[i];
+                    double v[3][3], out[3];
+                    for (int c = 0; c < 3; ++c)
+                        for (int k = 0; k < 3; ++k) v[c][k] = P(t, c)[k];
+                    double d = closest_point_on_triangle(p, v[0], v[1], v[2], out);
+                    if (d < best) best = d, *tri = t;
+                }
+                continue;
+            }
+            uint32_t a = n.first, b = n.first + 1;  // children are adjacent
+            double da = box_d2(nodes_[a], p), db = box_d2(nodes_[b], p);
+            if (da < db) std::swap(a, b), std::swap(da, db);
+            if (da < best) stack[sp++] = a;  // farther first on the stack: popped last
+            if (db < best) stack[sp++] = b;
+        }
+        return best;
+    }
+
+private:
+    struct Node {
+        float lo[3], hi[3];
+        uint32_t first, count;  // leaf: triangles order_[first, first+count); inner: children first, first+1
+    };
+    const float* P(size_t t, int c) const { return m_.positions.data() + 3 * size_t(m_.triangles[3 * t + c]); }
+    static double box_d2(const Node& n, const double p[3]) {
+        double d = 0;
+        for (int k = 0; k < 3; ++k) {
+            double e = std::max({0.0, n.lo[k] - p[k], p[k] - n.hi[k]});
+            d += e * e;
+        }
+        return d;
+    }
+    // Fills nodes_[id] for order_[b, e); an inner node's two children are reserved side by side.
+    void build(uint32_t b, uint32_t e, uint32_t id) {
+        Node n;
+        float clo[3] = {HUGE_VALF, HUGE_VALF, HUGE_VALF}, chi[3] = {-HUGE_VALF, -HUGE_VALF, -HUGE_VALF};
+        for (int k = 0; k < 3; ++k) n.lo[k] = HUGE_VALF, n.hi[k] = -HUGE_VALF;
+        for (uint32_t i = b; i < e; ++i) {
+            uint32_t t = order_[i];
+            for (int k = 0; k < 3; ++k) {
+                for (int c = 0; c < 3; ++c) {
+                    n.lo[k] = std::min(n.lo[k], P(t, c)[k]);
+                    n.hi[k] = std::max(n.hi[k], P(t, c)[k]);
+                }
+                clo[k] = std::min(clo[k], cen_[3 * t + k]);
+                chi[k] = std::max(chi[k], cen_[3 * t + k]);
+            }
+        }
+        if (e - b <= 4) {
+            n.first = b, n.count = e - b;
+            nodes_[id] = n;
+            return;
+        }
+        int ax = 0;
+        for (int k = 1; k < 3; ++k)
+            if (chi[k] - clo[k] > chi[ax] - clo[ax]) ax = k;
+        uint32_t mid = b + (e - b) / 2;
+        std::nth_element(order_.begin() + b, order_.begin() + mid, order_.begin() + e,
+                         [&](uint32_t x, uint32_t y) { return cen_[3 * x + ax] < cen_[3 * y + ax]; });
+        n.count = 0;
+        n.first = uint32_t(nodes_.size());
+        nodes_[id] = n;
+        nodes_.emplace_back();
+        nodes_.emplace_back();
+        build(b, mid, n.first);
+        build(mid, e, n.first + 1);
+    }
+
+    const Mesh& m_;
+    std::vector<uint32_t> order_;
+    std::vector<float> cen_;
+    std::vector<Node> nodes_;
+};
+
+template <class F>
+void in_arena(int threads, F&& f) {
+    tbb::task_arena arena(threads);
+    arena.execute(f);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    const uint32_t nt = argc > 1 ? uint32_t(std::atol(argv[1])) : 1000000;
+    const size_t nq = argc > 2 ? size_t(std::atol(argv[2])) : 1000000;
+    const int threads = argc > 3 ? std::atoi(argv[3]) : 2;
+
+    double t0 = now();
+    Mesh torus = make_torus(nt);
+    std::printf("make_torus(%u): %zu triangles, %.2f s\n", nt, torus.num_triangles(), now() - t0);
+
+    // Queries: half near the surface (a vertex moved by up to 2% of the diagonal: the smoothing and
+    // placement case), half anywhere in the bounding box (the distance-measurement worst case).
+    std::mt19937_64 rng(1);
+    std::uniform_real_distribution<float> U(-1, 1);
+    std::vector<float> pts(3 * nq);
+    for (size_t i = 0; i < nq; ++i) {
+        if (i % 2 == 0) {
+            size_t v = rng() % torus.num_vertices();
+            for (int k = 0; k < 3; ++k) pts[3 * i + k] = torus.positions[3 * v + k] + 0.06f * U(rng);
+        } else {
+            pts[3 * i] = 1.4f * U(rng), pts[3 * i + 1] = 1.4f * U(rng), pts[3 * i + 2] = 0.4f * U(rng);
+        }
+    }
+
+    for (IndexQuality q : {IndexQuality::low, IndexQuality::medium, IndexQuality::high}) {
+        const char* name = q == IndexQuality::low ? "low" : q == IndexQuality::medium ? "medium" : "high";
+        double b0 = now();
+        ClosestPointIndex index(torus, q);
+        double b1 = now();
+        std::vector<ClosestPointIndex::Hit> hits(nq);
+        index.closest_batch(pts.data(), nq, hits.data(), threads);
+        double b2 = now();
+        index.closest_batch(pts.data(), nq / 4, hits.data(), 1);
+        double b3 = now();
+        std::printf("embree %-6s build %.3f s | %zu queries: %.3f s on %d threads (%.2f us/query/thread), "
+                    "1 thread %.2f us/query\n",
+                    name, b1 - b0, nq, b2 - b1, threads, (b2 - b1) * 1e6 * threads / double(nq),
+                    (b3 - b2) * 1e6 / double(nq / 4));
+    }
+    {
+        double b0 = now();
+        SimpleBvh bvh(torus);
+        double b1 = now();
+        std::vector<double> d(nq);
+        in_arena(threads, [&] {
+            tbb::parallel_for(tbb::blocked_range<size_t>(0, nq, 1024), [&](const tbb::blocked_range<size_t>& r) {
+                for (size_t i = r.begin(); i != r.end(); ++i) {
+                    double p[3] = {pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]};
+                    uint32_t t;
+                    d[i] = bvh.closest(p, &t);
+                }
+            });
+        });
+        double b2 = now();
+        // Agreement with the Embree index on a sample.
+        ClosestPointIndex index(torus);
+        size_t bad = 0;
+        for (size_t i = 0; i < nq; i += 97) {
+            double p[3] = {pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]};
+            if (std::fabs(index.closest(p).distance2 - d[i]) > 1e-9 * (1 + d[i])) ++bad;
+        }
+        std::printf("simple bvh    build %.3f s | %zu queries: %.3f s on %d threads (%.2f us/query/thread); "
+                    "%zu disagreements\n",
+                    b1 - b0, nq, b2 - b1, threads, (b2 - b1) * 1e6 * threads / double(nq), bad);
+    }
+
+    // Improvement of a 10k-vertex irregular coarse torus against a 200k-triangle input.
+    {
+        Mesh input = make_torus(200000, 0.35, 0.5, 3);
+        ClosestPointIndex index(input);
+        Mesh coarse = make_torus(20000, 0.35, 1.0, 9);
+        for (int th : {1, threads}) {
+            Mesh m = coarse;
+            double a = now();
+            ImproveStats st = improve_mesh(m, index, ImproveOptions{}, th);
+            double b = now();
+            std::printf("improve_mesh: %zu vertices, %zu triangles, %d thread(s): %.3f s, %llu flips, "
+                        "%u steps\n",
+                        m.num_vertices(), m.num_triangles(), th, b - a, (unsigned long long)st.flips,
+                        st.smoothing_steps);
+        }
+    }
+    return 0;
+}

@@ -1,0 +1,609 @@
+// Cleaning real-world input before clustering (see clean.hpp). Each defect is one pass over flat
+// arrays; the neighbour relation across edges comes from a vertex -> triangles CSR (detail::
+// vertex_triangles), and non-manifold configurations are cut by splitting vertices into one copy per
+// fan of triangles, which removes non-manifold edges and vertices alike.
+#include "meshcvd/clean.hpp"
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+#include <cstring>
+#include <string>
+
+#include "clean_detail.hpp"
+#include "meshcvd/error.hpp"
+
+namespace meshcvd {
+namespace {
+
+using detail::corner_of;
+using detail::runs;
+
+// Fixed grain: outputs are written per index, so any split of the range gives the same result.
+constexpr uint32_t kGrain = 2048;
+// 3 * triangles must fit a 32-bit half-edge index.
+constexpr uint64_t kMaxTriangles = (0xffffffffull - 3) / 3;
+
+// Fixed chunks [c * kGrain, (c + 1) * kGrain): f(chunk, begin, end). Per-chunk results joined in chunk
+// order are the same at any thread count.
+template <class F>
+void for_chunks(uint32_t n, const F& f) {
+    const uint32_t chunks = static_cast<uint32_t>((uint64_t(n) + kGrain - 1) / kGrain);
+    tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t c) {
+        f(c, c * kGrain, static_cast<uint32_t>(std::min<uint64_t>(n, (uint64_t(c) + 1) * kGrain)));
+    });
+}
+
+uint32_t num_chunks(uint32_t n) { return static_cast<uint32_t>((uint64_t(n) + kGrain - 1) / kGrain); }
+
+uint64_t mix64(uint64_t z) {
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+}
+
+// Bits identifying a coordinate for welding: -0 and +0 are the same position.
+uint32_t coord_bits(float f) {
+    if (f == 0.0f) return 0;
+    uint32_t u;
+    std::memcpy(&u, &f, sizeof u);
+    return u;
+}
+
+std::size_t table_size(std::size_t n) {
+    std::size_t cap = 16;
+    while (cap < 2 * n) cap <<= 1;
+    return cap;
+}
+
+// rep[v] = the lowest-index vertex at exactly v's position. A flat linear-probing table visited in
+// vertex order: the first vertex of each position is inserted first, so it is the representative.
+std::vector<uint32_t> weld_vertices(const float* P, uint32_t nv, uint64_t& welded) {
+    std::vector<uint32_t> rep(nv);
+    std::vector<uint32_t> table(table_size(nv), kInvalid);
+    const std::size_t mask = table.size() - 1;
+    for (uint32_t v = 0; v < nv; ++v) {
+        const uint32_t x = coord_bits(P[3 * v]), y = coord_bits(P[3 * v + 1]), z = coord_bits(P[3 * v + 2]);
+        std::size_t i = mix64((uint64_t(x) << 32 | y) ^ mix64(z + 0x9E3779B97F4A7C15ull)) & mask;
+        for (;;) {
+            const uint32_t u = table[i];
+            if (u == kInvalid) {
+                table[i] = v;
+                rep[v] = v;
+                break;
+            }
+            if (coord_bits(P[3 * u]) == x && coord_bits(P[3 * u + 1]) == y && coord_bits(P[3 * u + 2]) == z) {
+                rep[v] = u;
+                ++welded;
+                break;
+            }
+            i = (i + 1) & mask;
+        }
+    }
+    return rep;
+}
+
+bool zero_area(const float* P, uint32_t a, uint32_t b, uint32_t c) {
+    const double ux = double(P[3 * b]) - P[3 * a], uy = double(P[3 * b + 1]) - P[3 * a + 1],
+                 uz = double(P[3 * b + 2]) - P[3 * a + 2];
+    const double vx = double(P[3 * c]) - P[3 * a], vy = double(P[3 * c + 1]) - P[3 * a + 1],
+                 vz = double(P[3 * c + 2]) - P[3 * a + 2];
+    return uy * vz - uz * vy == 0 && uz * vx - ux * vz == 0 && ux * vy - uy * vx == 0;
+}
+
+double triangle_area(const float* P, const uint32_t* t) {
+    const double ux = double(P[3 * t[1]]) - P[3 * t[0]], uy = double(P[3 * t[1] + 1]) - P[3 * t[0] + 1],
+                 uz = double(P[3 * t[1] + 2]) - P[3 * t[0] + 2];
+    const double vx = double(P[3 * t[2]]) - P[3 * t[0]], vy = double(P[3 * t[2] + 1]) - P[3 * t[0] + 1],
+                 vz = double(P[3 * t[2] + 2]) - P[3 * t[0] + 2];
+    const double cx = uy * vz - uz * vy, cy = uz * vx - ux * vz, cz = ux * vy - uy * vx;
+    return 0.5 * std::sqrt(cx * cx + cy * cy + cz * cz);
+}
+
+// The half-edge (3x + j) of triangle x on the edge {a, b}.
+uint32_t half_edge_of(const uint32_t* T, uint32_t x, uint32_t a, uint32_t b) {
+    const uint32_t ca = corner_of(T, x, a), cb = corner_of(T, x, b);
+    return 3 * x + ((ca + 1) % 3 == cb ? ca : cb);
+}
+
+struct Pairing {
+    uint32_t partner = kInvalid;
+    uint32_t group = 0;  // 0 for the first pair of the edge, else 1 + a half-edge id unique to the pair
+};
+
+// Pairs up the triangles L (ascending) on a non-manifold edge {a, b}: greedily in triangle order,
+// the first unpaired triangle takes the first unpaired one running the other way (so the kept pair
+// is consistently oriented), else the next unpaired one. Returns t's partner and pair group. O(|L|).
+Pairing pair_on_edge(const uint32_t* T, const std::vector<uint32_t>& L, uint32_t a, uint32_t b, uint32_t t,
+                     std::vector<uint8_t>& dir, std::vector<uint8_t>& used) {
+    const std::size_t k = L.size();
+    dir.resize(k);
+    used.assign(k, 0);
+    for (std::size_t i = 0; i < k; ++i) dir[i] = runs(T, L[i], a, b);
+    std::size_t next = 0, cur[2] = {0, 0};  // cur[d]: next unpaired candidate running in direction d
+    for (uint32_t pair = 0;; ++pair) {
+        while (next < k && used[next]) ++next;
+        if (next == k) break;
+        const std::size_t i = next;
+        used[i] = 1;
+        std::size_t j = k;
+        for (int want : {1 - dir[i], int(dir[i])}) {
+            std::size_t& c = cur[want];
+            while (c < k && (used[c] || dir[c] != want)) ++c;
+            if (c < k) {
+                j = c;
+                break;
+            }
+        }
+        if (j < k) used[j] = 1;
+        if (L[i] == t || (j < k && L[j] == t)) {
+            Pairing p;
+            if (j < k) p.partner = L[i] == t ? L[j] : L[i];
+            if (pair > 0) p.group = 1 + half_edge_of(T, L[i], a, b);
+            return p;
+        }
+    }
+    assert(false && "t is on the edge");
+    return {};
+}
+
+// Neighbour across every half-edge (kInvalid at boundaries and for the triangles cut off a
+// non-manifold edge), and the degree of every half-edge's edge (clipped to 255).
+struct Neighbours {
+    std::vector<uint32_t> off, vt, nb;
+    std::vector<uint8_t> deg;
+};
+
+void build_neighbours(uint32_t nv, const std::vector<uint32_t>& tris, const std::vector<uint8_t>& inert,
+                      Neighbours& n, bool have_vt = false) {
+    const uint32_t nt = static_cast<uint32_t>(tris.size() / 3);
+    if (!have_vt) detail::vertex_triangles(nv, tris, inert, n.off, n.vt);
+    n.nb.assign(3ull * nt, kInvalid);
+    n.deg.assign(3ull * nt, 0);
+    const uint32_t* T = tris.data();
+    for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
+        std::vector<uint32_t> L;
+        std::vector<uint8_t> dir, used;
+        for (uint32_t t = begin; t < end; ++t) {
+            if (!inert.empty() && inert[t]) continue;
+            for (uint32_t i = 0; i < 3; ++i) {
+                const uint32_t a = T[3 * t + i], b = T[3 * t + (i + 1) % 3];
+                detail::triangles_on_edge(a, b, T, n.off.data(), n.vt.data(), L);
+                n.deg[3 * t + i] = static_cast<uint8_t>(std::min<std::size_t>(L.size(), 255));
+                if (L.size() == 2)
+                    n.nb[3 * t + i] = L[0] == t ? L[1] : L[0];
+                else if (L.size() > 2)
+                    n.nb[3 * t + i] = pair_on_edge(T, L, a, b, t, dir, used).partner;
+            }
+        }
+    });
+}
+
+// Triangles with the vertex set of an earlier triangle, ascending. Each triangle scans the shortest
+// list of its three vertices for an earlier triangle holding all three (vertices are distinct).
+std::vector<uint32_t> find_duplicates(const std::vector<uint32_t>& tris, const std::vector<uint8_t>& inert,
+                                      const Neighbours& n) {
+    const uint32_t nt = static_cast<uint32_t>(tris.size() / 3);
+    const uint32_t* T = tris.data();
+    std::vector<std::vector<uint32_t>> found(num_chunks(nt));
+    for_chunks(nt, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+        for (uint32_t t = begin; t < end; ++t) {
+            if (!inert.empty() && inert[t]) continue;
+            const uint32_t a = T[3 * t], b = T[3 * t + 1], c = T[3 * t + 2];
+            uint32_t v = a;
+            for (uint32_t w : {b, c})
+                if (n.off[w + 1] - n.off[w] < n.off[v + 1] - n.off[v]) v = w;
+            for (uint32_t k = n.off[v]; k < n.off[v + 1]; ++k) {
+                const uint32_t u = n.vt[k];
+                if (u >= t) break;
+                if (corner_of(T, u, a) < 3 && corner_of(T, u, b) < 3 && corner_of(T, u, c) < 3) {
+                    found[chunk].push_back(t);
+                    break;
+                }
+            }
+        }
+    });
+    std::vector<uint32_t> all;
+    for (const auto& f : found) all.insert(all.end(), f.begin(), f.end());
+    return all;
+}
+
+// Fans of triangles around vertex v: triangles joined through the edges at v that the neighbour
+// relation keeps. Corners with a group (iso) only join corners of the same group. Writes the fan
+// index (0 = the fan holding v's first triangle) of each corner into fan_of_corner when given.
+uint32_t vertex_fans(uint32_t v, const uint32_t* T, const Neighbours& n, const std::vector<uint32_t>& iso,
+                     std::vector<uint32_t>& parent, uint32_t* fan_of_corner) {
+    const uint32_t* L = n.vt.data() + n.off[v];
+    const uint32_t d = n.off[v + 1] - n.off[v];
+    if (d <= 1) {
+        if (d == 1 && fan_of_corner) fan_of_corner[3 * L[0] + corner_of(T, L[0], v)] = 0;
+        return d;
+    }
+    parent.resize(d);
+    for (uint32_t p = 0; p < d; ++p) parent[p] = p;
+    auto find = [&](uint32_t x) {
+        while (parent[x] != x) x = parent[x] = parent[parent[x]];
+        return x;
+    };
+    uint32_t fans = d;
+    for (uint32_t p = 0; p < d; ++p) {
+        const uint32_t t = L[p], c = corner_of(T, t, v);
+        for (uint32_t h : {3 * t + c, 3 * t + (c + 2) % 3}) {
+            const uint32_t m = n.nb[h];
+            if (m == kInvalid || m < t) continue;
+            if (!iso.empty() && iso[3 * t + c] != iso[3 * m + corner_of(T, m, v)]) continue;
+            const uint32_t q = static_cast<uint32_t>(std::lower_bound(L, L + d, m) - L);
+            assert(q < d && L[q] == m);
+            uint32_t rp = find(p), rq = find(q);
+            if (rp == rq) continue;
+            // Smaller root wins, so roots are the first position of each fan.
+            if (rp < rq) std::swap(rp, rq);
+            parent[rp] = rq;
+            --fans;
+        }
+    }
+    if (fan_of_corner) {
+        // Number fans in order of their first triangle; parent[root] is rewritten as the fan index.
+        uint32_t next = 0;
+        for (uint32_t p = 0; p < d; ++p) {
+            const uint32_t r = find(p);
+            uint32_t fan;
+            if (r == p) {
+                fan = next++;
+                parent[p] = p;  // keep root
+            } else {
+                fan = fan_of_corner[3 * L[r] + corner_of(T, L[r], v)];
+            }
+            fan_of_corner[3 * L[p] + corner_of(T, L[p], v)] = fan;
+        }
+    }
+    return fans;
+}
+
+uint32_t src_or(const std::vector<uint32_t>& src, uint32_t v) { return src.empty() ? v : src[v]; }
+
+[[noreturn]] void input_error(const std::string& what, const std::string& where) {
+    throw InputError("", what, where);
+}
+
+void validate(const Mesh& mesh, bool check_finite) {
+    if (mesh.positions.size() % 3 != 0) input_error("positions array size is not a multiple of 3", "");
+    if (mesh.triangles.size() % 3 != 0) input_error("triangles array size is not a multiple of 3", "");
+    if (mesh.num_vertices() >= kInvalid) input_error("too many vertices (limit 4294967294)", "");
+    if (mesh.num_triangles() > kMaxTriangles)
+        input_error("too many triangles (limit " + std::to_string(kMaxTriangles) + ")", "");
+    const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
+    const std::size_t ni = mesh.triangles.size();
+    for (std::size_t i = 0; i < ni; ++i)
+        if (mesh.triangles[i] >= nv)
+            input_error("vertex index " + std::to_string(mesh.triangles[i]) + " out of range (" +
+                            std::to_string(nv) + " vertices)",
+                        "triangle " + std::to_string(i / 3));
+    if (check_finite)
+        for (std::size_t i = 0; i < mesh.positions.size(); ++i)
+            if (!std::isfinite(mesh.positions[i]))
+                input_error("non-finite coordinate", "vertex " + std::to_string(i / 3));
+}
+
+}  // namespace
+
+CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
+    validate(mesh, o.check_finite);
+    const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
+    const uint32_t nf = static_cast<uint32_t>(mesh.num_triangles());
+    const float* P = mesh.positions.data();
+    CleanResult res;
+    CleanReport& rep = res.report;
+
+    std::vector<uint32_t> rep_of;
+    if (o.weld) {
+        rep_of = weld_vertices(P, nv, rep.welded_vertices);
+    } else {
+        rep_of.resize(nv);
+        for (uint32_t v = 0; v < nv; ++v) rep_of[v] = v;
+    }
+
+    // Remap triangles to representatives; drop degenerate ones.
+    std::vector<uint32_t> T, origin;
+    std::vector<uint8_t> inert;  // kept triangles with a repeated index (drop_degenerate off), or empty
+    bool any_inert = false;
+    T.reserve(3ull * nf);
+    origin.reserve(nf);
+    for (uint32_t t = 0; t < nf; ++t) {
+        const uint32_t a = rep_of[mesh.triangles[3 * t]], b = rep_of[mesh.triangles[3 * t + 1]],
+                       c = rep_of[mesh.triangles[3 * t + 2]];
+        const bool repeated = a == b || b == c || a == c;
+        if (o.drop_degenerate && (repeated || zero_area(P, a, b, c))) {
+            ++rep.degenerate_triangles;
+            continue;
+        }
+        if (repeated && !any_inert) {
+            any_inert = true;
+            inert.assign(origin.size(), 0);
+        }
+        if (any_inert) inert.push_back(repeated);
+        T.insert(T.end(), {a, b, c});
+        origin.push_back(t);
+    }
+    Neighbours nbr;
+    detail::vertex_triangles(nv, T, inert, nbr.off, nbr.vt);
+    if (o.drop_duplicates) {
+        // The first of each vertex set stays, whatever the orientation of the later ones.
+        const std::vector<uint32_t> dups = find_duplicates(T, inert, nbr);
+        rep.duplicate_triangles = dups.size();
+        if (!dups.empty()) {
+            std::size_t w = 0, d = 0;
+            for (std::size_t t = 0; t < origin.size(); ++t) {
+                if (d < dups.size() && dups[d] == t) {
+                    ++d;
+                    continue;
+                }
+                std::copy(&T[3 * t], &T[3 * t] + 3, &T[3 * w]);
+                origin[w] = origin[t];
+                if (!inert.empty()) inert[w] = inert[t];
+                ++w;
+            }
+            T.resize(3 * w);
+            origin.resize(w);
+            if (!inert.empty()) inert.resize(w);
+            detail::vertex_triangles(nv, T, inert, nbr.off, nbr.vt);
+        }
+    }
+    uint32_t nt = static_cast<uint32_t>(origin.size());
+
+    // Cut non-manifold edges and vertices: one vertex copy per fan. Round 0 pairs the triangles of
+    // each non-manifold edge; when a cut-off triangle still reaches its edge's kept pair around both
+    // ends, later rounds isolate it (by pair, then corner by corner) at the edge's lower vertex.
+    std::vector<uint32_t> src;  // current vertex -> input vertex (copies point at their original)
+    uint32_t ncur = nv;
+    {
+        std::vector<uint32_t> iso;
+        for (int round = 0;; ++round) {
+            build_neighbours(ncur, T, inert, nbr, round == 0);
+            if (!o.split_nonmanifold) break;
+            assert(round < 8);
+            // Non-manifold half-edges are rare: handle them serially.
+            uint64_t nm_edges = 0;
+            std::vector<uint8_t> on_nm;
+            if (round == 0) on_nm.assign(ncur, 0);
+            std::vector<uint32_t> L;
+            std::vector<uint8_t> dir, used;
+            for (uint32_t h = 0; h < 3 * nt; ++h) {
+                if (nbr.deg[h] <= 2) continue;
+                const uint32_t t = h / 3, a = T[h], b = T[3 * t + (h % 3 + 1) % 3];
+                detail::triangles_on_edge(a, b, T.data(), nbr.off.data(), nbr.vt.data(), L);
+                if (L[0] == t) ++nm_edges;
+                if (round == 0) on_nm[a] = on_nm[b] = 1;
+                if (round > 0) {
+                    if (iso.empty()) iso.assign(3ull * nt, 0);
+                    const Pairing p = pair_on_edge(T.data(), L, a, b, t, dir, used);
+                    const uint32_t c = corner_of(T.data(), t, std::min(a, b));
+                    const uint32_t g = round < 3 ? p.group : (p.group != 0 ? 3 * t + c + 1 : 0);
+                    iso[3 * t + c] = std::max(iso[3 * t + c], g);
+                }
+            }
+            if (round == 0) rep.nonmanifold_edges_cut = nm_edges;
+            // Vertices with several fans (rare), found per chunk and joined in order.
+            std::vector<std::vector<uint32_t>> found(num_chunks(ncur));
+            for_chunks(ncur, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+                std::vector<uint32_t> parent;
+                for (uint32_t v = begin; v < end; ++v) {
+                    const uint32_t f = vertex_fans(v, T.data(), nbr, iso, parent, nullptr);
+                    if (f > 1) found[chunk].insert(found[chunk].end(), {v, f});
+                }
+            });
+            uint64_t extra = 0;
+            std::vector<uint32_t> split, fans;  // vertices with several fans, ascending; their fan counts
+            for (const auto& f : found)
+                for (std::size_t i = 0; i < f.size(); i += 2) {
+                    split.push_back(f[i]);
+                    fans.push_back(f[i + 1]);
+                    extra += f[i + 1] - 1;
+                    if (round == 0 && !on_nm[f[i]]) ++rep.nonmanifold_vertices_cut;
+                }
+            if (extra == 0 && nm_edges == 0) break;
+            if (uint64_t(ncur) + extra >= kInvalid) throw JobError("", "too many vertices after cutting");
+            if (src.empty()) {
+                src.resize(nv);
+                for (uint32_t v = 0; v < nv; ++v) src[v] = v;
+            }
+            // Fan 0 keeps the vertex id; the other fans get new ids in order of (vertex, fan).
+            std::vector<uint32_t> fan_of_corner(3ull * nt, 0), base(split.size());
+            uint32_t next = ncur;
+            for (std::size_t s = 0; s < split.size(); ++s) {
+                base[s] = next;
+                next += fans[s] - 1;
+            }
+            src.resize(next);
+            const uint32_t ns = static_cast<uint32_t>(split.size());
+            for_chunks(ns, [&](uint32_t, uint32_t begin, uint32_t end) {
+                std::vector<uint32_t> parent;
+                for (uint32_t s = begin; s < end; ++s) {
+                    const uint32_t v = split[s];
+                    vertex_fans(v, T.data(), nbr, iso, parent, fan_of_corner.data());
+                    for (uint32_t f = 1; f < fans[s]; ++f) src[base[s] + f - 1] = src[v];
+                }
+            });
+            // Rewrite corners of split vertices (reads of T above are finished).
+            for (uint32_t s = 0; s < ns; ++s) {
+                const uint32_t v = split[s];
+                for (uint32_t k = nbr.off[v]; k < nbr.off[v + 1]; ++k) {
+                    const uint32_t t = nbr.vt[k], c = corner_of(T.data(), t, v), f = fan_of_corner[3 * t + c];
+                    if (f > 0) T[3 * t + c] = base[s] + f - 1;
+                }
+            }
+            rep.vertex_copies += extra;
+            ncur = next;
+            iso.clear();
+        }
+    }
+
+    // Orientation and components by breadth-first search through the kept neighbours.
+    std::vector<uint32_t> comp(nt, kInvalid), queue;
+    std::vector<uint8_t> flip(nt, 0), comp_state;  // per component: bit 0 conflict, bit 1 open
+    std::vector<uint32_t> comp_origin;              // a vertex of each component, origin for its volume
+    queue.reserve(nt);
+    for (uint32_t s = 0; s < nt; ++s) {
+        if (comp[s] != kInvalid || (!inert.empty() && inert[s])) continue;
+        const uint32_t id = static_cast<uint32_t>(comp_state.size());
+        queue.clear();
+        queue.push_back(s);
+        comp[s] = id;
+        uint8_t state = 0;
+        for (std::size_t qi = 0; qi < queue.size(); ++qi) {
+            const uint32_t t = queue[qi];
+            for (uint32_t i = 0; i < 3; ++i) {
+                const uint32_t m = nbr.nb[3 * t + i];
+                if (m == kInvalid) {
+                    state |= 2;
+                    continue;
+                }
+                // A consistently oriented neighbour runs the shared edge the other way.
+                const uint8_t want = flip[t] ^ uint8_t(runs(T.data(), m, T[3 * t + i], T[3 * t + (i + 1) % 3]));
+                if (comp[m] == kInvalid) {
+                    comp[m] = id;
+                    flip[m] = want;
+                    queue.push_back(m);
+                } else if (flip[m] != want) {
+                    state |= 1;
+                }
+            }
+        }
+        comp_state.push_back(state);
+        comp_origin.push_back(src_or(src, T[3ull * s]));
+    }
+    std::vector<uint32_t>().swap(queue);
+    // Areas, signed volumes (closed components) and flip counts, in triangle order.
+    const std::size_t ncomp = comp_state.size();
+    std::vector<double> comp_area(ncomp, 0), comp_volume(ncomp, 0);
+    std::vector<uint32_t> comp_size(ncomp, 0), comp_flips(ncomp, 0);
+    double total_area = 0;
+    for (uint32_t t = 0; t < nt; ++t) {
+        const uint32_t id = comp[t];
+        if (id == kInvalid) continue;
+        const uint32_t* tv = &T[3ull * t];
+        const uint32_t x[3] = {src_or(src, tv[0]), src_or(src, tv[1]), src_or(src, tv[2])};
+        comp_area[id] += triangle_area(P, x);
+        ++comp_size[id];
+        comp_flips[id] += flip[t];
+        if (comp_state[id] == 0) {
+            const float* o3 = P + 3ull * comp_origin[id];
+            double m[3][3];
+            for (int r = 0; r < 3; ++r)
+                for (int k = 0; k < 3; ++k) m[r][k] = double(P[3ull * x[r] + k]) - o3[k];
+            const double det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) -
+                               m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) +
+                               m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+            comp_volume[id] += flip[t] ? -det : det;
+        }
+    }
+    // Per component: 0 keep the search's orientation, 1 invert it, 2 leave the input as it is.
+    std::vector<uint8_t> action(ncomp, 0);
+    for (std::size_t c = 0; c < ncomp; ++c) {
+        total_area += comp_area[c];
+        if (comp_state[c] & 1) {
+            ++rep.non_orientable_components;
+            action[c] = 2;
+        } else if (!o.orient) {
+            action[c] = 2;
+        } else if (comp_state[c] == 0 && comp_volume[c] != 0) {
+            action[c] = comp_volume[c] < 0;  // closed: outward normals give a positive signed volume
+        } else {
+            action[c] = 2ull * comp_flips[c] > comp_size[c];  // open (or flat): fewest flips
+        }
+    }
+    for (uint32_t t = 0; t < nt; ++t)
+        if (comp[t] != kInvalid) flip[t] = action[comp[t]] == 2 ? 0 : flip[t] ^ action[comp[t]];
+    rep.components = comp_area.size();
+
+    // Small components go; everything else keeps its order.
+    std::vector<uint8_t> drop_comp(comp_area.size(), 0);
+    if (o.min_component_share > 0)
+        for (std::size_t c = 0; c < comp_area.size(); ++c)
+            if (comp_area[c] < o.min_component_share * total_area) {
+                drop_comp[c] = 1;
+                ++rep.dropped_components;
+            }
+
+    std::vector<uint32_t> new_id(ncur, kInvalid);
+    std::vector<uint8_t> used(ncur, 0);
+    Mesh& out = res.mesh;
+    out.triangles.reserve(3ull * nt);
+    res.triangle_origin.reserve(nt);
+    for (uint32_t t = 0; t < nt; ++t) {
+        if (comp[t] != kInvalid && drop_comp[comp[t]]) {
+            ++rep.dropped_triangles;
+            continue;
+        }
+        uint32_t a = T[3 * t], b = T[3 * t + 1], c = T[3 * t + 2];
+        if (flip[t]) {
+            std::swap(b, c);
+            ++rep.flipped_triangles;
+        }
+        out.triangles.push_back(a);
+        out.triangles.push_back(b);
+        out.triangles.push_back(c);
+        used[a] = used[b] = used[c] = 1;
+        res.triangle_origin.push_back(origin[t]);
+    }
+    uint32_t nout = 0;
+    for (uint32_t v = 0; v < ncur; ++v) {
+        const bool survivor = v >= nv || rep_of[v] == v;  // welded duplicates never survive
+        if (!survivor) continue;
+        if (used[v] || (!o.drop_unreferenced && v < nv))
+            new_id[v] = nout++;
+        else
+            ++rep.unreferenced_vertices;
+    }
+    out.positions.resize(3ull * nout);
+    for (uint32_t v = 0; v < ncur; ++v)
+        if (new_id[v] != kInvalid) {
+            const uint32_t s = src_or(src, v);
+            std::copy(P + 3ull * s, P + 3ull * s + 3, &out.positions[3ull * new_id[v]]);
+        }
+    for (uint32_t& x : out.triangles) x = new_id[x];
+    res.vertex_of_input_vertex.resize(nv);
+    for (uint32_t v = 0; v < nv; ++v) res.vertex_of_input_vertex[v] = new_id[rep_of[v]];
+    return res;
+}
+
+Components triangle_components(const Mesh& mesh) {
+    validate(mesh, false);
+    const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
+    const uint32_t nt = static_cast<uint32_t>(mesh.num_triangles());
+    const uint32_t* T = mesh.triangles.data();
+    std::vector<uint8_t> inert(nt, 0);
+    for (uint32_t t = 0; t < nt; ++t)
+        inert[t] = T[3 * t] == T[3 * t + 1] || T[3 * t + 1] == T[3 * t + 2] || T[3 * t] == T[3 * t + 2];
+    Neighbours nbr;
+    build_neighbours(nv, mesh.triangles, inert, nbr);
+    Components c;
+    c.of_triangle.assign(nt, kInvalid);
+    std::vector<uint32_t> queue;
+    queue.reserve(nt);
+    for (uint32_t s = 0; s < nt; ++s) {
+        if (c.of_triangle[s] != kInvalid) continue;
+        const uint32_t id = c.count++;
+        double area = 0;
+        queue.clear();
+        queue.push_back(s);
+        c.of_triangle[s] = id;
+        for (std::size_t qi = 0; qi < queue.size(); ++qi) {
+            const uint32_t t = queue[qi];
+            area += triangle_area(mesh.positions.data(), T + 3ull * t);
+            for (uint32_t i = 0; i < 3; ++i) {
+                const uint32_t m = nbr.nb[3 * t + i];
+                if (m != kInvalid && c.of_triangle[m] == kInvalid) {
+                    c.of_triangle[m] = id;
+                    queue.push_back(m);
+                }
+            }
+        }
+        c.area.push_back(area);
+    }
+    return c;
+}
+
+}  // namespace meshcvd

@@ -1,0 +1,671 @@
+// clean() and refine(): every defect built by hand, its count in the report checked, and the output
+// verified manifold and consistently oriented by a small checker of its own (sorting half-edges).
+#include <gtest/gtest.h>
+#include <tbb/global_control.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <numeric>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "meshcvd/clean.hpp"
+#include "meshcvd/error.hpp"
+#include "meshcvd/generate.hpp"
+
+using namespace meshcvd;
+
+namespace {
+
+struct Check {
+    uint64_t nonmanifold_edges = 0, nonmanifold_vertices = 0, inconsistent_edges = 0, boundary_edges = 0;
+    uint64_t bad_indices = 0, repeated = 0, non_finite = 0;
+    bool ok() const {
+        return nonmanifold_edges == 0 && nonmanifold_vertices == 0 && bad_indices == 0 && repeated == 0 &&
+               non_finite == 0;
+    }
+};
+
+// Independent of the library: half-edges sorted by undirected key; fans by union-find on corners
+// through edges of exactly two triangles.
+Check check(const Mesh& m) {
+    Check c;
+    const uint32_t nv = static_cast<uint32_t>(m.num_vertices()), nt = static_cast<uint32_t>(m.num_triangles());
+    for (float x : m.positions) c.non_finite += !std::isfinite(x);
+    for (uint32_t t = 0; t < nt; ++t) {
+        const uint32_t* v = &m.triangles[3 * t];
+        for (int i = 0; i < 3; ++i) c.bad_indices += v[i] >= nv;
+        c.repeated += v[0] == v[1] || v[1] == v[2] || v[0] == v[2];
+    }
+    if (c.bad_indices || c.repeated) return c;
+    struct H {
+        uint64_t key;
+        uint32_t t;
+        bool fwd;
+    };
+    std::vector<H> hs;
+    for (uint32_t t = 0; t < nt; ++t)
+        for (int i = 0; i < 3; ++i) {
+            uint32_t a = m.triangles[3 * t + i], b = m.triangles[3 * t + (i + 1) % 3];
+            hs.push_back({uint64_t(std::min(a, b)) << 32 | std::max(a, b), t, a < b});
+        }
+    std::sort(hs.begin(), hs.end(), [](const H& x, const H& y) { return x.key < y.key || (x.key == y.key && x.t < y.t); });
+    std::vector<uint32_t> parent(3ull * nt);
+    std::iota(parent.begin(), parent.end(), 0u);
+    auto find = [&](uint32_t x) {
+        while (parent[x] != x) x = parent[x] = parent[parent[x]];
+        return x;
+    };
+    auto corner = [&](uint32_t t, uint32_t v) {
+        for (uint32_t i = 0; i < 3; ++i)
+            if (m.triangles[3 * t + i] == v) return 3 * t + i;
+        ADD_FAILURE() << "corner";
+        return 0u;
+    };
+    for (std::size_t i = 0; i < hs.size();) {
+        std::size_t j = i;
+        while (j < hs.size() && hs[j].key == hs[i].key) ++j;
+        const std::size_t k = j - i;
+        if (k == 1) ++c.boundary_edges;
+        if (k > 2) ++c.nonmanifold_edges;
+        if (k == 2) {
+            if (hs[i].fwd == hs[i + 1].fwd) ++c.inconsistent_edges;
+            for (uint32_t v : {uint32_t(hs[i].key >> 32), uint32_t(hs[i].key)}) {
+                uint32_t x = find(corner(hs[i].t, v)), y = find(corner(hs[i + 1].t, v));
+                if (x != y) parent[x] = y;
+            }
+        }
+        i = j;
+    }
+    std::vector<uint32_t> root_of_vertex(nv, UINT32_MAX);
+    std::vector<uint8_t> counted(nv, 0);
+    for (uint32_t h = 0; h < 3 * nt; ++h) {
+        const uint32_t v = m.triangles[h], r = find(h);
+        if (root_of_vertex[v] == UINT32_MAX)
+            root_of_vertex[v] = r;
+        else if (root_of_vertex[v] != r && !counted[v]) {
+            counted[v] = 1;
+            ++c.nonmanifold_vertices;
+        }
+    }
+    return c;
+}
+
+double signed_volume(const Mesh& m) {
+    double vol = 0;
+    for (std::size_t t = 0; t < m.num_triangles(); ++t) {
+        const float* a = &m.positions[3 * m.triangles[3 * t]];
+        const float* b = &m.positions[3 * m.triangles[3 * t + 1]];
+        const float* c = &m.positions[3 * m.triangles[3 * t + 2]];
+        vol += (a[0] * (double(b[1]) * c[2] - double(b[2]) * c[1]) - a[1] * (double(b[0]) * c[2] - double(b[2]) * c[0]) +
+                a[2] * (double(b[0]) * c[1] - double(b[1]) * c[0])) /
+               6.0;
+    }
+    return vol;
+}
+
+double area(const Mesh& m) {
+    double s = 0;
+    for (std::size_t t = 0; t < m.num_triangles(); ++t) {
+        const float* a = &m.positions[3 * m.triangles[3 * t]];
+        const float* b = &m.positions[3 * m.triangles[3 * t + 1]];
+        const float* c = &m.positions[3 * m.triangles[3 * t + 2]];
+        double u[3], v[3];
+        for (int k = 0; k < 3; ++k) u[k] = double(b[k]) - a[k], v[k] = double(c[k]) - a[k];
+        double x = u[1] * v[2] - u[2] * v[1], y = u[2] * v[0] - u[0] * v[2], z = u[0] * v[1] - u[1] * v[0];
+        s += 0.5 * std::sqrt(x * x + y * y + z * z);
+    }
+    return s;
+}
+
+uint32_t add_vertex(Mesh& m, double x, double y, double z) {
+    m.positions.push_back(float(x));
+    m.positions.push_back(float(y));
+    m.positions.push_back(float(z));
+    return static_cast<uint32_t>(m.num_vertices() - 1);
+}
+void add_triangle(Mesh& m, uint32_t a, uint32_t b, uint32_t c) {
+    m.triangles.insert(m.triangles.end(), {a, b, c});
+}
+
+// Every triangle with its own three vertices, as an STL file is.
+Mesh soup(const Mesh& m) {
+    Mesh s;
+    for (uint32_t x : m.triangles) {
+        s.positions.insert(s.positions.end(), &m.positions[3 * x], &m.positions[3 * x] + 3);
+        s.triangles.push_back(static_cast<uint32_t>(s.triangles.size()));
+    }
+    return s;
+}
+
+// Minimal reader for the shared meshes (binary little-endian PLY, float xyz, uchar/int lists); the
+// project's reader is tested elsewhere, and this keeps the test independent of it.
+bool read_shared_ply(const std::string& path, Mesh& m) {
+    std::ifstream f(path, std::ios::binary);
+    if (!f) return false;
+    std::string line;
+    uint64_t nv = 0, nf = 0;
+    while (std::getline(f, line)) {
+        std::istringstream ls(line);
+        std::string w, what;
+        ls >> w;
+        if (w == "element") {
+            ls >> what;
+            (what == "vertex" ? nv : nf) = 0;
+            ls >> (what == "vertex" ? nv : nf);
+        }
+        if (w == "end_header") break;
+    }
+    m.positions.resize(3 * nv);
+    f.read(reinterpret_cast<char*>(m.positions.data()), std::streamsize(12 * nv));
+    for (uint64_t i = 0; i < nf && f; ++i) {
+        unsigned char n = 0;
+        f.read(reinterpret_cast<char*>(&n), 1);
+        std::vector<int32_t> idx(n);
+        f.read(reinterpret_cast<char*>(idx.data()), std::streamsize(4 * n));
+        for (int k = 1; k + 1 < n; ++k) add_triangle(m, uint32_t(idx[0]), uint32_t(idx[k]), uint32_t(idx[k + 1]));
+    }
+    return bool(f);
+}
+
+}  // namespace
+
+TEST(Clean, CleanMeshPassesUnchanged) {
+    const Mesh m = make_torus(4000);
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.mesh.triangles, m.triangles);
+    EXPECT_EQ(r.mesh.positions, m.positions);
+    const CleanReport& p = r.report;
+    EXPECT_EQ(p.welded_vertices + p.unreferenced_vertices + p.degenerate_triangles + p.duplicate_triangles +
+                  p.nonmanifold_edges_cut + p.nonmanifold_vertices_cut + p.vertex_copies + p.flipped_triangles +
+                  p.non_orientable_components,
+              0u);
+    EXPECT_EQ(p.components, 1u);
+    for (uint32_t t = 0; t < r.triangle_origin.size(); ++t) ASSERT_EQ(r.triangle_origin[t], t);
+}
+
+TEST(Clean, WeldsTriangleSoup) {
+    const Mesh m = make_sphere(2000, 0.3);
+    const Mesh s = soup(m);
+    const CleanResult r = clean(s);
+    EXPECT_EQ(r.report.welded_vertices, s.num_vertices() - m.num_vertices());
+    EXPECT_EQ(r.mesh.num_vertices(), m.num_vertices());
+    EXPECT_EQ(r.mesh.num_triangles(), m.num_triangles());
+    EXPECT_TRUE(check(r.mesh).ok());
+    EXPECT_EQ(check(r.mesh).boundary_edges, 0u);
+    // Every input corner maps to an output vertex at the same position.
+    for (uint32_t v = 0; v < s.num_vertices(); ++v) {
+        const uint32_t w = r.vertex_of_input_vertex[v];
+        ASSERT_NE(w, kInvalid);
+        for (int k = 0; k < 3; ++k) ASSERT_EQ(r.mesh.positions[3 * w + k], s.positions[3 * v + k]);
+    }
+    // Survivors keep input order: the first occurrence of each position keeps its rank.
+    uint32_t seen = 0;
+    for (uint32_t v = 0; v < s.num_vertices(); ++v) {
+        const uint32_t w = r.vertex_of_input_vertex[v];
+        ASSERT_LE(w, seen) << v;
+        if (w == seen) ++seen;
+    }
+    // Without welding nothing merges and the soup stays a soup.
+    CleanOptions o;
+    o.weld = false;
+    const CleanResult raw = clean(s, o);
+    EXPECT_EQ(raw.report.welded_vertices, 0u);
+    EXPECT_EQ(raw.mesh.num_vertices(), s.num_vertices());
+}
+
+TEST(Clean, NegativeZeroWeldsWithZero) {
+    Mesh m;
+    add_vertex(m, 0, 0, 0);
+    add_vertex(m, 1, 0, 0);
+    add_vertex(m, 0, 1, 0);
+    add_vertex(m, -0.0, 0, -0.0);
+    add_vertex(m, 1, 1, 0);
+    add_triangle(m, 0, 1, 2);
+    add_triangle(m, 2, 1, 4);
+    add_triangle(m, 3, 1, 4);  // would be a flap over the first two if not welded with vertex 0
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.welded_vertices, 1u);
+    EXPECT_EQ(r.vertex_of_input_vertex[3], r.vertex_of_input_vertex[0]);
+}
+
+TEST(Clean, DropsUnreferencedVertex) {
+    Mesh m = make_grid(3, 3);
+    const uint32_t extra = add_vertex(m, 5, 5, 5);
+    std::rotate(m.positions.begin(), m.positions.end() - 3, m.positions.end());  // make it vertex 0
+    for (uint32_t& x : m.triangles) ++x;
+    (void)extra;
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.unreferenced_vertices, 1u);
+    EXPECT_EQ(r.vertex_of_input_vertex[0], kInvalid);
+    EXPECT_EQ(r.vertex_of_input_vertex[1], 0u);
+    EXPECT_EQ(r.mesh.num_vertices(), m.num_vertices() - 1);
+    CleanOptions o;
+    o.drop_unreferenced = false;
+    EXPECT_EQ(clean(m, o).mesh.num_vertices(), m.num_vertices());
+}
+
+TEST(Clean, DropsZeroAreaAndRepeatedIndex) {
+    Mesh m = make_grid(2, 2);
+    const uint32_t nt = static_cast<uint32_t>(m.num_triangles());
+    const uint32_t p = add_vertex(m, 0.25, 0, 0);  // on the edge y = 0, between grid vertices 0 and 1
+    add_triangle(m, 0, p, 1);  // zero area, three distinct indices
+    add_triangle(m, 3, 3, 4);  // repeated index
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.degenerate_triangles, 2u);
+    EXPECT_EQ(r.mesh.num_triangles(), nt);
+    EXPECT_EQ(r.report.unreferenced_vertices, 1u);  // p lost its only triangle
+    // A near-zero sliver stays.
+    Mesh s = make_grid(2, 2);
+    const uint32_t q = add_vertex(s, 0.25, -1e-6, 0);
+    add_triangle(s, 0, q, 1);
+    EXPECT_EQ(clean(s).report.degenerate_triangles, 0u);
+    // Switched off, both stay (the repeated-index one takes no part in cutting or orienting).
+    CleanOptions o;
+    o.drop_degenerate = false;
+    const CleanResult k = clean(m, o);
+    EXPECT_EQ(k.report.degenerate_triangles, 0u);
+    EXPECT_EQ(k.mesh.num_triangles(), nt + 2);
+}
+
+TEST(Clean, DropsDuplicatesKeepingTheFirst) {
+    Mesh m = make_grid(2, 2);
+    const uint32_t nt = static_cast<uint32_t>(m.num_triangles());
+    const uint32_t* t1 = &m.triangles[3];
+    const uint32_t a = t1[0], b = t1[1], c = t1[2];
+    add_triangle(m, b, c, a);  // same orientation, rotated
+    add_triangle(m, a, c, b);  // opposite orientation
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.duplicate_triangles, 2u);
+    ASSERT_EQ(r.mesh.num_triangles(), nt);
+    EXPECT_EQ(r.triangle_origin[1], 1u);
+    EXPECT_TRUE(check(r.mesh).ok());
+    CleanOptions o;
+    o.drop_duplicates = false;
+    const CleanResult k = clean(m, o);
+    EXPECT_EQ(k.mesh.num_triangles(), nt + 2);
+    EXPECT_TRUE(check(k.mesh).ok());  // still cut into a manifold
+}
+
+TEST(Clean, CutsThreeTrianglesOnOneEdge) {
+    Mesh m;
+    const uint32_t a = add_vertex(m, 0, 0, 0), b = add_vertex(m, 0, 0, 1);
+    const uint32_t p = add_vertex(m, 1, 0, 0.5), q = add_vertex(m, -1, 0, 0.5), s = add_vertex(m, 0, 1, 0.5);
+    add_triangle(m, a, b, p);
+    add_triangle(m, b, a, q);
+    add_triangle(m, b, a, s);
+    ASSERT_EQ(check(m).nonmanifold_edges, 1u);
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.nonmanifold_edges_cut, 1u);
+    EXPECT_EQ(r.report.nonmanifold_vertices_cut, 0u);
+    EXPECT_EQ(r.report.vertex_copies, 2u);
+    EXPECT_EQ(r.mesh.num_vertices(), 7u);
+    const Check c = check(r.mesh);
+    EXPECT_TRUE(c.ok());
+    EXPECT_EQ(c.inconsistent_edges, 0u);
+    // The kept pair is the first triangle and the first one running the edge the other way.
+    EXPECT_EQ(r.vertex_of_input_vertex[a], a);
+    EXPECT_EQ(r.mesh.triangles[0], a);
+    EXPECT_EQ(r.mesh.triangles[4], a);
+    EXPECT_NE(r.mesh.triangles[7], a);
+    EXPECT_EQ(r.triangle_origin, (std::vector<uint32_t>{0, 1, 2}));
+}
+
+TEST(Clean, CutsFourTrianglesOnOneEdgeIntoTwoPairs) {
+    Mesh m;
+    const uint32_t a = add_vertex(m, 0, 0, 0), b = add_vertex(m, 0, 0, 1);
+    for (int k = 0; k < 4; ++k) {
+        const double ang = k * 1.5707963;
+        const uint32_t p = add_vertex(m, std::cos(ang), std::sin(ang), 0.5);
+        if (k % 2 == 0)
+            add_triangle(m, a, b, p);
+        else
+            add_triangle(m, b, a, p);
+    }
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.nonmanifold_edges_cut, 1u);
+    const Check c = check(r.mesh);
+    EXPECT_TRUE(c.ok());
+    EXPECT_EQ(c.boundary_edges, 2u * 4u);  // two manifold edges left: 4 triangles x 3 edges - 2 x 2
+    EXPECT_EQ(c.inconsistent_edges, 0u);
+}
+
+TEST(Clean, SplitsBowtieVertex) {
+    Mesh m;
+    const uint32_t o = add_vertex(m, 0, 0, 0);
+    add_vertex(m, 1, 0, 0);
+    add_vertex(m, 1, 1, 0);
+    add_vertex(m, -1, 0, 0);
+    add_vertex(m, -1, -1, 0);
+    add_triangle(m, o, 1, 2);
+    add_triangle(m, o, 3, 4);
+    ASSERT_EQ(check(m).nonmanifold_vertices, 1u);
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.nonmanifold_vertices_cut, 1u);
+    EXPECT_EQ(r.report.nonmanifold_edges_cut, 0u);
+    EXPECT_EQ(r.report.vertex_copies, 1u);
+    EXPECT_EQ(r.mesh.num_vertices(), 6u);
+    EXPECT_TRUE(check(r.mesh).ok());
+    EXPECT_EQ(r.report.components, 2u);
+    // The copy sits where the original was.
+    for (int k = 0; k < 3; ++k) EXPECT_EQ(r.mesh.positions[3 * 5 + k], m.positions[k]);
+    CleanOptions off;
+    off.split_nonmanifold = false;
+    EXPECT_EQ(check(clean(m, off).mesh).nonmanifold_vertices, 1u);
+}
+
+TEST(Clean, TwoConesTouchingAtTheirApex) {
+    // Two closed fans sharing the apex: each cone is a manifold disk; the apex has two fans.
+    Mesh m;
+    const uint32_t apex = add_vertex(m, 0, 0, 0);
+    for (int side = -1; side <= 1; side += 2) {
+        const uint32_t first = static_cast<uint32_t>(m.num_vertices());
+        for (int k = 0; k < 6; ++k)
+            add_vertex(m, std::cos(k * 1.0471976), std::sin(k * 1.0471976), side);
+        for (uint32_t k = 0; k < 6; ++k) add_triangle(m, apex, first + k, first + (k + 1) % 6);
+    }
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.nonmanifold_vertices_cut, 1u);
+    EXPECT_TRUE(check(r.mesh).ok());
+    EXPECT_EQ(r.mesh.num_vertices(), 14u);
+}
+
+TEST(Clean, FixesOneFlippedTriangle) {
+    Mesh m = make_grid(6, 6);
+    std::swap(m.triangles[3 * 17 + 1], m.triangles[3 * 17 + 2]);
+    ASSERT_GT(check(m).inconsistent_edges, 0u);
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.flipped_triangles, 1u);
+    EXPECT_EQ(check(r.mesh).inconsistent_edges, 0u);
+    EXPECT_EQ(r.mesh.triangles, make_grid(6, 6).triangles);
+    CleanOptions o;
+    o.orient = false;
+    EXPECT_EQ(clean(m, o).mesh.triangles, m.triangles);
+}
+
+TEST(Clean, TurnsInsideOutSphereOutward) {
+    Mesh m = make_sphere(3000, 0.5);
+    ASSERT_GT(signed_volume(m), 0);
+    for (std::size_t t = 0; t < m.num_triangles(); ++t) std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.flipped_triangles, m.num_triangles());
+    EXPECT_GT(signed_volume(r.mesh), 0);
+    EXPECT_EQ(check(r.mesh).inconsistent_edges, 0u);
+    // Half of it flipped: the closed sphere still comes out outward, whichever half was wrong.
+    Mesh h = make_sphere(3000, 0.5);
+    for (std::size_t t = 0; t < h.num_triangles(); t += 2) std::swap(h.triangles[3 * t + 1], h.triangles[3 * t + 2]);
+    const CleanResult rh = clean(h);
+    EXPECT_GT(signed_volume(rh.mesh), 0);
+    EXPECT_EQ(check(rh.mesh).inconsistent_edges, 0u);
+}
+
+TEST(Clean, OpenComponentKeepsMajorityOrientation) {
+    Mesh m = make_grid(4, 4);
+    // Flip all but a few: the few get flipped back.
+    for (std::size_t t = 3; t < m.num_triangles(); ++t) std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.flipped_triangles, 3u);
+    EXPECT_EQ(check(r.mesh).inconsistent_edges, 0u);
+}
+
+TEST(Clean, MoebiusStripIsNonOrientable) {
+    Mesh m;
+    const int n = 24;
+    for (int i = 0; i < n; ++i) {
+        const double th = 2 * 3.14159265358979 * i / n;
+        for (double w : {0.3, -0.3}) {
+            const double rr = 1 + w * std::cos(th / 2);
+            add_vertex(m, rr * std::cos(th), rr * std::sin(th), w * std::sin(th / 2));
+        }
+    }
+    for (int i = 0; i < n; ++i) {
+        const uint32_t t0 = 2 * i, b0 = 2 * i + 1;
+        uint32_t t1 = 2 * (i + 1), b1 = 2 * (i + 1) + 1;
+        if (i == n - 1) t1 = 1, b1 = 0;  // the half twist
+        add_triangle(m, t0, b0, b1);
+        add_triangle(m, t0, b1, t1);
+    }
+    ASSERT_TRUE(check(m).ok());
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.non_orientable_components, 1u);
+    EXPECT_EQ(r.report.flipped_triangles, 0u);
+    EXPECT_EQ(r.mesh.triangles, m.triangles);  // left as it is
+    EXPECT_TRUE(check(r.mesh).ok());
+}
+
+TEST(Clean, DropsSmallComponents) {
+    Mesh m = make_sphere(2000, 0);
+    Mesh speck = make_sphere(100, 0);
+    const uint32_t base = static_cast<uint32_t>(m.num_vertices());
+    for (std::size_t i = 0; i < speck.positions.size(); ++i) m.positions.push_back(speck.positions[i] * 0.05f + 3);
+    for (uint32_t x : speck.triangles) m.triangles.push_back(base + x);
+    CleanOptions o;
+    o.min_component_share = 0.01;
+    const CleanResult r = clean(m, o);
+    EXPECT_EQ(r.report.components, 2u);
+    EXPECT_EQ(r.report.dropped_components, 1u);
+    EXPECT_EQ(r.report.dropped_triangles, speck.num_triangles());
+    EXPECT_EQ(r.mesh.num_vertices(), base);
+    EXPECT_EQ(r.vertex_of_input_vertex[base], kInvalid);
+    EXPECT_EQ(clean(m).report.dropped_components, 0u);
+
+    const Components c = triangle_components(m);
+    ASSERT_EQ(c.count, 2u);
+    EXPECT_EQ(c.of_triangle.front(), 0u);
+    EXPECT_EQ(c.of_triangle.back(), 1u);
+    EXPECT_NEAR(c.area[0] + c.area[1], area(m), 1e-9 * area(m));
+    EXPECT_GT(c.area[0], 100 * c.area[1]);
+}
+
+TEST(Clean, RejectsBadInput) {
+    Mesh m = make_grid(2, 2);
+    Mesh bad_index = m;
+    bad_index.triangles[4] = 1000;
+    EXPECT_THROW(clean(bad_index), InputError);
+    Mesh nan = m;
+    nan.positions[5] = std::nanf("");
+    EXPECT_THROW(clean(nan), InputError);
+    Mesh inf = m;
+    inf.positions[0] = INFINITY;
+    try {
+        clean(inf);
+        ADD_FAILURE() << "no throw";
+    } catch (const InputError& e) {
+        EXPECT_EQ(e.position(), "vertex 0");
+    }
+    CleanOptions o;
+    o.check_finite = false;
+    EXPECT_NO_THROW(clean(inf, o));
+    Mesh ragged = m;
+    ragged.triangles.pop_back();
+    EXPECT_THROW(clean(ragged), InputError);
+    EXPECT_EQ(clean(Mesh{}).mesh.num_triangles(), 0u);
+}
+
+TEST(Clean, SameResultAtAnyThreadCount) {
+    // A dirty mesh: soup of a torus with flipped, duplicated and fused parts.
+    Mesh m = soup(make_torus(20000, 0.35, 0.8));
+    for (std::size_t t = 0; t < m.num_triangles(); t += 7) std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
+    for (std::size_t t = 0; t < 3000; t += 3) m.triangles.insert(m.triangles.end(), &m.triangles[3 * t], &m.triangles[3 * t] + 3);
+    // A fin on many edges: triangles hanging off existing edges.
+    const std::size_t nt = m.num_triangles();
+    for (std::size_t t = 0; t < nt; t += 101) {
+        const uint32_t a = m.triangles[3 * t], b = m.triangles[3 * t + 1];
+        const uint32_t p = add_vertex(m, m.positions[3 * a] + 0.01, m.positions[3 * a + 1], 0.5);
+        add_triangle(m, a, b, p);
+    }
+    CleanResult one, many;
+    {
+        tbb::global_control c(tbb::global_control::max_allowed_parallelism, 1);
+        one = clean(m);
+    }
+    many = clean(m);
+    EXPECT_EQ(one.mesh.triangles, many.mesh.triangles);
+    EXPECT_EQ(one.mesh.positions, many.mesh.positions);
+    EXPECT_EQ(one.triangle_origin, many.triangle_origin);
+    EXPECT_GT(many.report.nonmanifold_edges_cut, 0u);
+    EXPECT_GT(many.report.duplicate_triangles, 0u);
+    const Check c = check(many.mesh);
+    EXPECT_TRUE(c.ok());
+    EXPECT_EQ(c.inconsistent_edges, 0u);
+}
+
+TEST(Refine, SubdividesToMinimum) {
+    const Mesh m = make_sphere(1000, 0.5);
+    const uint64_t nt = m.num_triangles();
+    RefineOptions o;
+    o.min_triangles = 10 * nt;
+    o.max_edge_ratio = 0;
+    const RefineResult r = refine(m, o);
+    EXPECT_EQ(r.subdivisions, 2u);
+    EXPECT_EQ(r.long_edge_splits, 0u);
+    EXPECT_EQ(r.mesh.num_triangles(), 16 * nt);
+    // Euler characteristic V - E + F is unchanged and E = 3F/2 on a closed mesh: V' = V + 7.5 F.
+    EXPECT_EQ(r.mesh.num_vertices(), m.num_vertices() + 15 * nt / 2);
+    const Check c = check(r.mesh);
+    EXPECT_TRUE(c.ok());
+    EXPECT_EQ(c.boundary_edges, 0u);
+    EXPECT_EQ(c.inconsistent_edges, 0u);
+    EXPECT_NEAR(area(r.mesh), area(m), 1e-5 * area(m));
+    EXPECT_NEAR(signed_volume(r.mesh), signed_volume(m), 1e-5 * signed_volume(m));
+    ASSERT_EQ(r.triangle_origin.size(), r.mesh.num_triangles());
+    // Children cover their parent: per input triangle, 16 children with the parent's total area.
+    std::vector<uint32_t> children(nt, 0);
+    for (uint32_t x : r.triangle_origin) ++children[x];
+    for (uint32_t k : children) ASSERT_EQ(k, 16u);
+}
+
+TEST(Refine, KeepsBoundariesOfOpenMesh) {
+    const Mesh m = make_grid(5, 3, 2.0, 1.0);
+    RefineOptions o;
+    o.min_triangles = 100;
+    const RefineResult r = refine(m, o);
+    EXPECT_EQ(r.subdivisions, 1u);
+    const Check c = check(r.mesh);
+    EXPECT_TRUE(c.ok());
+    EXPECT_EQ(c.boundary_edges, 2 * check(m).boundary_edges);
+    EXPECT_EQ(c.inconsistent_edges, 0u);
+    EXPECT_NEAR(area(r.mesh), 2.0, 1e-6);
+}
+
+TEST(Refine, SplitsLongEdges) {
+    // A fine grid with a long strip glued to one side: the strip's triangles are long.
+    Mesh m = make_grid(20, 20);
+    const uint32_t a = add_vertex(m, 1.0 + 8.0, 0, 0), b = add_vertex(m, 1.0 + 8.0, 1.0, 0);
+    // Grid vertex (20, j) has index j * 21 + 20; fan the right side to the far segment ab.
+    for (uint32_t j = 0; j < 20; ++j) add_triangle(m, j * 21 + 20, a, (j + 1) * 21 + 20);
+    add_triangle(m, a, b, 20 * 21 + 20);
+    ASSERT_TRUE(check(m).ok());
+    RefineOptions o;
+    o.max_edge_ratio = 3.0;
+    const RefineResult r = refine(m, o);
+    EXPECT_GT(r.long_edge_splits, 0u);
+    EXPECT_EQ(r.subdivisions, 0u);
+    const Check c = check(r.mesh);
+    EXPECT_TRUE(c.ok());
+    EXPECT_EQ(c.inconsistent_edges, 0u);
+    EXPECT_NEAR(area(r.mesh), area(m), 1e-5 * area(m));
+    // The longest edge got shorter than in the input.
+    auto longest = [](const Mesh& x) {
+        double best = 0;
+        for (std::size_t t = 0; t < x.num_triangles(); ++t)
+            for (int i = 0; i < 3; ++i) {
+                const float* p = &x.positions[3 * x.triangles[3 * t + i]];
+                const float* q = &x.positions[3 * x.triangles[3 * t + (i + 1) % 3]];
+                best = std::max(best, std::hypot(double(p[0]) - q[0], double(p[1]) - q[1], double(p[2]) - q[2]));
+            }
+        return best;
+    };
+    EXPECT_LT(longest(r.mesh), 0.5 * longest(m));
+    for (uint32_t x : r.triangle_origin) ASSERT_LT(x, m.num_triangles());
+}
+
+TEST(Refine, OverLimitThrowsJobError) {
+    const Mesh m = make_sphere(1000, 0.5);
+    RefineOptions o;
+    o.min_triangles = 1000000;
+    o.max_triangles = 500000;
+    try {
+        refine(m, o);
+        ADD_FAILURE() << "no throw";
+    } catch (const JobError& e) {
+        EXPECT_NE(std::string(e.what()).find("N too large"), std::string::npos) << e.what();
+        EXPECT_NE(std::string(e.what()).find("limit 500000"), std::string::npos) << e.what();
+    }
+    EXPECT_THROW(refine(Mesh{}, o), JobError);
+    Mesh rep = make_grid(1, 1);
+    rep.triangles[1] = rep.triangles[0];
+    EXPECT_THROW(refine(rep, o), InputError);
+}
+
+TEST(Clean, SharedNastyMeshes) {
+    const std::string dir = std::string(MESHCVD_SHARED_DIR) + "/meshes/";
+    struct Case {
+        const char* name;
+        bool nm_edges, nm_vertices, duplicates, degenerate, welded;
+    };
+    // From MANIFEST.md. Ogre's non-manifold vertices sit on its 9 duplicate-coordinate vertices and
+    // go away with welding.
+    const Case cases[] = {{"dragon_vrip_res2", true, true, true, false, false},
+                          {"dragon_vrip_res4", true, true, true, false, false},
+                          {"ogre", false, false, false, true, true},
+                          {"truck", true, true, false, false, false},
+                          {"beast", true, false, true, false, false}};
+    int found = 0;
+    for (const Case& k : cases) {
+        Mesh m;
+        if (!read_shared_ply(dir + k.name + ".ply", m)) continue;
+        ++found;
+        SCOPED_TRACE(k.name);
+        const CleanResult r = clean(m);
+        const Check c = check(r.mesh);
+        EXPECT_TRUE(c.ok());
+        EXPECT_EQ(c.nonmanifold_edges, 0u);
+        EXPECT_EQ(c.nonmanifold_vertices, 0u);
+        // Inconsistent edges can only remain inside non-orientable components.
+        if (r.report.non_orientable_components == 0) {
+            EXPECT_EQ(c.inconsistent_edges, 0u);
+        }
+        if (k.nm_edges) {
+            EXPECT_GT(r.report.nonmanifold_edges_cut, 0u);
+        }
+        if (k.nm_vertices) {
+            EXPECT_GT(r.report.nonmanifold_vertices_cut, 0u);
+        }
+        if (k.duplicates) {
+            EXPECT_GT(r.report.duplicate_triangles, 0u);
+        }
+        if (k.degenerate) {
+            EXPECT_GT(r.report.degenerate_triangles, 0u);
+        }
+        if (k.welded) {
+            EXPECT_GT(r.report.welded_vertices, 0u);
+        }
+        EXPECT_EQ(r.triangle_origin.size(), r.mesh.num_triangles());
+        for (uint32_t x : r.triangle_origin) ASSERT_LT(x, m.num_triangles());
+        // Refining the cleaned mesh keeps it manifold and oriented.
+        RefineOptions ro;
+        ro.min_triangles = 2 * r.mesh.num_triangles();
+        const RefineResult f = refine(r.mesh, ro);
+        const Check cf = check(f.mesh);
+        EXPECT_TRUE(cf.ok());
+        EXPECT_EQ(cf.inconsistent_edges, c.inconsistent_edges * 2);
+        std::printf("%-18s in %zu tris: welded %llu unref %llu degen %llu dup %llu nm-edges %llu nm-verts %llu "
+                    "copies %llu flipped %llu non-orientable %llu components %llu\n",
+                    k.name, m.num_triangles(), (unsigned long long)r.report.welded_vertices,
+                    (unsigned long long)r.report.unreferenced_vertices,
+                    (unsigned long long)r.report.degenerate_triangles,
+                    (unsigned long long)r.report.duplicate_triangles,
+                    (unsigned long long)r.report.nonmanifold_edges_cut,
+                    (unsigned long long)r.report.nonmanifold_vertices_cut,
+                    (unsigned long long)r.report.vertex_copies, (unsigned long long)r.report.flipped_triangles,
+                    (unsigned long long)r.report.non_orientable_components,
+                    (unsigned long long)r.report.components);
+    }
+    if (found == 0) GTEST_SKIP() << "shared meshes not found in " << dir;
+}

@@ -1,0 +1,282 @@
+// The ACVD clustering (paper 5.1 to 5.5): exact N, connected clusters, monotone energy, determinism.
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "adjacency.hpp"
+#include "clustering.hpp"
+#include "meshcvd/cluster.hpp"
+#include "meshcvd/error.hpp"
+#include "meshcvd/generate.hpp"
+
+using namespace meshcvd;
+
+namespace {
+
+// Number of connected pieces of each cluster in the item graph (0 for an empty cluster).
+std::vector<uint32_t> pieces_per_cluster(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t n) {
+    std::vector<uint32_t> pieces(n, 0), stack;
+    std::vector<uint8_t> seen(labels.size(), 0);
+    for (uint32_t i = 0; i < labels.size(); ++i) {
+        if (labels[i] == kInvalid || seen[i]) continue;
+        const uint32_t k = labels[i];
+        ++pieces[k];
+        seen[i] = 1;
+        stack.push_back(i);
+        while (!stack.empty()) {
+            uint32_t x = stack.back();
+            stack.pop_back();
+            for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
+                uint32_t y = g.nbrs[a];
+                if (!seen[y] && labels[y] == k) {
+                    seen[y] = 1;
+                    stack.push_back(y);
+                }
+            }
+        }
+    }
+    return pieces;
+}
+
+// Every cluster in [0, n) non-empty and in one piece; every label valid.
+void expect_valid(const Mesh& mesh, const Clustering& c, uint32_t n) {
+    Adjacency adj = build_adjacency(mesh);
+    ItemGraph g = build_item_graph(mesh, adj, c.items, 0.0, 1);
+    ASSERT_EQ(c.cluster_of_item.size(), g.num_items());
+    for (uint32_t l : c.cluster_of_item) ASSERT_TRUE(l == kInvalid || l < n);
+    std::vector<uint32_t> p = pieces_per_cluster(g, c.cluster_of_item, n);
+    for (uint32_t k = 0; k < n; ++k) EXPECT_EQ(p[k], 1u) << "cluster " << k;
+    EXPECT_EQ(c.num_clusters, n);
+}
+
+Mesh translated(Mesh m, double dx, double scale = 1.0) {
+    for (size_t i = 0; i < m.positions.size(); ++i)
+        m.positions[i] = static_cast<float>(m.positions[i] * scale + (i % 3 == 0 ? dx : 0.0));
+    return m;
+}
+
+Mesh concat(const Mesh& a, const Mesh& b) {
+    Mesh m = a;
+    const uint32_t off = static_cast<uint32_t>(a.num_vertices());
+    m.positions.insert(m.positions.end(), b.positions.begin(), b.positions.end());
+    for (uint32_t v : b.triangles) m.triangles.push_back(v + off);
+    return m;
+}
+
+}  // namespace
+
+TEST(Clustering, RandomSquareExactNConnected) {
+    Mesh m = make_random_square(4000, 7);
+    for (uint32_t n : {1u, 10u, 150u}) {
+        ClusterOptions o;
+        o.num_clusters = n;
+        Clustering c = cluster(m, o);
+        expect_valid(m, c, n);
+        EXPECT_GT(c.stats.energy, 0.0);
+        EXPECT_EQ(c.stats.items_without_cluster, 0u);
+    }
+}
+
+TEST(Clustering, SkewedSquareAndSphereAllInits) {
+    Mesh sq = make_random_square(3000, 3, 2.0);
+    Mesh sp = make_sphere(20000);
+    for (auto init : {ClusterOptions::Init::spread_seeds, ClusterOptions::Init::weighted_seeds,
+                      ClusterOptions::Init::random_seeds}) {
+        ClusterOptions o;
+        o.init = init;
+        o.num_clusters = 80;
+        expect_valid(sq, cluster(sq, o), 80);
+        o.num_clusters = 300;
+        expect_valid(sp, cluster(sp, o), 300);
+    }
+}
+
+TEST(Clustering, EnergyNeverRisesAcrossAPass) {
+    for (int which = 0; which < 2; ++which) {
+        Mesh m = which == 0 ? make_random_square(3000, 11) : make_sphere(20000);
+        Adjacency adj = build_adjacency(m);
+        ItemGraph g = build_item_graph(m, adj, ItemKind::triangles, 0.0, 1);
+        const uint32_t n = 100;
+        // Seeds 0..n-1 at evenly spaced items, then the null cluster grows in (no pass yet).
+        std::vector<uint32_t> labels(g.num_items(), kInvalid);
+        for (uint32_t k = 0; k < n; ++k) labels[k * (g.num_items() / n)] = k;
+        MinimizeOptions mo;
+        mo.max_passes = 0;
+        minimize(g, labels, n, mo);
+        for (uint32_t l : labels) ASSERT_NE(l, kInvalid);
+        double e = energy(g, labels, n);
+        mo.max_passes = 1;
+        uint64_t moved = 0;
+        for (int pass = 0; pass < 40; ++pass) {
+            MinimizeResult r = minimize(g, labels, n, mo);
+            double e2 = energy(g, labels, n);
+            EXPECT_LE(e2, e * (1 + 1e-12)) << "pass " << pass;
+            e = e2;
+            moved += r.moves;
+        }
+        EXPECT_GT(moved, 0u);
+        std::vector<uint32_t> p = pieces_per_cluster(g, labels, n);
+        for (uint32_t k = 0; k < n; ++k) EXPECT_EQ(p[k], 1u);
+    }
+}
+
+TEST(Clustering, IdenticalForThreadCountsAndRuns) {
+    Mesh m = make_torus(60000);
+    ClusterOptions o;
+    o.num_clusters = 700;
+    o.seed = 5;
+    o.threads = 1;
+    Clustering a = cluster(m, o);
+    o.threads = 2;
+    Clustering b = cluster(m, o);
+    Clustering c = cluster(m, o);
+    EXPECT_EQ(a.cluster_of_item, b.cluster_of_item);
+    EXPECT_EQ(b.cluster_of_item, c.cluster_of_item);
+    EXPECT_EQ(a.stats.energy, b.stats.energy);
+    o.gradation = 1.0;
+    o.threads = 1;
+    Clustering d = cluster(m, o);
+    o.threads = 2;
+    Clustering e = cluster(m, o);
+    EXPECT_EQ(d.cluster_of_item, e.cluster_of_item);
+    o.seed = 6;
+    Clustering f = cluster(m, o);
+    EXPECT_NE(e.cluster_of_item, f.cluster_of_item);  // the seed matters
+}
+
+TEST(Clustering, VertexItems) {
+    Mesh m = make_sphere(20000);
+    ClusterOptions o;
+    o.items = ItemKind::vertices;
+    o.num_clusters = 250;
+    Clustering c = cluster(m, o);
+    EXPECT_EQ(c.items, ItemKind::vertices);
+    EXPECT_EQ(c.cluster_of_item.size(), m.num_vertices());
+    expect_valid(m, c, 250);
+    o.threads = 1;
+    EXPECT_EQ(cluster(m, o).cluster_of_item, c.cluster_of_item);
+    // Open surface (fans with a boundary) too.
+    Mesh sq = make_random_square(3000, 2);
+    o.num_clusters = 60;
+    expect_valid(sq, cluster(sq, o), 60);
+}
+
+TEST(Clustering, GradationPutsMoreClustersWhereCurvatureIsHigh) {
+    // A thin-tube torus: principal curvature 1/r everywhere plus cos(v)/(R + r cos v) along the ring,
+    // so the inner side (closer to the axis) is more curved than the outer side.
+    Mesh m = make_torus(80000, 0.5, 0.0);
+    auto inner_share = [&](double gradation) {
+        ClusterOptions o;
+        o.num_clusters = 400;
+        o.gradation = gradation;
+        Clustering c = cluster(m, o);
+        std::vector<double> sx(400), sy(400), cnt(400);
+        for (uint32_t t = 0; t < m.num_triangles(); ++t) {
+            uint32_t k = c.cluster_of_item[t];
+            for (int q = 0; q < 3; ++q) {
+                sx[k] += m.positions[3 * m.triangles[3 * t + q]];
+                sy[k] += m.positions[3 * m.triangles[3 * t + q] + 1];
+            }
+            cnt[k] += 3;
+        }
+        int inner = 0;
+        for (int k = 0; k < 400; ++k) inner += std::hypot(sx[k] / cnt[k], sy[k] / cnt[k]) < 1.0;
+        return inner / 400.0;
+    };
+    const double flat = inner_share(0.0), graded = inner_share(2.0);
+    EXPECT_GT(graded, flat + 0.05) << flat << " " << graded;
+}
+
+TEST(Clustering, ComponentsGetClustersByArea) {
+    // Two spheres, the second with radius 0.5: a quarter of the area, so 80 / 20 of 100 clusters.
+    Mesh big = make_sphere(20000, 0.0);
+    Mesh small = translated(make_sphere(20000, 0.0), 3.0, 0.5);
+    Mesh m = concat(big, small);
+    ClusterOptions o;
+    o.num_clusters = 100;
+    Clustering c = cluster(m, o);
+    expect_valid(m, c, 100);
+    EXPECT_EQ(c.stats.components, 2u);
+    std::vector<uint8_t> in_small(100, 0), in_big(100, 0);
+    const size_t nb = big.num_triangles();
+    for (size_t t = 0; t < m.num_triangles(); ++t) (t < nb ? in_big : in_small)[c.cluster_of_item[t]] = 1;
+    int nbig = 0, nsmall = 0;
+    for (int k = 0; k < 100; ++k) {
+        EXPECT_FALSE(in_big[k] && in_small[k]) << "cluster " << k << " spans both components";
+        nbig += in_big[k];
+        nsmall += in_small[k];
+    }
+    EXPECT_EQ(nbig, 80);
+    EXPECT_EQ(nsmall, 20);
+
+    // Fewer clusters than components: the smaller component gets none and says so.
+    o.num_clusters = 1;
+    Clustering d = cluster(m, o);
+    EXPECT_EQ(d.stats.components_without_cluster, 1u);
+    EXPECT_EQ(d.stats.items_without_cluster, small.num_triangles());
+    for (size_t t = 0; t < m.num_triangles(); ++t)
+        EXPECT_EQ(d.cluster_of_item[t], t < nb ? 0u : kInvalid);
+}
+
+TEST(Clustering, ImpossibleAndExtremeN) {
+    Mesh m = make_random_square(200, 1);
+    const uint32_t nf = static_cast<uint32_t>(m.num_triangles());
+    ClusterOptions o;
+    o.num_clusters = 0;
+    EXPECT_THROW(cluster(m, o), JobError);
+    o.num_clusters = nf + 1;
+    EXPECT_THROW(cluster(m, o), JobError);
+    o.num_clusters = nf;
+    Clustering c = cluster(m, o);
+    expect_valid(m, c, nf);
+    std::vector<uint32_t> sorted = c.cluster_of_item;
+    std::sort(sorted.begin(), sorted.end());
+    for (uint32_t k = 0; k < nf; ++k) EXPECT_EQ(sorted[k], k);
+    o.num_clusters = nf - 3;
+    expect_valid(m, cluster(m, o), nf - 3);
+    o.items = ItemKind::vertices;
+    o.num_clusters = static_cast<uint32_t>(m.num_vertices());
+    expect_valid(m, cluster(m, o), o.num_clusters);
+}
+
+TEST(Clustering, FrozenItemsNeverMoveAndSplitRepair) {
+    Mesh m = make_sphere(8000);
+    Adjacency adj = build_adjacency(m);
+    ItemGraph g = build_item_graph(m, adj, ItemKind::triangles, 0.0, 2);
+    ClusterOptions o;
+    o.num_clusters = 40;
+    std::vector<uint32_t> labels = cluster(m, o).cluster_of_item;
+    // Freeze every other item and perturb the rest: frozen ones keep their cluster.
+    std::vector<uint8_t> frozen(g.num_items(), 0);
+    for (uint32_t i = 0; i < g.num_items(); i += 2) frozen[i] = 1;
+    std::vector<uint32_t> before = labels;
+    for (uint32_t i = 1; i < g.num_items(); i += 2)
+        if (i % 7 == 1) labels[i] = kInvalid;
+    MinimizeOptions mo;
+    mo.frozen = &frozen;
+    minimize(g, labels, 40, mo);
+    for (uint32_t i = 0; i < g.num_items(); i += 2) ASSERT_EQ(labels[i], before[i]);
+    for (uint32_t l : labels) ASSERT_NE(l, kInvalid);
+
+    // A cluster cut in two: the larger piece keeps the label, the smaller goes to the null cluster.
+    labels = before;
+    uint32_t far = 0;  // an item of another cluster that is not adjacent to cluster 0
+    for (uint32_t i = 0; i < g.num_items() && !far; ++i) {
+        if (labels[i] == 0) continue;
+        bool touches = false;
+        for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a) touches |= labels[g.nbrs[a]] == 0;
+        if (!touches) far = i;
+    }
+    const uint32_t owner = labels[far];
+    labels[far] = 0;
+    EXPECT_EQ(split_disconnected(g, labels, 40), 1u);
+    EXPECT_EQ(labels[far], kInvalid);
+    minimize(g, labels, 40, MinimizeOptions{});
+    std::vector<uint32_t> p = pieces_per_cluster(g, labels, 40);
+    for (uint32_t k = 0; k < 40; ++k) EXPECT_EQ(p[k], 1u);
+    EXPECT_NE(labels[far], kInvalid);
+    (void)owner;
+}

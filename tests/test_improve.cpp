@@ -1,0 +1,237 @@
+// Edge flips and tangential smoothing of the coarse mesh: quality up, topology untouched.
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "closest_point.hpp"
+#include "improve.hpp"
+#include "meshcvd/generate.hpp"
+
+using namespace meshcvd;
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+// Latitude-longitude sphere (radius 1) whose quads are split by a random diagonal: poor triangles
+// near the poles and random-looking diagonals everywhere, as a bad coarse mesh.
+Mesh make_bad_sphere(int rings, int sectors, uint64_t seed, double jitter = 0.0) {
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> U(-1, 1);
+    Mesh m;
+    auto push = [&](double th, double ph) {
+        m.positions.push_back(float(std::sin(th) * std::cos(ph)));
+        m.positions.push_back(float(std::sin(th) * std::sin(ph)));
+        m.positions.push_back(float(std::cos(th)));
+    };
+    push(0, 0);  // north pole: vertex 0
+    for (int r = 1; r < rings; ++r)
+        for (int s = 0; s < sectors; ++s)
+            push(kPi * (r + jitter * 0.4 * U(rng)) / rings, 2 * kPi * (s + jitter * 0.4 * U(rng)) / sectors);
+    push(kPi, 0);  // south pole
+    const uint32_t south = uint32_t(m.num_vertices() - 1);
+    auto ring_v = [&](int r, int s) { return uint32_t(1 + (r - 1) * sectors + (s % sectors)); };
+    for (int s = 0; s < sectors; ++s) m.triangles.insert(m.triangles.end(), {0, ring_v(1, s), ring_v(1, s + 1)});
+    for (int r = 1; r + 1 < rings; ++r)
+        for (int s = 0; s < sectors; ++s) {
+            uint32_t a = ring_v(r, s), b = ring_v(r + 1, s), c = ring_v(r + 1, s + 1), d = ring_v(r, s + 1);
+            if (rng() & 1)
+                m.triangles.insert(m.triangles.end(), {a, b, c, a, c, d});
+            else
+                m.triangles.insert(m.triangles.end(), {a, b, d, b, c, d});
+        }
+    for (int s = 0; s < sectors; ++s)
+        m.triangles.insert(m.triangles.end(), {south, ring_v(rings - 1, s + 1), ring_v(rings - 1, s)});
+    return m;
+}
+
+struct Check {
+    bool manifold_oriented = true;  // every directed edge once, and its reverse once
+    int64_t euler = 0;
+    uint32_t min_valence = 0;
+    double mean_min_angle_deg = 0;
+    double min_min_angle_deg = 0;
+};
+
+Check check(const Mesh& m) {
+    Check r;
+    std::vector<std::pair<uint32_t, uint32_t>> he;
+    for (size_t t = 0; t < m.num_triangles(); ++t)
+        for (int i = 0; i < 3; ++i) he.emplace_back(m.triangles[3 * t + i], m.triangles[3 * t + (i + 1) % 3]);
+    std::sort(he.begin(), he.end());
+    for (size_t i = 0; i < he.size(); ++i) {
+        if (he[i].first == he[i].second) r.manifold_oriented = false;
+        if (i > 0 && he[i] == he[i - 1]) r.manifold_oriented = false;
+        if (!std::binary_search(he.begin(), he.end(), std::make_pair(he[i].second, he[i].first)))
+            r.manifold_oriented = false;
+    }
+    std::vector<uint32_t> val(m.num_vertices(), 0);
+    for (auto& e : he) ++val[e.first];  // closed manifold: out-degree = valence
+    r.min_valence = *std::min_element(val.begin(), val.end());
+    r.euler = int64_t(m.num_vertices()) - int64_t(he.size() / 2) + int64_t(m.num_triangles());
+    double sum = 0, mn = 180;
+    const float* P = m.positions.data();
+    for (size_t t = 0; t < m.num_triangles(); ++t) {
+        double v[3][3];
+        for (int c = 0; c < 3; ++c)
+            for (int k = 0; k < 3; ++k) v[c][k] = P[3 * m.triangles[3 * t + c] + k];
+        double best = 180;
+        for (int c = 0; c < 3; ++c) {
+            double u[3], w[3];
+            for (int k = 0; k < 3; ++k) {
+                u[k] = v[(c + 1) % 3][k] - v[c][k];
+                w[k] = v[(c + 2) % 3][k] - v[c][k];
+            }
+            double d = u[0] * w[0] + u[1] * w[1] + u[2] * w[2];
+            double lu = std::sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+            double lw = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+            best = std::min(best, std::acos(std::clamp(d / (lu * lw), -1.0, 1.0)) * 180 / kPi);
+        }
+        sum += best;
+        mn = std::min(mn, best);
+    }
+    r.mean_min_angle_deg = sum / double(m.num_triangles());
+    r.min_min_angle_deg = mn;
+    return r;
+}
+
+}  // namespace
+
+TEST(Improve, BadSphereGetsBetterTopologyKept) {
+    Mesh input = make_sphere(40000, 0.0, 1);
+    ClosestPointIndex index(input);
+    Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
+    Check before = check(coarse);
+    ASSERT_TRUE(before.manifold_oriented);
+    ASSERT_EQ(before.euler, 2);
+    Mesh out = coarse;
+    ImproveStats st = improve_mesh(out, index, ImproveOptions{}, 2);
+    Check after = check(out);
+    EXPECT_GT(st.flips, 0u);
+    EXPECT_EQ(st.smoothing_steps, ImproveOptions{}.smoothing_steps);
+    EXPECT_EQ(out.num_vertices(), coarse.num_vertices());
+    EXPECT_EQ(out.num_triangles(), coarse.num_triangles());
+    EXPECT_TRUE(after.manifold_oriented);
+    EXPECT_EQ(after.euler, 2);
+    EXPECT_GE(after.min_valence, 3u);
+    EXPECT_GT(after.mean_min_angle_deg, before.mean_min_angle_deg + 5) << before.mean_min_angle_deg;
+    EXPECT_GT(after.min_min_angle_deg, before.min_min_angle_deg);
+    // Vertices stay on the input surface: moved ones are projected onto it.
+    for (size_t v = 0; v < out.num_vertices(); ++v) {
+        double p[3] = {out.positions[3 * v], out.positions[3 * v + 1], out.positions[3 * v + 2]};
+        EXPECT_LT(std::sqrt(index.closest(p).distance2), 2e-3) << v;
+    }
+}
+
+TEST(Improve, DeterministicAcrossThreads) {
+    Mesh input = make_torus(20000, 0.35, 0.5, 3);
+    ClosestPointIndex index(input);
+    // A coarse, irregular torus as the mesh to improve, its vertices moved onto the fine one.
+    Mesh coarse = make_torus(1500, 0.35, 1.0, 9);
+    Mesh a = coarse, b = coarse;
+    ImproveStats sa = improve_mesh(a, index, ImproveOptions{}, 1);
+    ImproveStats sb = improve_mesh(b, index, ImproveOptions{}, 2);
+    EXPECT_EQ(sa.flips, sb.flips);
+    EXPECT_EQ(a.triangles, b.triangles);
+    EXPECT_EQ(a.positions, b.positions);
+    // Min-angle flips only: deterministic too, and valence flips do make valences more regular.
+    ImproveOptions no_val;
+    no_val.valence_flips = false;
+    Mesh c = coarse, d = coarse;
+    improve_mesh(c, index, no_val, 1);
+    improve_mesh(d, index, no_val, 2);
+    EXPECT_EQ(c.triangles, d.triangles);
+    EXPECT_EQ(c.positions, d.positions);
+    auto irregular = [](const Mesh& m) {
+        std::vector<int> val(m.num_vertices(), 0);
+        for (uint32_t v : m.triangles) ++val[v];  // closed: valence = triangles at the vertex
+        int64_t e = 0;
+        for (int x : val) e += (x - 6) * (x - 6);
+        return e;
+    };
+    EXPECT_LT(irregular(a), irregular(c));
+    Check before = check(coarse), after = check(a);
+    EXPECT_TRUE(after.manifold_oriented);
+    EXPECT_EQ(after.euler, before.euler);  // genus 1 kept
+    EXPECT_EQ(after.euler, 0);
+    EXPECT_GT(after.mean_min_angle_deg, before.mean_min_angle_deg);
+}
+
+TEST(Improve, FlipsNeverDuplicateEdges) {
+    // Triangular bipyramid with tall poles: flipping an equator edge joins the poles; a second such flip
+    // would create the pole-pole edge again. With all geometric guards off, only topology stops it.
+    Mesh m;
+    for (int i = 0; i < 3; ++i) {
+        m.positions.push_back(float(std::cos(2 * kPi * i / 3)));
+        m.positions.push_back(float(std::sin(2 * kPi * i / 3)));
+        m.positions.push_back(0.f);
+    }
+    m.positions.insert(m.positions.end(), {0.f, 0.f, 3.f, 0.f, 0.f, -3.f});
+    for (uint32_t i = 0; i < 3; ++i) {
+        uint32_t j = (i + 1) % 3;
+        m.triangles.insert(m.triangles.end(), {i, j, 3, j, i, 4});
+    }
+    ASSERT_TRUE(check(m).manifold_oriented);
+    ClosestPointIndex index(m);
+    ImproveOptions opt;
+    opt.flip_max_normal_angle_deg = 180;
+    opt.smoothing_steps = 0;
+    ImproveStats st = improve_mesh(m, index, opt, 1);
+    EXPECT_LE(st.flips, 1u);
+    Check c = check(m);
+    EXPECT_TRUE(c.manifold_oriented);
+    EXPECT_GE(c.min_valence, 3u);
+}
+
+TEST(Improve, RandomMeshesUnguardedStayManifold) {
+    // Many random bad spheres with the crease guard disabled: every flip is then decided by quality
+    // and topology alone, which must still never break manifoldness or valence >= 3.
+    Mesh input = make_sphere(8000, 0.0, 1);
+    ClosestPointIndex index(input);
+    for (uint64_t seed = 1; seed <= 6; ++seed) {
+        Mesh m = make_bad_sphere(5 + int(seed), 4 + int(seed) * 2, seed, 1.0);
+        ImproveOptions opt;
+        opt.flip_max_normal_angle_deg = 180;
+        opt.feature_angle_deg = 180;
+        opt.flip_passes = 50;
+        ImproveStats st = improve_mesh(m, index, opt, 2);
+        Check c = check(m);
+        EXPECT_TRUE(c.manifold_oriented) << seed;
+        EXPECT_EQ(c.euler, 2) << seed;
+        EXPECT_GE(c.min_valence, 3u) << seed;
+        EXPECT_GT(st.flips, 0u) << seed;
+    }
+}
+
+TEST(Improve, CreaseIsKept) {
+    // A cube's vertices must not leave its corners and edges: the dihedral there is 90 degrees.
+    Mesh cube;
+    const float v[8][3] = {{0, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 0}, {0, 0, 1}, {1, 0, 1}, {1, 1, 1}, {0, 1, 1}};
+    for (auto& p : v) cube.positions.insert(cube.positions.end(), {p[0], p[1], p[2]});
+    cube.triangles = {0, 2, 1, 0, 3, 2, 4, 5, 6, 4, 6, 7, 0, 1, 5, 0, 5, 4,
+                      1, 2, 6, 1, 6, 5, 2, 3, 7, 2, 7, 6, 3, 0, 4, 3, 4, 7};
+    Mesh m = cube;
+    ClosestPointIndex index(cube);
+    ImproveStats st = improve_mesh(m, index, ImproveOptions{}, 2);
+    EXPECT_EQ(m.positions, cube.positions);
+    // Face diagonals may flip within a face (same plane), never across an edge of the cube.
+    for (size_t t = 0; t < m.num_triangles(); ++t) {
+        int common = 0;
+        for (int k = 0; k < 3; ++k) {
+            bool all0 = true, all1 = true;
+            for (int c = 0; c < 3; ++c) {
+                float x = m.positions[3 * m.triangles[3 * t + c] + k];
+                all0 = all0 && x == 0;
+                all1 = all1 && x == 1;
+            }
+            common += all0 || all1;
+        }
+        EXPECT_EQ(common, 1) << "triangle " << t << " is not inside one face";
+    }
+    EXPECT_TRUE(check(m).manifold_oriented);
+    (void)st;
+}

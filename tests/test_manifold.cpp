@@ -1,0 +1,253 @@
+// The manifold promise where non-manifold duals are most common: small N on tori and double tori, thin
+// slabs, a tiny handle; preserve_topology; and the closed shared meshes.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+
+#include "dual_test_util.hpp"
+#include "generate_detail.hpp"
+#include "manifold_repair.hpp"
+#include "meshcvd/clean.hpp"
+#include "meshcvd/error.hpp"
+#include "meshcvd/generate.hpp"
+#include "meshcvd/io.hpp"
+
+using namespace meshcvd;
+using dualtest::bfs_clustering;
+using dualtest::expect_promise;
+
+namespace {
+
+const uint32_t kSmallN[] = {10, 20, 50, 100, 300};
+
+Mesh cleaned(const Mesh& m) { return clean(m).mesh; }
+
+// polygonize gives closed oriented manifolds (clean() would only cut out the zero-area slivers).
+Mesh polygonized(const std::function<double(double, double, double)>& f, const std::array<double, 3>& lo,
+                 const std::array<double, 3>& hi, uint32_t res) {
+    return detail::polygonize(f, lo, hi, res);
+}
+
+Mesh thin_slab() {
+    auto f = [](double x, double y, double z) {
+        // Offsets keep the faces off the grid planes (no exact zero-area slivers).
+        return std::max({std::fabs(x) - 0.807, std::fabs(y) - 0.813, std::fabs(z) - 0.0203});
+    };
+    return polygonized(f, {-1, -1, -0.05}, {1, 1, 0.05}, 70);
+}
+
+/// A unit sphere with a small ring (major radius 0.25, minor 0.08) through its north pole: genus 1.
+/// Odd radii and box keep the surface off the grid nodes (no zero-area slivers).
+Mesh sphere_with_tiny_handle() {
+    auto f = [](double x, double y, double z) {
+        double s = std::sqrt(x * x + y * y + z * z) - 0.9987;
+        double q = std::sqrt(y * y + (z - 1.1513) * (z - 1.1513)) - 0.2503;
+        double t = std::sqrt(q * q + x * x) - 0.0807;
+        return std::min(s, t);
+    };
+    return polygonized(f, {-1.213, -1.207, -1.211}, {1.219, 1.223, 1.517}, 50);
+}
+
+int64_t genus_of(const Mesh& m) { return check_topology(m).genus; }
+
+Clustering library_clustering(const Mesh& m, uint32_t n, uint64_t seed = 0) {
+    ClusterOptions co;
+    co.num_clusters = n;
+    co.seed = seed;
+    co.threads = 2;
+    return cluster(m, co);
+}
+
+}  // namespace
+
+TEST(Manifold, FixturesAreWhatTheySayTheyAre) {
+    EXPECT_EQ(genus_of(make_torus(20000)), 1);
+    EXPECT_EQ(genus_of(make_double_torus(2500)), 2);
+    for (const Mesh& m : {thin_slab(), sphere_with_tiny_handle()}) {
+        Topology t = check_topology(m);
+        EXPECT_TRUE(t.closed && t.manifold && t.oriented);
+        EXPECT_EQ(t.degenerate_triangles, 0u);
+    }
+    EXPECT_EQ(genus_of(thin_slab()), 0);
+    EXPECT_EQ(genus_of(sphere_with_tiny_handle()), 1);
+}
+
+TEST(Manifold, RejectsAnInputThatIsNotAnOrientedManifoldWhenItMatters) {
+    // Two tetrahedra sharing a vertex (a pinch): the fallback cannot start from it.
+    Mesh m;
+    m.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, -1, 0, 0, 0, -1, 0, 0, 0, -1};
+    m.triangles = {0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3, 0, 4, 5, 0, 6, 4, 0, 5, 6, 4, 6, 5};
+    Clustering c;
+    c.num_clusters = 7;
+    c.cluster_of_item = {0, 1, 2, 3, 4, 5, 6, 0};
+    EXPECT_THROW(build_dual(m, c), InputError);
+}
+
+TEST(Manifold, ToriAtSmallN) {
+    for (uint64_t seed : {1u, 2u}) {
+        Mesh m = make_torus(20000, 0.35, 0.5, seed);
+        for (uint32_t n : kSmallN) {
+            std::string what = "torus seed " + std::to_string(seed) + " N " + std::to_string(n);
+            expect_promise(build_dual(m, bfs_clustering(m, n, seed * 100 + n)).mesh, n, what + " bfs", -1, 1);
+            expect_promise(build_dual(m, library_clustering(m, n, seed)).mesh, n, what + " acvd", -1, 1);
+        }
+    }
+}
+
+TEST(Manifold, ThinToriAtSmallN) {
+    Mesh m = make_torus(20000, 0.12, 0.5, 3);
+    for (uint32_t n : kSmallN) {
+        expect_promise(build_dual(m, library_clustering(m, n)).mesh, n, "thin torus N " + std::to_string(n), -1, 1);
+    }
+}
+
+TEST(Manifold, DoubleToriAtSmallN) {
+    Mesh m = make_double_torus(2500);
+    for (uint32_t n : kSmallN) {
+        std::string what = "double torus N " + std::to_string(n);
+        expect_promise(build_dual(m, bfs_clustering(m, n, n)).mesh, n, what + " bfs", -1, 1);
+        expect_promise(build_dual(m, library_clustering(m, n)).mesh, n, what + " acvd", -1, 1);
+    }
+}
+
+TEST(Manifold, ThinSlab) {
+    Mesh m = thin_slab();
+    for (uint32_t n : kSmallN) {
+        std::string what = "slab N " + std::to_string(n);
+        expect_promise(build_dual(m, bfs_clustering(m, n, n)).mesh, n, what + " bfs", 0, 1);
+        expect_promise(build_dual(m, library_clustering(m, n)).mesh, n, what + " acvd", 0, 1);
+    }
+}
+
+TEST(Manifold, TinyHandleMayCloseByDefaultAndStaysWithPreserveTopology) {
+    Mesh m = sphere_with_tiny_handle();
+    for (uint32_t n : {20u, 50u, 300u}) {
+        std::string what = "tiny handle N " + std::to_string(n);
+        DualResult r = build_dual(m, library_clustering(m, n));
+        expect_promise(r.mesh, n, what, -1, 1);
+        EXPECT_EQ(r.stats.genus_in, 1);
+        EXPECT_EQ(r.stats.genus_out, genus_of(r.mesh));
+        EXPECT_EQ(r.stats.handles_closed, uint64_t(1 - r.stats.genus_out));
+        DualOptions keep;
+        keep.preserve_topology = true;
+        DualResult k = build_dual(m, library_clustering(m, n), keep);
+        expect_promise(k.mesh, n, what + " preserve", 1, 1);
+        EXPECT_EQ(k.stats.handles_closed, 0u);
+    }
+}
+
+TEST(Manifold, PreserveTopologyOnToriAndDoubleTori) {
+    DualOptions keep;
+    keep.preserve_topology = true;
+    Mesh t = make_torus(20000, 0.35, 0.5, 5);
+    Mesh d = make_double_torus(2500);
+    for (uint32_t n : {10u, 20u, 50u, 100u}) {
+        expect_promise(build_dual(t, library_clustering(t, n), keep).mesh, n, "torus N " + std::to_string(n), 1, 1);
+        expect_promise(build_dual(d, library_clustering(d, n), keep).mesh, n, "2-torus N " + std::to_string(n), 2, 1);
+    }
+}
+
+TEST(Manifold, PreserveTopologyNamesTheSmallestN) {
+    DualOptions keep;
+    keep.preserve_topology = true;
+    Mesh t = make_torus(5000);
+    try {
+        build_dual(t, bfs_clustering(t, 5, 1), keep);
+        FAIL() << "a torus with 5 vertices was accepted";
+    } catch (const JobError& e) {
+        EXPECT_NE(std::string(e.what()).find("smallest N that works is 7"), std::string::npos) << e.what();
+    }
+    Mesh d = make_double_torus(2500);
+    EXPECT_THROW(build_dual(d, bfs_clustering(d, 8, 1), keep), JobError);
+}
+
+TEST(Manifold, ContractionReachesExactlyTheTarget) {
+    // The construction behind the fallback, alone: every label reached and the topology kept.
+    Mesh m = make_double_torus(2500);
+    Adjacency adj = build_adjacency(m);
+    for (uint32_t n : {12u, 40u, 200u}) {
+        Clustering c = bfs_clustering(m, n, n, ItemKind::vertices);
+        std::vector<double> w(adj.num_vertices, 1.0);
+        ContractResult r = contract_labels(m, adj, c.cluster_of_item, n, w, n);
+        ASSERT_FALSE(r.stalled);
+        ASSERT_EQ(r.num_vertices, n);
+        Mesh out = r.mesh;
+        out.positions.assign(3 * n, 0.0f);
+        Topology t = check_topology(out);
+        EXPECT_TRUE(t.manifold && t.closed && t.oriented) << n;
+        EXPECT_EQ(t.genus, 2) << n;
+        EXPECT_EQ(t.unreferenced_vertices, 0u) << n;
+        EXPECT_EQ(dualtest::duplicates_by_index(out), 0u) << n;
+    }
+}
+
+TEST(Manifold, ViolationsAreFoundAndCounted) {
+    // A rough clustering of a thin torus at small N always has closed-ball violations.
+    Mesh m = make_torus(20000, 0.12, 0.5, 3);
+    Adjacency adj = build_adjacency(m);
+    Clustering c = bfs_clustering(m, 10, 3);
+    std::vector<uint8_t> bad;
+    std::vector<uint32_t> where;
+    ViolationCounts v = find_violations(m, adj, c.cluster_of_item, 10, true, &bad, &where);
+    EXPECT_GT(v.total(), 0u);
+    EXPECT_FALSE(where.empty());
+    DualResult r = build_dual(m, c);
+    EXPECT_EQ(r.stats.violations_found, v.total());
+    expect_promise(r.mesh, 10, "thin torus 10");
+}
+
+// ---- shared real meshes -------------------------------------------------------------------------
+
+namespace {
+
+struct SharedCase {
+    const char* name;
+    int64_t genus;  // for preserve_topology; -1: not tested
+};
+
+bool shared_available() { return std::filesystem::exists(MESHCVD_SHARED_DIR "/meshes/MANIFEST.md"); }
+
+Mesh read_shared(const std::string& name) {
+    return cleaned(read_mesh(std::string(MESHCVD_SHARED_DIR "/meshes/") + name + ".ply"));
+}
+
+}  // namespace
+
+TEST(SharedMeshes, ClosedManifoldMeshesKeepThePromise) {
+    if (!shared_available()) GTEST_SKIP() << "no shared meshes at " MESHCVD_SHARED_DIR;
+    const char* names[] = {"igea", "amo", "nefertiti", "horse", "armadillo_43k", "bunny_pmp_closed", "elephant_pmp",
+                           "bumpy_cube", "rocker_arm", "cheburashka", "fandisk_hoppe", "homer", "max_planck_dec",
+                           "fertility", "spot"};
+    uint32_t fallbacks = 0, runs = 0;
+    for (const char* name : names) {
+        Mesh m = read_shared(name);
+        std::vector<uint32_t> ns = {300, 2000};
+        if (m.num_triangles() < 60000) ns.push_back(10000);
+        for (uint32_t n : ns) {
+            if (n * 3 > m.num_triangles()) continue;
+            DualResult r = build_dual(m, library_clustering(m, n));
+            expect_promise(r.mesh, n, std::string(name) + " N " + std::to_string(n), -1,
+                           check_topology(m).components);
+            fallbacks += r.stats.fallback_fixes ? 1 : 0;
+            ++runs;
+        }
+    }
+    RecordProperty("fallbacks", std::to_string(fallbacks) + " of " + std::to_string(runs));
+    std::printf("[ info ] fallback needed in %u of %u shared-mesh runs\n", fallbacks, runs);
+}
+
+TEST(SharedMeshes, PreserveTopologyKeepsTheGenus) {
+    if (!shared_available()) GTEST_SKIP() << "no shared meshes at " MESHCVD_SHARED_DIR;
+    const SharedCase cases[] = {{"fertility", 4}, {"rocker_arm", 1}, {"elephant_pmp", 3}};
+    DualOptions keep;
+    keep.preserve_topology = true;
+    for (const SharedCase& c : cases) {
+        Mesh m = read_shared(c.name);
+        ASSERT_EQ(check_topology(m).genus, c.genus) << c.name;
+        for (uint32_t n : {300u, 2000u}) {
+            DualResult r = build_dual(m, library_clustering(m, n), keep);
+            expect_promise(r.mesh, n, std::string(c.name) + " preserve N " + std::to_string(n), c.genus, 1);
+        }
+    }
+}

@@ -1,0 +1,306 @@
+// Closest point on a triangle and on a mesh (the index), and the three vertex placements.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "closest_point.hpp"
+#include "meshcvd/error.hpp"
+#include "meshcvd/generate.hpp"
+#include "placement.hpp"
+
+using namespace meshcvd;
+
+namespace {
+
+double d2(const double* a, const double* b) {
+    return (a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2]);
+}
+
+// Unit cube [0,1]^3, each face an n x n grid of quads split in two, vertices welded, outward CCW.
+Mesh make_cube(int n) {
+    Mesh m;
+    std::vector<int> id((n + 1) * (n + 1) * (n + 1), -1);
+    auto vid = [&](int i, int j, int k) {
+        int& r = id[(i * (n + 1) + j) * (n + 1) + k];
+        if (r < 0) {
+            r = static_cast<int>(m.num_vertices());
+            m.positions.push_back(float(i) / n);
+            m.positions.push_back(float(j) / n);
+            m.positions.push_back(float(k) / n);
+        }
+        return uint32_t(r);
+    };
+    // Face axis `ax` at side s (0 or n); (u, v) the other two axes in right-handed order.
+    for (int ax = 0; ax < 3; ++ax)
+        for (int s = 0; s <= n; s += n) {
+            int u = (ax + 1) % 3, v = (ax + 2) % 3;
+            for (int a = 0; a < n; ++a)
+                for (int b = 0; b < n; ++b) {
+                    uint32_t q[4];
+                    int uv[4][2] = {{a, b}, {a + 1, b}, {a + 1, b + 1}, {a, b + 1}};
+                    for (int c = 0; c < 4; ++c) {
+                        int x[3];
+                        x[ax] = s, x[u] = uv[c][0], x[v] = uv[c][1];
+                        q[c] = vid(x[0], x[1], x[2]);
+                    }
+                    // (u, v) counter-clockwise seen from +ax; flip for the s = 0 side.
+                    if (s == n) {
+                        m.triangles.insert(m.triangles.end(), {q[0], q[1], q[2], q[0], q[2], q[3]});
+                    } else {
+                        m.triangles.insert(m.triangles.end(), {q[0], q[2], q[1], q[0], q[3], q[2]});
+                    }
+                }
+        }
+    return m;
+}
+
+uint32_t octant(double x, double y, double z) { return (x > 0.5 ? 1 : 0) | (y > 0.5 ? 2 : 0) | (z > 0.5 ? 4 : 0); }
+
+std::vector<uint32_t> octant_clusters(const Mesh& m, ItemKind kind) {
+    std::vector<uint32_t> c;
+    const float* P = m.positions.data();
+    if (kind == ItemKind::vertices) {
+        for (size_t v = 0; v < m.num_vertices(); ++v) c.push_back(octant(P[3 * v], P[3 * v + 1], P[3 * v + 2]));
+    } else {
+        for (size_t t = 0; t < m.num_triangles(); ++t) {
+            double s[3] = {0, 0, 0};
+            for (int k = 0; k < 3; ++k)
+                for (int j = 0; j < 3; ++j) s[j] += P[3 * m.triangles[3 * t + k] + j] / 3.0;
+            c.push_back(octant(s[0], s[1], s[2]));
+        }
+    }
+    return c;
+}
+
+}  // namespace
+
+TEST(ClosestPointTriangle, Regions) {
+    const double a[3] = {0, 0, 0}, b[3] = {1, 0, 0}, c[3] = {0, 1, 0};
+    struct Case {
+        double p[3], q[3];
+    } cases[] = {
+        {{-1, -1, 1}, {0, 0, 0}},        // vertex a
+        {{2, -0.5, -1}, {1, 0, 0}},      // vertex b
+        {{-0.2, 3, 0}, {0, 1, 0}},       // vertex c
+        {{0.5, -1, 2}, {0.5, 0, 0}},     // edge ab
+        {{-1, 0.25, 0}, {0, 0.25, 0}},   // edge ca
+        {{1, 1, -3}, {0.5, 0.5, 0}},     // edge bc
+        {{0.2, 0.3, 5}, {0.2, 0.3, 0}},  // face
+        {{0.2, 0.3, 0}, {0.2, 0.3, 0}},  // on the face
+    };
+    for (const Case& k : cases) {
+        double out[3], bary[3];
+        double dd = closest_point_on_triangle(k.p, a, b, c, out, bary);
+        EXPECT_NEAR(out[0], k.q[0], 1e-12);
+        EXPECT_NEAR(out[1], k.q[1], 1e-12);
+        EXPECT_NEAR(out[2], k.q[2], 1e-12);
+        EXPECT_NEAR(dd, d2(k.p, k.q), 1e-12);
+        EXPECT_NEAR(bary[0] + bary[1] + bary[2], 1.0, 1e-12);
+    }
+}
+
+TEST(ClosestPointTriangle, DegenerateAndRandomAgainstSampling) {
+    // Repeated vertex and collinear triangles behave as segments, never NaN.
+    const double a[3] = {0, 0, 0}, b[3] = {2, 0, 0}, p[3] = {1, 1, 0}, p2[3] = {3, 0, 1};
+    double out[3];
+    EXPECT_NEAR(closest_point_on_triangle(p, a, a, b, out), 1.0, 1e-12);
+    EXPECT_NEAR(out[0], 1.0, 1e-12);
+    const double mid[3] = {1, 0, 0};
+    EXPECT_NEAR(closest_point_on_triangle(p2, a, mid, b, out), 2.0, 1e-12);
+    EXPECT_NEAR(closest_point_on_triangle(p2, a, a, a, out), 10.0, 1e-12);
+
+    std::mt19937_64 rng(7);
+    std::uniform_real_distribution<double> U(-1, 1);
+    for (int it = 0; it < 200; ++it) {
+        double v[3][3], q[3];
+        for (auto& x : v)
+            for (double& y : x) y = U(rng);
+        for (double& y : q) y = 2 * U(rng);
+        double best = closest_point_on_triangle(q, v[0], v[1], v[2], out);
+        // No sampled point of the triangle is closer (the exact minimum is below every sample).
+        const int n = 60;
+        double sampled = HUGE_VAL;
+        for (int i = 0; i <= n; ++i)
+            for (int j = 0; i + j <= n; ++j) {
+                double u = double(i) / n, w = double(j) / n, s[3];
+                for (int k = 0; k < 3; ++k) s[k] = (1 - u - w) * v[0][k] + u * v[1][k] + w * v[2][k];
+                sampled = std::min(sampled, d2(q, s));
+            }
+        EXPECT_LE(best, sampled + 1e-12);
+        EXPECT_GT(best, sampled - 0.05);  // and close to the sampled minimum
+    }
+}
+
+namespace {
+void check_index_against_brute_force(const Mesh& m, uint64_t seed) {
+    ClosestPointIndex index(m);
+    ASSERT_EQ(index.num_triangles(), m.num_triangles());
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> U(-1.6, 1.6);
+    std::vector<float> pts;
+    for (int i = 0; i < 300; ++i) pts.push_back(static_cast<float>(U(rng)));
+    const size_t n = pts.size() / 3;
+    std::vector<ClosestPointIndex::Hit> batch(n);
+    index.closest_batch(pts.data(), n, batch.data(), 2);
+    const float* P = m.positions.data();
+    for (size_t i = 0; i < n; ++i) {
+        double p[3] = {pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]};
+        double best = HUGE_VAL;
+        for (size_t t = 0; t < m.num_triangles(); ++t) {
+            double v[3][3], out[3];
+            for (int c = 0; c < 3; ++c)
+                for (int k = 0; k < 3; ++k) v[c][k] = P[3 * m.triangles[3 * t + c] + k];
+            best = std::min(best, closest_point_on_triangle(p, v[0], v[1], v[2], out));
+        }
+        ClosestPointIndex::HitD h = index.closest(p);
+        ASSERT_NE(h.triangle, kInvalid);
+        EXPECT_NEAR(h.distance2, best, 1e-9 * (1 + best));
+        EXPECT_NEAR(d2(p, h.point), h.distance2, 1e-9 * (1 + best));
+        EXPECT_NEAR(batch[i].distance2, best, 1e-5 * (1 + best));
+        EXPECT_EQ(batch[i].triangle, h.triangle);
+        // Within a radius: the same answer when the radius covers it, nothing when it does not.
+        ClosestPointIndex::HitD w = index.closest_within(p, std::sqrt(best) * 1.01 + 1e-9);
+        EXPECT_EQ(w.triangle, h.triangle);
+        if (best > 1e-6) EXPECT_EQ(index.closest_within(p, std::sqrt(best) * 0.99).triangle, kInvalid);
+    }
+}
+}  // namespace
+
+TEST(ClosestPointIndex, SphereMatchesBruteForce) { check_index_against_brute_force(make_sphere(4000, 0.5, 3), 11); }
+
+TEST(ClosestPointIndex, TorusMatchesBruteForce) { check_index_against_brute_force(make_torus(4000, 0.35, 0.5, 2), 12); }
+
+TEST(ClosestPointIndex, TrianglesWithinMatchesBruteForce) {
+    Mesh m = make_torus(3000, 0.35, 0.5, 5);
+    ClosestPointIndex index(m);
+    std::mt19937_64 rng(3);
+    std::uniform_real_distribution<double> U(-1.4, 1.4);
+    const float* P = m.positions.data();
+    for (int it = 0; it < 40; ++it) {
+        double p[3] = {U(rng), U(rng), 0.3 * U(rng)}, r = 0.05 + 0.2 * (it % 4);
+        std::vector<uint32_t> got, want;
+        index.triangles_within(p, r, got);
+        for (uint32_t t = 0; t < m.num_triangles(); ++t) {
+            double v[3][3], out[3];
+            for (int c = 0; c < 3; ++c)
+                for (int k = 0; k < 3; ++k) v[c][k] = P[3 * m.triangles[3 * t + c] + k];
+            if (closest_point_on_triangle(p, v[0], v[1], v[2], out) <= r * r) want.push_back(t);
+        }
+        EXPECT_EQ(got, want) << it;
+        double a[3], b[3], c[3];
+        index.triangle(7, a, b, c);
+        EXPECT_EQ(a[0], P[3 * m.triangles[21]]);
+        EXPECT_EQ(c[2], P[3 * m.triangles[23] + 2]);
+    }
+}
+
+TEST(ClosestPointIndex, EmptyMesh) {
+    Mesh m;
+    ClosestPointIndex index(m);
+    float p[3] = {0, 0, 0};
+    EXPECT_EQ(index.closest(p).triangle, kInvalid);
+}
+
+TEST(Placement, CubeCornersQemExact) {
+    Mesh cube = make_cube(5);
+    ClosestPointIndex index(cube);
+    for (ItemKind kind : {ItemKind::triangles, ItemKind::vertices}) {
+        std::vector<uint32_t> cl = octant_clusters(cube, kind);
+        std::vector<float> q = place_vertices(cube, kind, cl, 8, Placement::qem, &index, 2);
+        ASSERT_EQ(q.size(), 24u);
+        for (uint32_t c = 0; c < 8; ++c) {
+            double corner[3] = {double(c & 1), double((c >> 1) & 1), double((c >> 2) & 1)};
+            double p[3] = {q[3 * c], q[3 * c + 1], q[3 * c + 2]};
+            EXPECT_LT(std::sqrt(d2(p, corner)), 1e-5) << "cluster " << c;
+        }
+    }
+}
+
+TEST(Placement, CubeClosestAndProject) {
+    Mesh cube = make_cube(5);
+    ClosestPointIndex index(cube);
+    for (ItemKind kind : {ItemKind::triangles, ItemKind::vertices}) {
+        std::vector<uint32_t> cl = octant_clusters(cube, kind);
+        std::vector<float> cv = place_vertices(cube, kind, cl, 8, Placement::closest, nullptr, 1);
+        std::vector<float> pr = place_vertices(cube, kind, cl, 8, Placement::project, &index, 1);
+        for (uint32_t c = 0; c < 8; ++c) {
+            // closest: exactly an input vertex, in the cluster's octant.
+            bool is_vertex = false;
+            for (size_t v = 0; v < cube.num_vertices() && !is_vertex; ++v)
+                is_vertex = cube.positions[3 * v] == cv[3 * c] && cube.positions[3 * v + 1] == cv[3 * c + 1] &&
+                            cube.positions[3 * v + 2] == cv[3 * c + 2];
+            EXPECT_TRUE(is_vertex) << c;
+            // project: on the surface (one coordinate 0 or 1), in the octant, not at the corner.
+            double p[3] = {pr[3 * c], pr[3 * c + 1], pr[3 * c + 2]};
+            double on = HUGE_VAL;
+            for (int k = 0; k < 3; ++k) on = std::min({on, std::fabs(p[k]), std::fabs(p[k] - 1)});
+            EXPECT_LT(on, 1e-6) << c;
+            EXPECT_EQ(octant(p[0], p[1], p[2]), c);
+            double corner[3] = {double(c & 1), double((c >> 1) & 1), double((c >> 2) & 1)};
+            EXPECT_GT(std::sqrt(d2(p, corner)), 0.1) << c;  // only qem finds the corner
+            EXPECT_EQ(octant(cv[3 * c], cv[3 * c + 1], cv[3 * c + 2]), c);
+        }
+    }
+}
+
+TEST(Placement, FlatClusterQemStaysAtCentroid) {
+    // A flat grid in quadrants: the quadric is rank 1, so qem must equal the projected centroid.
+    Mesh g = make_grid(8, 8, 2.0, 2.0);
+    std::vector<uint32_t> cl;
+    for (size_t t = 0; t < g.num_triangles(); ++t) {
+        double x = 0, y = 0;
+        for (int k = 0; k < 3; ++k) {
+            x += g.positions[3 * g.triangles[3 * t + k]] / 3.0;
+            y += g.positions[3 * g.triangles[3 * t + k] + 1] / 3.0;
+        }
+        cl.push_back((x > 1 ? 1 : 0) + (y > 1 ? 2 : 0));
+    }
+    std::vector<float> q = place_vertices(g, ItemKind::triangles, cl, 4, Placement::qem, nullptr, 2);
+    std::vector<float> p = place_vertices(g, ItemKind::triangles, cl, 4, Placement::project, nullptr, 2);
+    for (int c = 0; c < 4; ++c) {
+        EXPECT_NEAR(q[3 * c], 0.5 + (c & 1), 1e-5);
+        EXPECT_NEAR(q[3 * c + 1], 0.5 + (c >> 1), 1e-5);
+        for (int k = 0; k < 3; ++k) EXPECT_NEAR(q[3 * c + k], p[3 * c + k], 1e-6);
+    }
+}
+
+TEST(Placement, DeterministicAcrossThreadsAndEmptyCluster) {
+    Mesh s = make_sphere(6000, 0.5, 4);
+    // Clusters by a coarse 3D grid of cells, plus one cluster id that no item uses.
+    std::vector<uint32_t> cl;
+    for (size_t t = 0; t < s.num_triangles(); ++t) {
+        double c[3] = {0, 0, 0};
+        for (int k = 0; k < 3; ++k)
+            for (int j = 0; j < 3; ++j) c[j] += s.positions[3 * s.triangles[3 * t + k] + j] / 3.0;
+        int ix = int((c[0] + 1.01) * 2), iy = int((c[1] + 1.01) * 2), iz = int((c[2] + 1.01) * 2);
+        cl.push_back(uint32_t((ix * 5 + iy) * 5 + iz));
+    }
+    const uint32_t n = 126;
+    ClosestPointIndex index(s);
+    for (Placement pl : {Placement::closest, Placement::project, Placement::qem}) {
+        std::vector<float> a = place_vertices(s, ItemKind::triangles, cl, n, pl, &index, 1);
+        std::vector<float> b = place_vertices(s, ItemKind::triangles, cl, n, pl, &index, 2);
+        EXPECT_EQ(a, b);
+        EXPECT_EQ(a[3 * 125], 0.f);  // the unused cluster
+        // Used clusters sit on the unit sphere (within the mesh's chordal error).
+        std::vector<bool> used(n, false);
+        for (uint32_t c : cl) used[c] = true;
+        for (uint32_t c = 0; c < n; ++c) {
+            if (!used[c]) continue;
+            double r = std::sqrt(a[3 * c] * a[3 * c] + a[3 * c + 1] * a[3 * c + 1] + a[3 * c + 2] * a[3 * c + 2]);
+            EXPECT_NEAR(r, 1.0, 0.02) << c;
+        }
+    }
+}
+
+TEST(Placement, RejectsBadInput) {
+    Mesh cube = make_cube(2);
+    std::vector<uint32_t> cl(cube.num_triangles(), 0);
+    cl[3] = 5;
+    EXPECT_THROW(place_vertices(cube, ItemKind::triangles, cl, 2, Placement::closest, nullptr, 1), JobError);
+    cl.pop_back();
+    EXPECT_THROW(place_vertices(cube, ItemKind::triangles, cl, 8, Placement::closest, nullptr, 1), JobError);
+}
