@@ -89,17 +89,22 @@ void run(const char* name, const Mesh& mesh, uint32_t n, int threads, ItemKind k
 
 int main(int argc, char** argv) {
     int threads = 0;
-    bool quick = false, sweep = false;
+    bool quick = false, sweep = false, sphere_only = false;
     for (int a = 1; a < argc; ++a) {
         if (!std::strcmp(argv[a], "--threads") && a + 1 < argc) threads = std::atoi(argv[++a]);
         if (!std::strcmp(argv[a], "--quick")) quick = true;
         if (!std::strcmp(argv[a], "--sweep")) sweep = true;
+        if (!std::strcmp(argv[a], "--sphere")) sphere_only = true;
     }
     std::printf("%-22s %8s %7s %s %4s %-8s %6s %6s %6s %6s %6s %5s %9s %3s %12s %6s %6s\n", "input", "items", "N", "kind",
                 "grad", "init", "adj", "graph", "init", "minim", "conn", "pass", "moves", "rnd", "energy", "total", "cpu");
     const auto S = ClusterOptions::Init::spread_seeds, W = ClusterOptions::Init::weighted_seeds,
                R = ClusterOptions::Init::random_seeds;
     const auto TRI = ItemKind::triangles;
+    if (sphere_only) {
+        run("sphere 1M", make_sphere(1000000), 10000, threads, TRI, 0, S);
+        return 0;
+    }
     Mesh torus = make_torus(1000000);
     run("torus 1M", torus, 10000, threads, TRI, 0, S);
     if (quick) return 0;

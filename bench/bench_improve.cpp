@@ -35,8 +35,7 @@ public:
         cen_.resize(3 * nf);
         for (size_t t = 0; t < nf; ++t) {
             order_[t] = uint32_t(t);
-            for (int k = 0; k < 3; ++k)
-                cen_[3 * t + k] = (P(t, 0)[k] + P(t, 1)[k] + P(t, 2)[k]) / 3.f;
+            for (int k = 0; k < 3; ++k) cen_[3 * t + k] = (P(t, 0)[k] + P(t, 1)[k] + P(t, 2)[k]) / 3.f;
         }
         nodes_.reserve(nf + 2);
         nodes_.emplace_back();
@@ -76,7 +75,9 @@ private:
         float lo[3], hi[3];
         uint32_t first, count;  // leaf: triangles order_[first, first+count); inner: children first, first+1
     };
-    const float* P(size_t t, int c) const { return m_.positions.data() + 3 * size_t(m_.triangles[3 * t + c]); }
+    const float* P(size_t t, int c) const {
+        return m_.positions.data() + 3 * size_t(m_.triangles[3 * t + c]);
+    }
     static double box_d2(const Node& n, const double p[3]) {
         double d = 0;
         for (int k = 0; k < 3; ++k) {
@@ -144,19 +145,19 @@ int main(int argc, char** argv) {
     Mesh torus = make_torus(nt);
     std::printf("make_torus(%u): %zu triangles, %.2f s\n", nt, torus.num_triangles(), now() - t0);
 
-    // Queries: half near the surface (a vertex moved by up to 2% of the diagonal: the smoothing and
-    // placement case), half anywhere in the bounding box (the distance-measurement worst case).
+    // Near queries: a vertex moved by up to 0.5% of the diagonal (the placement / smoothing / sampled
+    // distance case). Far queries: anywhere in the bounding box, many in the hole of the torus where a
+    // whole ring of the surface is nearly equidistant (a worst case for any BVH).
     std::mt19937_64 rng(1);
     std::uniform_real_distribution<float> U(-1, 1);
-    std::vector<float> pts(3 * nq);
+    const size_t nfar = nq / 10;
+    std::vector<float> pts(3 * nq), far(3 * nfar);
     for (size_t i = 0; i < nq; ++i) {
-        if (i % 2 == 0) {
-            size_t v = rng() % torus.num_vertices();
-            for (int k = 0; k < 3; ++k) pts[3 * i + k] = torus.positions[3 * v + k] + 0.06f * U(rng);
-        } else {
-            pts[3 * i] = 1.4f * U(rng), pts[3 * i + 1] = 1.4f * U(rng), pts[3 * i + 2] = 0.4f * U(rng);
-        }
+        size_t v = rng() % torus.num_vertices();
+        for (int k = 0; k < 3; ++k) pts[3 * i + k] = torus.positions[3 * v + k] + 0.015f * U(rng);
     }
+    for (size_t i = 0; i < nfar; ++i)
+        far[3 * i] = 1.4f * U(rng), far[3 * i + 1] = 1.4f * U(rng), far[3 * i + 2] = 0.4f * U(rng);
 
     for (IndexQuality q : {IndexQuality::low, IndexQuality::medium, IndexQuality::high}) {
         const char* name = q == IndexQuality::low ? "low" : q == IndexQuality::medium ? "medium" : "high";
@@ -166,38 +167,43 @@ int main(int argc, char** argv) {
         std::vector<ClosestPointIndex::Hit> hits(nq);
         index.closest_batch(pts.data(), nq, hits.data(), threads);
         double b2 = now();
-        index.closest_batch(pts.data(), nq / 4, hits.data(), 1);
+        index.closest_batch(far.data(), nfar, hits.data(), threads);
         double b3 = now();
-        std::printf("embree %-6s build %.3f s | %zu queries: %.3f s on %d threads (%.2f us/query/thread), "
-                    "1 thread %.2f us/query\n",
-                    name, b1 - b0, nq, b2 - b1, threads, (b2 - b1) * 1e6 * threads / double(nq),
-                    (b3 - b2) * 1e6 / double(nq / 4));
+        std::printf("embree %-6s build %.3f s | %zu near queries %.3f s, %zu far %.3f s (%d threads)\n", name,
+                    b1 - b0, nq, b2 - b1, nfar, b3 - b2, threads);
     }
     {
         double b0 = now();
         SimpleBvh bvh(torus);
         double b1 = now();
         std::vector<double> d(nq);
-        in_arena(threads, [&] {
-            tbb::parallel_for(tbb::blocked_range<size_t>(0, nq, 1024), [&](const tbb::blocked_range<size_t>& r) {
-                for (size_t i = r.begin(); i != r.end(); ++i) {
-                    double p[3] = {pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]};
-                    uint32_t t;
-                    d[i] = bvh.closest(p, &t);
-                }
+        auto run = [&](const std::vector<float>& p3, size_t n) {
+            in_arena(threads, [&] {
+                tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1024),
+                                  [&](const tbb::blocked_range<size_t>& r) {
+                                      for (size_t i = r.begin(); i != r.end(); ++i) {
+                                          double p[3] = {p3[3 * i], p3[3 * i + 1], p3[3 * i + 2]};
+                                          uint32_t t;
+                                          d[i] = bvh.closest(p, &t);
+                                      }
+                                  });
             });
-        });
+        };
+        run(far, nfar);
         double b2 = now();
-        // Agreement with the Embree index on a sample.
+        run(pts, nq);
+        double b3 = now();
+        // Agreement with the Embree index on a sample of the near queries.
         ClosestPointIndex index(torus);
         size_t bad = 0;
         for (size_t i = 0; i < nq; i += 97) {
             double p[3] = {pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]};
             if (std::fabs(index.closest(p).distance2 - d[i]) > 1e-9 * (1 + d[i])) ++bad;
         }
-        std::printf("simple bvh    build %.3f s | %zu queries: %.3f s on %d threads (%.2f us/query/thread); "
-                    "%zu disagreements\n",
-                    b1 - b0, nq, b2 - b1, threads, (b2 - b1) * 1e6 * threads / double(nq), bad);
+        std::printf(
+            "simple bvh    build %.3f s | %zu near queries %.3f s, %zu far %.3f s (%d threads); "
+            "%zu disagreements\n",
+            b1 - b0, nq, b3 - b2, nfar, b2 - b1, threads, bad);
     }
 
     // Improvement of a 10k-vertex irregular coarse torus against a 200k-triangle input.
@@ -210,10 +216,11 @@ int main(int argc, char** argv) {
             double a = now();
             ImproveStats st = improve_mesh(m, index, ImproveOptions{}, th);
             double b = now();
-            std::printf("improve_mesh: %zu vertices, %zu triangles, %d thread(s): %.3f s, %llu flips, "
-                        "%u steps\n",
-                        m.num_vertices(), m.num_triangles(), th, b - a, (unsigned long long)st.flips,
-                        st.smoothing_steps);
+            std::printf(
+                "improve_mesh: %zu vertices, %zu triangles, %d thread(s): %.3f s, %llu flips, "
+                "%u steps\n",
+                m.num_vertices(), m.num_triangles(), th, b - a, (unsigned long long)st.flips,
+                st.smoothing_steps);
         }
     }
     return 0;

@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <string>
 #include <vector>
 
@@ -22,18 +23,29 @@ double now() {
     return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
+double cpu_now() {
+    timespec t{};
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+    return double(t.tv_sec) + double(t.tv_nsec) * 1e-9;
+}
+
 double file_mb(const std::string& p) {
     struct stat st {};
     return ::stat(p.c_str(), &st) == 0 ? double(st.st_size) / 1e6 : 0.0;
 }
 
+struct Timing {
+    double wall = 1e30, cpu = 1e30;  // best of n, seconds
+};
+
 template <typename F>
-double best_of(int n, F&& f) {
-    double best = 1e30;
+Timing best_of(int n, F&& f) {
+    Timing best;
     for (int i = 0; i < n; ++i) {
-        double t0 = now();
+        double t0 = now(), c0 = cpu_now();
         f();
-        best = std::min(best, now() - t0);
+        best.wall = std::min(best.wall, now() - t0);
+        best.cpu = std::min(best.cpu, cpu_now() - c0);
     }
     return best;
 }
@@ -55,25 +67,34 @@ int main(int argc, char** argv) {
     Mesh mesh = make_torus(tris);
     std::printf("torus: %zu vertices, %zu triangles (generated in %.2f s), best of %d, temp dir %s\n",
                 mesh.num_vertices(), mesh.num_triangles(), now() - t0, reps, dir.c_str());
-    std::printf("%-18s %9s %10s %9s %10s %9s\n", "format", "size MB", "write ms", "MB/s", "read ms", "MB/s");
+    // wall = elapsed, best of n (MB/s from it); cpu = this process's CPU time, best of n, which stays
+    // meaningful on a loaded machine
+    std::printf("%-16s %8s %9s %8s %7s %9s %8s %7s\n", "format", "size MB", "write ms", "cpu ms", "MB/s",
+                "read ms", "cpu ms", "MB/s");
     struct Case {
         const char* label;
         const char* file;
         bool ascii;
     };
     const Case cases[] = {
-        {"PLY binary", "m.ply", false}, {"PLY ascii", "m_ascii.ply", true}, {"OBJ", "m.obj", false},
-        {"OFF", "m.off", false},        {"STL binary", "m.stl", false},     {"STL ascii", "m_ascii.stl", true},
-        {"PLY binary .gz", "m.ply.gz", false}, {"OBJ .gz", "m.obj.gz", false},
+        {"PLY binary", "m.ply", false},
+        {"PLY ascii", "m_ascii.ply", true},
+        {"OBJ", "m.obj", false},
+        {"OFF", "m.off", false},
+        {"STL binary", "m.stl", false},
+        {"STL ascii", "m_ascii.stl", true},
+        {"PLY binary .gz", "m.ply.gz", false},
+        {"OBJ .gz", "m.obj.gz", false},
     };
     for (const Case& c : cases) {
         std::string p = dir + "/" + c.file;
         WriteOptions opt;
         opt.ascii = c.ascii;
-        double w = best_of(reps, [&] { write_mesh(p, mesh, opt); });
+        Timing w = best_of(reps, [&] { write_mesh(p, mesh, opt); });
         double mb = file_mb(p);
-        double r = best_of(reps, [&] { g_sink = read_mesh(p).num_triangles(); });
-        std::printf("%-18s %9.1f %10.1f %9.0f %10.1f %9.0f\n", c.label, mb, w * 1e3, mb / w, r * 1e3, mb / r);
+        Timing r = best_of(reps, [&] { g_sink = read_mesh(p).num_triangles(); });
+        std::printf("%-16s %8.1f %9.1f %8.1f %7.0f %9.1f %8.1f %7.0f\n", c.label, mb, w.wall * 1e3,
+                    w.cpu * 1e3, mb / w.wall, r.wall * 1e3, r.cpu * 1e3, mb / r.wall);
         std::remove(p.c_str());
     }
     ::rmdir(dir.c_str());
@@ -81,10 +102,11 @@ int main(int argc, char** argv) {
     const std::string dragon = std::string(MESHCVD_SHARED_DIR) + "/meshes/dragon_vrip.ply";
     if (::access(dragon.c_str(), R_OK) == 0) {
         Mesh d;
-        double r = best_of(reps, [&] { d = read_mesh(dragon); });
+        Timing r = best_of(reps, [&] { d = read_mesh(dragon); });
         double mb = file_mb(dragon);
-        std::printf("dragon_vrip.ply: %zu vertices, %zu triangles, %.1f MB, read %.1f ms (%.0f MB/s)\n",
-                    d.num_vertices(), d.num_triangles(), mb, r * 1e3, mb / r);
+        std::printf(
+            "dragon_vrip.ply: %zu vertices, %zu triangles, %.1f MB, read %.1f ms (cpu %.1f ms, %.0f MB/s)\n",
+            d.num_vertices(), d.num_triangles(), mb, r.wall * 1e3, r.cpu * 1e3, mb / r.wall);
     } else {
         std::printf("(%s absent: dragon skipped)\n", dragon.c_str());
     }

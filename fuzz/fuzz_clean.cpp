@@ -202,9 +202,13 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
         for (uint32_t x : f.triangle_origin) require(x < r.mesh.num_triangles());
         require(f.mesh.num_triangles() >= ro.min_triangles);
         require(f.mesh.num_triangles() <= ro.max_triangles);
+        // Kept duplicates (two triangles on the same three edges) legitimately subdivide into
+        // non-manifold edges; without them refining keeps the mesh manifold and oriented.
         uint64_t inc2 = 0;
-        require(manifold(f.mesh, inc2));
-        if (inconsistent == 0) require(inc2 == 0);
+        if (o.drop_duplicates) {
+            require(manifold(f.mesh, inc2));
+            if (inconsistent == 0) require(inc2 == 0);
+        }
     } catch (const JobError&) {
         require(ro.min_triangles > ro.max_triangles / 4);  // only when 4x steps cannot stay under the limit
     }

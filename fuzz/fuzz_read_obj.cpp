@@ -13,7 +13,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
         meshcvd::Mesh m =
             meshcvd::parse_mesh(reinterpret_cast<const char*>(data), size, meshcvd::Format::obj, "fuzz");
         // A returned mesh must be valid: indices in range, at least one triangle.
-        if (m.triangles.empty() || m.triangles.size() % 3 != 0 || m.positions.size() % 3 != 0) std::terminate();
+        if (m.triangles.empty() || m.triangles.size() % 3 != 0 || m.positions.size() % 3 != 0)
+            std::terminate();
         for (uint32_t v : m.triangles)
             if (v >= m.num_vertices()) std::terminate();
     } catch (const meshcvd::Error&) {

@@ -2,6 +2,7 @@
 // file that is renamed into place only when everything has been written.
 
 #include <fcntl.h>
+#include <libdeflate.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -10,8 +11,6 @@
 #include <chrono>
 #include <cstdio>
 #include <memory>
-
-#include <libdeflate.h>
 
 #include "io_detail.hpp"
 
@@ -48,17 +47,22 @@ Format format_from_path(const std::string& path) {
     if (ext == ".obj") return Format::obj;
     if (ext == ".off") return Format::off;
     if (ext == ".stl") return Format::stl;
-    throw InputError(path, (ext.empty() ? std::string("no file extension") : "unknown extension '" + ext + "'") +
-                               " (expected .ply, .obj, .off or .stl, optionally followed by .gz)");
+    throw InputError(path,
+                     (ext.empty() ? std::string("no file extension") : "unknown extension '" + ext + "'") +
+                         " (expected .ply, .obj, .off or .stl, optionally followed by .gz)");
 }
 
 Mesh parse_mesh(const char* data, std::size_t size, Format format, const std::string& name) {
     if (size == 0) throw InputError(name, "empty file");
     switch (format) {
-        case Format::ply: return detail::parse_ply(data, size, name);
-        case Format::obj: return detail::parse_obj(data, size, name);
-        case Format::off: return detail::parse_off(data, size, name);
-        case Format::stl: return detail::parse_stl(data, size, name);
+        case Format::ply:
+            return detail::parse_ply(data, size, name);
+        case Format::obj:
+            return detail::parse_obj(data, size, name);
+        case Format::off:
+            return detail::parse_off(data, size, name);
+        case Format::stl:
+            return detail::parse_stl(data, size, name);
     }
     throw InputError(name, "unknown format");
 }
@@ -84,12 +88,17 @@ namespace {
 
 std::string reason(int e) {
     switch (e) {
-        case ENOSPC: return "disk full (no space left on device)";
-        case EDQUOT: return "disk quota exceeded";
+        case ENOSPC:
+            return "disk full (no space left on device)";
+        case EDQUOT:
+            return "disk quota exceeded";
         case EACCES:
-        case EPERM: return "permission denied";
-        case EROFS: return "read-only file system";
-        default: return std::strerror(e);
+        case EPERM:
+            return "permission denied";
+        case EROFS:
+            return "read-only file system";
+        default:
+            return std::strerror(e);
     }
 }
 
@@ -152,8 +161,8 @@ private:
         std::size_t bound = libdeflate_gzip_compress_bound(compressor_, pending_.size());
         if (packed_.capacity() < bound && !packed_.reserve(bound))
             throw OutputError(path_, "out of memory (gzip buffer)");
-        std::size_t n = libdeflate_gzip_compress(compressor_, pending_.data(), pending_.size(), packed_.data(),
-                                                 packed_.capacity());
+        std::size_t n = libdeflate_gzip_compress(compressor_, pending_.data(), pending_.size(),
+                                                 packed_.data(), packed_.capacity());
         if (n == 0) throw OutputError(path_, "gzip compression failed");
         next_.write(packed_.data(), n);
         pending_.set_size(0);
@@ -185,8 +194,9 @@ public:
         struct stat ds {};
         if (::stat(dir.c_str(), &ds) != 0) {
             int e = errno;
-            throw OutputError(path, e == ENOENT || e == ENOTDIR ? "folder '" + dir + "' does not exist"
-                                                                : "cannot access folder '" + dir + "': " + reason(e));
+            throw OutputError(path, e == ENOENT || e == ENOTDIR
+                                        ? "folder '" + dir + "' does not exist"
+                                        : "cannot access folder '" + dir + "': " + reason(e));
         }
         if (!S_ISDIR(ds.st_mode)) throw OutputError(path, "'" + dir + "' is not a folder");
         static std::atomic<unsigned> counter{0};
@@ -203,7 +213,8 @@ public:
                 if (exists) (void)::fchmod(fd_, st.st_mode & 07777);  // keep the replaced file's mode
                 return;
             }
-            if (errno != EEXIST) throw OutputError(path, "cannot create a file in '" + dir + "': " + reason(errno));
+            if (errno != EEXIST)
+                throw OutputError(path, "cannot create a file in '" + dir + "': " + reason(errno));
         }
         throw OutputError(path, "cannot create a unique temporary file in '" + dir + "'");
     }
@@ -239,8 +250,8 @@ void check_writable(const std::string& path, const Mesh& mesh, const FaceAttribu
             throw OutputError(path, "cannot write: triangle " + std::to_string(i / 3) + " refers to vertex " +
                                         std::to_string(mesh.triangles[i]) + " of " + std::to_string(nv));
     if (!faces.cluster.empty() && faces.cluster.size() != nt)
-        throw OutputError(path, "cannot write: " + std::to_string(faces.cluster.size()) + " cluster ids for " +
-                                    std::to_string(nt) + " triangles");
+        throw OutputError(path, "cannot write: " + std::to_string(faces.cluster.size()) +
+                                    " cluster ids for " + std::to_string(nt) + " triangles");
     if (!faces.rgb.empty() && faces.rgb.size() != 3 * nt)
         throw OutputError(path, "cannot write: " + std::to_string(faces.rgb.size()) + " colour bytes for " +
                                     std::to_string(nt) + " triangles");
@@ -268,10 +279,18 @@ void write_mesh(const std::string& path, const Mesh& mesh, const WriteOptions& o
         detail::OutBuffer out(sink);
         try {
             switch (format) {
-                case Format::ply: detail::write_ply(out, mesh, options.ascii, faces); break;
-                case Format::obj: detail::write_obj(out, mesh); break;
-                case Format::off: detail::write_off(out, mesh); break;
-                case Format::stl: detail::write_stl(out, mesh, options.ascii); break;
+                case Format::ply:
+                    detail::write_ply(out, mesh, options.ascii, faces);
+                    break;
+                case Format::obj:
+                    detail::write_obj(out, mesh);
+                    break;
+                case Format::off:
+                    detail::write_off(out, mesh);
+                    break;
+                case Format::stl:
+                    detail::write_stl(out, mesh, options.ascii);
+                    break;
             }
         } catch (const std::bad_alloc&) {
             throw OutputError(path, "out of memory");

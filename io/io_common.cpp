@@ -1,7 +1,9 @@
 // Shared pieces of the mesh I/O: whole-file reading, gzip decompression, number scanning and
 // formatting, the output buffer, and the welding used by the STL reader.
 
+#include <fast_float/fast_float.h>
 #include <fcntl.h>
+#include <libdeflate.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -10,9 +12,6 @@
 #include <charconv>
 #include <cmath>
 #include <limits>
-
-#include <fast_float/fast_float.h>
-#include <libdeflate.h>
 
 #include "io_detail.hpp"
 
@@ -70,7 +69,9 @@ struct Fd {
     }
 };
 
-std::string errno_text(int e) { return std::string(std::strerror(e)); }
+std::string errno_text(int e) {
+    return std::string(std::strerror(e));
+}
 
 }  // namespace
 
@@ -112,7 +113,8 @@ ByteBuffer read_file_bytes(const std::string& path) {
 // ---- gzip ----
 
 bool has_gzip_magic(const char* data, std::size_t size) {
-    return size >= 2 && static_cast<unsigned char>(data[0]) == 0x1f && static_cast<unsigned char>(data[1]) == 0x8b;
+    return size >= 2 && static_cast<unsigned char>(data[0]) == 0x1f &&
+           static_cast<unsigned char>(data[1]) == 0x8b;
 }
 
 bool has_gz_extension(const std::string& path) {
@@ -146,8 +148,8 @@ ByteBuffer gunzip(const char* data, std::size_t size, const std::string& name) {
                                   ? std::numeric_limits<std::size_t>::max()
                                   : size * kMaxRatio + 65536;
     const auto* t = reinterpret_cast<const unsigned char*>(data + size - 4);
-    std::size_t isize = std::size_t(t[0]) | std::size_t(t[1]) << 8 | std::size_t(t[2]) << 16 |
-                        std::size_t(t[3]) << 24;
+    std::size_t isize =
+        std::size_t(t[0]) | std::size_t(t[1]) << 8 | std::size_t(t[2]) << 16 | std::size_t(t[3]) << 24;
     std::size_t guess = std::min(std::max<std::size_t>(isize, 64), limit);
 
     Decompressor dec;
@@ -157,9 +159,10 @@ ByteBuffer gunzip(const char* data, std::size_t size, const std::string& name) {
     std::size_t in_pos = 0, out_pos = 0, members = 0;
     while (in_pos < size) {
         if (!has_gzip_magic(data + in_pos, size - in_pos) || size - in_pos < kMinMember) {
-            throw InputError(name, members == 0 ? "not a gzip file (bad magic)"
-                                                : "garbage after the end of the compressed data",
-                             byte_pos(in_pos));
+            throw InputError(
+                name,
+                members == 0 ? "not a gzip file (bad magic)" : "garbage after the end of the compressed data",
+                byte_pos(in_pos));
         }
         for (;;) {
             std::size_t in_used = 0, out_made = 0;
@@ -172,7 +175,8 @@ ByteBuffer gunzip(const char* data, std::size_t size, const std::string& name) {
                 break;
             }
             if (r != LIBDEFLATE_INSUFFICIENT_SPACE || out.capacity() >= limit)
-                throw InputError(name, "corrupt or truncated gzip data", "gzip member at " + byte_pos(in_pos));
+                throw InputError(name, "corrupt or truncated gzip data",
+                                 "gzip member at " + byte_pos(in_pos));
             std::size_t cap = out.capacity();
             std::size_t want = cap > limit / 2 ? limit : std::max(cap * 2, cap + (std::size_t(1) << 20));
             if (!out.reserve(want)) throw InputError(name, "out of memory decompressing");
@@ -185,8 +189,12 @@ ByteBuffer gunzip(const char* data, std::size_t size, const std::string& name) {
 
 // ---- ascii numbers ----
 
-std::string line_pos(std::size_t line) { return "line " + std::to_string(line); }
-std::string byte_pos(std::size_t offset) { return "byte " + std::to_string(offset); }
+std::string line_pos(std::size_t line) {
+    return "line " + std::to_string(line);
+}
+std::string byte_pos(std::size_t offset) {
+    return "byte " + std::to_string(offset);
+}
 
 std::string quote(const char* b, const char* e) {
     std::string s = "'";
@@ -204,7 +212,9 @@ std::string quote(const char* b, const char* e) {
 OutBuffer::OutBuffer(Sink& sink, std::size_t capacity)
     : sink_(sink), buf_(new char[capacity]), capacity_(capacity) {}
 
-OutBuffer::~OutBuffer() { delete[] buf_; }
+OutBuffer::~OutBuffer() {
+    delete[] buf_;
+}
 
 void OutBuffer::flush() {
     if (size_ > 0) sink_.write(buf_, size_);
@@ -229,7 +239,9 @@ char* format_float(char* p, float v) {
     return r.ptr;
 }
 
-char* format_uint(char* p, uint64_t v) { return std::to_chars(p, p + 24, v).ptr; }
+char* format_uint(char* p, uint64_t v) {
+    return std::to_chars(p, p + 24, v).ptr;
+}
 
 // ---- welding ----
 

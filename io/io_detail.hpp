@@ -2,6 +2,8 @@
 // Internals shared by the format readers and writers in io/. Not part of the public API (tests may
 // include it to reach the welding and gzip helpers).
 
+#include <fast_float/fast_float.h>
+
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
@@ -9,8 +11,6 @@
 #include <string>
 #include <system_error>
 #include <vector>
-
-#include <fast_float/fast_float.h>
 
 #include "meshcvd/error.hpp"
 #include "meshcvd/io.hpp"
@@ -82,8 +82,12 @@ std::vector<float> to_soup(const Mesh& mesh);
 
 // ---- ascii scanning helpers (bounds-checked: input buffers carry no terminator) ----
 
-inline bool is_blank(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f'; }
-inline bool is_space(char c) { return is_blank(c) || c == '\n'; }
+inline bool is_blank(char c) {
+    return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f';
+}
+inline bool is_space(char c) {
+    return is_blank(c) || c == '\n';
+}
 
 inline const char* skip_blanks(const char* p, const char* end) {
     while (p < end && is_blank(*p)) ++p;

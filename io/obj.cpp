@@ -27,7 +27,8 @@ Mesh parse_obj(const char* data, std::size_t size, const std::string& name) {
                 nv += t[0] == 'v';
                 nf += t[0] == 'f';
             }
-            const char* nl = static_cast<const char*>(std::memchr(t, '\n', static_cast<std::size_t>(end - t)));
+            const char* nl =
+                static_cast<const char*>(std::memchr(t, '\n', static_cast<std::size_t>(end - t)));
             s = nl ? nl + 1 : end;
         }
         reserve_huge(m.positions, 3 * nv);
@@ -39,7 +40,7 @@ Mesh parse_obj(const char* data, std::size_t size, const std::string& name) {
         const char* le = nl ? nl : end;
         const char* q = skip_blanks(p, le);
         p = nl ? nl + 1 : end;
-        if (q + 1 >= le || !is_blank(q[1])) continue;  // not "v " or "f "
+        if (q == le || (q + 1 < le && !is_blank(q[1]))) continue;  // not the keyword "v" or "f"
         if (q[0] == 'v') {
             float xyz[3];
             q += 1;
@@ -52,7 +53,8 @@ Mesh parse_obj(const char* data, std::size_t size, const std::string& name) {
                                              : "malformed number " + quote(q, skip_token(q, le)),
                                      line_pos(line));
                 }
-                if (!std::isfinite(xyz[c])) throw InputError(name, "non-finite coordinate (NaN or infinity)", line_pos(line));
+                if (!std::isfinite(xyz[c]))
+                    throw InputError(name, "non-finite coordinate (NaN or infinity)", line_pos(line));
                 q = r;
             }
             if (m.positions.size() / 3 >= kInvalid - 1)
@@ -67,14 +69,17 @@ Mesh parse_obj(const char* data, std::size_t size, const std::string& name) {
                 if (q == le) break;
                 int64_t v;
                 const char* r = parse_int(q, le, v, '/');
-                if (!r) throw InputError(name, "malformed face corner " + quote(q, skip_token(q, le)), line_pos(line));
+                if (!r)
+                    throw InputError(name, "malformed face corner " + quote(q, skip_token(q, le)),
+                                     line_pos(line));
                 if (v == 0) throw InputError(name, "vertex index 0 (OBJ indices start at 1)", line_pos(line));
                 int64_t idx;
                 if (v < 0) {
                     idx = nv + v;
                     if (idx < 0)
-                        throw InputError(name, "relative vertex index " + std::to_string(v) + " before the first vertex",
-                                         line_pos(line));
+                        throw InputError(
+                            name, "relative vertex index " + std::to_string(v) + " before the first vertex",
+                            line_pos(line));
                 } else {
                     idx = v - 1;
                     if (static_cast<uint64_t>(v) > max_index) {
@@ -82,13 +87,15 @@ Mesh parse_obj(const char* data, std::size_t size, const std::string& name) {
                         max_line = line;
                     }
                     if (v >= int64_t(kInvalid))
-                        throw InputError(name, "vertex index " + std::to_string(v) + " out of range", line_pos(line));
+                        throw InputError(name, "vertex index " + std::to_string(v) + " out of range",
+                                         line_pos(line));
                 }
                 corners.push_back(static_cast<uint32_t>(idx));
                 // the texture and normal parts ("/t", "//n", "/t/n") are not needed: skip to the blank
                 q = skip_token(r, le);
             }
-            if (corners.size() < 3) throw InputError(name, "face with fewer than three corners", line_pos(line));
+            if (corners.size() < 3)
+                throw InputError(name, "face with fewer than three corners", line_pos(line));
             for (std::size_t k = 1; k + 1 < corners.size(); ++k) {
                 m.triangles.push_back(corners[0]);
                 m.triangles.push_back(corners[k]);

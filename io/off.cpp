@@ -19,9 +19,11 @@ public:
     bool next(const char*& b, const char*& e) {
         while (p_ < end_) {
             ++line_;
-            const char* nl = static_cast<const char*>(std::memchr(p_, '\n', static_cast<std::size_t>(end_ - p_)));
+            const char* nl =
+                static_cast<const char*>(std::memchr(p_, '\n', static_cast<std::size_t>(end_ - p_)));
             const char* le = nl ? nl : end_;
-            const char* hash = static_cast<const char*>(std::memchr(p_, '#', static_cast<std::size_t>(le - p_)));
+            const char* hash =
+                static_cast<const char*>(std::memchr(p_, '#', static_cast<std::size_t>(le - p_)));
             if (hash) le = hash;
             b = skip_blanks(p_, le);
             e = le;
@@ -56,10 +58,10 @@ Mesh parse_off(const char* data, std::size_t size, const std::string& name) {
     if (prefix.find('4') != std::string::npos || prefix.find('n') != std::string::npos)
         fail("4D and nD OFF files are not supported");
     for (char c : prefix)
-        if (c != 'S' && c != 'T' && c != 'C' && c != 'N') fail("not an OFF file (unknown header " + quote(b, kw_end) + ")");
+        if (c != 'S' && c != 'T' && c != 'C' && c != 'N')
+            fail("not an OFF file (unknown header " + quote(b, kw_end) + ")");
     const char* q = skip_blanks(kw_end, e);
-    if (e - q >= 6 && std::memcmp(q, "BINARY", 6) == 0)
-        fail("binary OFF files are not supported");
+    if (e - q >= 6 && std::memcmp(q, "BINARY", 6) == 0) fail("binary OFF files are not supported");
     if (q == e) {  // counts on their own line (the usual layout)
         if (!lines.next(b, e)) fail("missing vertex and face counts");
         q = b;
@@ -75,7 +77,8 @@ Mesh parse_off(const char* data, std::size_t size, const std::string& name) {
     if (nv >= kInvalid) fail("too many vertices for 32-bit indices");
     // Each vertex line needs at least "0 0 0\n" and each face line "0\n": no allocation from counts
     // the file cannot hold.
-    const unsigned __int128 need = static_cast<unsigned __int128>(nv) * 6 + static_cast<unsigned __int128>(nf) * 2;
+    const unsigned __int128 need =
+        static_cast<unsigned __int128>(nv) * 6 + static_cast<unsigned __int128>(nf) * 2;
     if (need > static_cast<unsigned __int128>(lines.remaining()) + 1)
         fail("the header declares " + std::to_string(nv) + " vertices and " + std::to_string(nf) +
              " faces, more than the " + std::to_string(lines.remaining()) + " remaining bytes can hold");
@@ -86,13 +89,16 @@ Mesh parse_off(const char* data, std::size_t size, const std::string& name) {
     m.positions.resize(3 * nv);
     for (std::size_t i = 0; i < nv; ++i) {
         if (!lines.next(b, e))
-            fail("unexpected end of file: " + std::to_string(i) + " of " + std::to_string(nv) + " vertices read");
+            fail("unexpected end of file: " + std::to_string(i) + " of " + std::to_string(nv) +
+                 " vertices read");
         q = b;
         for (int c = 0; c < 3; ++c) {
             q = skip_blanks(q, e);
             float& out = m.positions[3 * i + std::size_t(c)];
             const char* r = q == e ? nullptr : parse_float(q, e, out);
-            if (!r) fail(q == e ? "vertex with fewer than three coordinates" : "malformed number " + quote(q, skip_token(q, e)));
+            if (!r)
+                fail(q == e ? "vertex with fewer than three coordinates"
+                            : "malformed number " + quote(q, skip_token(q, e)));
             if (!std::isfinite(out)) fail("non-finite coordinate (NaN or infinity)");
             q = r;
         }
@@ -101,21 +107,25 @@ Mesh parse_off(const char* data, std::size_t size, const std::string& name) {
     std::vector<uint32_t> idx;
     for (std::size_t f = 0; f < nf; ++f) {
         if (!lines.next(b, e))
-            fail("unexpected end of file: " + std::to_string(f) + " of " + std::to_string(nf) + " faces read");
+            fail("unexpected end of file: " + std::to_string(f) + " of " + std::to_string(nf) +
+                 " faces read");
         int64_t n;
         q = parse_int(b, e, n);
         if (!q) fail("malformed corner count " + quote(b, skip_token(b, e)));
         if (n < 3) fail("face with fewer than three corners");
-        if (static_cast<uint64_t>(n) > static_cast<std::size_t>(e - q)) fail("face line too short for its corner count");
+        if (static_cast<uint64_t>(n) > static_cast<std::size_t>(e - q))
+            fail("face line too short for its corner count");
         idx.resize(static_cast<std::size_t>(n));
         for (auto& v : idx) {
             q = skip_blanks(q, e);
             int64_t x = 0;
             const char* r = q == e ? nullptr : parse_int(q, e, x);
-            if (!r) fail(q == e ? "face line with fewer indices than its count" : "malformed index " + quote(q, skip_token(q, e)));
+            if (!r)
+                fail(q == e ? "face line with fewer indices than its count"
+                            : "malformed index " + quote(q, skip_token(q, e)));
             if (x < 0 || static_cast<uint64_t>(x) >= nv)
-                fail("vertex index " + std::to_string(x) + " out of range (the file has " + std::to_string(nv) +
-                     " vertices)");
+                fail("vertex index " + std::to_string(x) + " out of range (the file has " +
+                     std::to_string(nv) + " vertices)");
             v = static_cast<uint32_t>(x);
             q = r;
         }

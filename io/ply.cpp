@@ -14,8 +14,12 @@ namespace {
 
 enum class PType : uint8_t { i8, u8, i16, u16, i32, u32, f32, f64 };
 constexpr std::size_t kTypeSize[] = {1, 1, 2, 2, 4, 4, 4, 8};
-inline std::size_t type_size(PType t) { return kTypeSize[static_cast<int>(t)]; }
-inline bool is_integer(PType t) { return t < PType::f32; }
+inline std::size_t type_size(PType t) {
+    return kTypeSize[static_cast<int>(t)];
+}
+inline bool is_integer(PType t) {
+    return t < PType::f32;
+}
 
 bool type_from_name(std::string_view s, PType& t) {
     struct Entry {
@@ -23,10 +27,10 @@ bool type_from_name(std::string_view s, PType& t) {
         PType type;
     };
     static const Entry kNames[] = {
-        {"char", PType::i8},     {"int8", PType::i8},     {"uchar", PType::u8},    {"uint8", PType::u8},
-        {"short", PType::i16},   {"int16", PType::i16},   {"ushort", PType::u16},  {"uint16", PType::u16},
-        {"int", PType::i32},     {"int32", PType::i32},   {"uint", PType::u32},    {"uint32", PType::u32},
-        {"float", PType::f32},   {"float32", PType::f32}, {"double", PType::f64},  {"float64", PType::f64},
+        {"char", PType::i8},   {"int8", PType::i8},     {"uchar", PType::u8},   {"uint8", PType::u8},
+        {"short", PType::i16}, {"int16", PType::i16},   {"ushort", PType::u16}, {"uint16", PType::u16},
+        {"int", PType::i32},   {"int32", PType::i32},   {"uint", PType::u32},   {"uint32", PType::u32},
+        {"float", PType::f32}, {"float32", PType::f32}, {"double", PType::f64}, {"float64", PType::f64},
     };
     for (const Entry& e : kNames)
         if (s == e.name) {
@@ -84,7 +88,8 @@ Header parse_header(const char* data, std::size_t size, const std::string& name)
         const char* next = nl ? nl + 1 : end;
         if (line == 1) {
             if (tok.size() != 1 || tok[0] != "ply")
-                throw InputError(name, "not a PLY file (bad magic: the first line must be 'ply')", line_pos(1));
+                throw InputError(name, "not a PLY file (bad magic: the first line must be 'ply')",
+                                 line_pos(1));
             p = next;
             continue;
         }
@@ -96,15 +101,20 @@ Header parse_header(const char* data, std::size_t size, const std::string& name)
         if (kw == "comment" || kw == "obj_info") {
         } else if (kw == "format") {
             if (tok.size() < 2) throw InputError(name, "format line without an encoding", line_pos(line));
-            if (tok[1] == "ascii") h.enc = Encoding::ascii;
-            else if (tok[1] == "binary_little_endian") h.enc = Encoding::little;
-            else if (tok[1] == "binary_big_endian") h.enc = Encoding::big;
-            else throw InputError(name, "unknown PLY encoding '" + std::string(tok[1]) + "'", line_pos(line));
+            if (tok[1] == "ascii")
+                h.enc = Encoding::ascii;
+            else if (tok[1] == "binary_little_endian")
+                h.enc = Encoding::little;
+            else if (tok[1] == "binary_big_endian")
+                h.enc = Encoding::big;
+            else
+                throw InputError(name, "unknown PLY encoding '" + std::string(tok[1]) + "'", line_pos(line));
         } else if (kw == "element") {
             int64_t count = 0;
-            if (tok.size() != 3 ||
-                !parse_int(tok[2].data(), tok[2].data() + tok[2].size(), count) || count < 0)
-                throw InputError(name, "malformed element line (expected 'element NAME COUNT')", line_pos(line));
+            if (tok.size() != 3 || !parse_int(tok[2].data(), tok[2].data() + tok[2].size(), count) ||
+                count < 0)
+                throw InputError(name, "malformed element line (expected 'element NAME COUNT')",
+                                 line_pos(line));
             Element el;
             el.name = std::string(tok[1]);
             el.count = static_cast<uint64_t>(count);
@@ -114,8 +124,10 @@ Header parse_header(const char* data, std::size_t size, const std::string& name)
             if (h.elements.empty()) throw InputError(name, "property before any element", line_pos(line));
             Prop pr;
             if (tok.size() >= 2 && tok[1] == "list") {
-                if (tok.size() != 5 || !type_from_name(tok[2], pr.count_type) || !type_from_name(tok[3], pr.type))
-                    throw InputError(name, "malformed list property (expected 'property list TYPE TYPE NAME')",
+                if (tok.size() != 5 || !type_from_name(tok[2], pr.count_type) ||
+                    !type_from_name(tok[3], pr.type))
+                    throw InputError(name,
+                                     "malformed list property (expected 'property list TYPE TYPE NAME')",
                                      line_pos(line));
                 if (!is_integer(pr.count_type))
                     throw InputError(name, "list count type must be an integer type", line_pos(line));
@@ -123,7 +135,8 @@ Header parse_header(const char* data, std::size_t size, const std::string& name)
                 pr.name = std::string(tok[4]);
             } else {
                 if (tok.size() != 3 || !type_from_name(tok[1], pr.type))
-                    throw InputError(name, "malformed property (expected 'property TYPE NAME' with a PLY type)",
+                    throw InputError(name,
+                                     "malformed property (expected 'property TYPE NAME' with a PLY type)",
                                      line_pos(line));
                 pr.name = std::string(tok[2]);
             }
@@ -161,14 +174,22 @@ inline T load(const char* p, bool swap) {
 
 double load_double(const char* p, PType t, bool swap) {
     switch (t) {
-        case PType::i8: return static_cast<int8_t>(*p);
-        case PType::u8: return static_cast<uint8_t>(*p);
-        case PType::i16: return load<int16_t>(p, swap);
-        case PType::u16: return load<uint16_t>(p, swap);
-        case PType::i32: return load<int32_t>(p, swap);
-        case PType::u32: return load<uint32_t>(p, swap);
-        case PType::f32: return load<float>(p, swap);
-        case PType::f64: return load<double>(p, swap);
+        case PType::i8:
+            return static_cast<int8_t>(*p);
+        case PType::u8:
+            return static_cast<uint8_t>(*p);
+        case PType::i16:
+            return load<int16_t>(p, swap);
+        case PType::u16:
+            return load<uint16_t>(p, swap);
+        case PType::i32:
+            return load<int32_t>(p, swap);
+        case PType::u32:
+            return load<uint32_t>(p, swap);
+        case PType::f32:
+            return load<float>(p, swap);
+        case PType::f64:
+            return load<double>(p, swap);
     }
     return 0;
 }
@@ -176,19 +197,27 @@ double load_double(const char* p, PType t, bool swap) {
 /// Integer value of an integer-typed scalar; float types are ruled out by the header checks.
 int64_t load_int(const char* p, PType t, bool swap) {
     switch (t) {
-        case PType::i8: return static_cast<int8_t>(*p);
-        case PType::u8: return static_cast<uint8_t>(*p);
-        case PType::i16: return load<int16_t>(p, swap);
-        case PType::u16: return load<uint16_t>(p, swap);
-        case PType::i32: return load<int32_t>(p, swap);
-        case PType::u32: return load<uint32_t>(p, swap);
-        default: return -1;
+        case PType::i8:
+            return static_cast<int8_t>(*p);
+        case PType::u8:
+            return static_cast<uint8_t>(*p);
+        case PType::i16:
+            return load<int16_t>(p, swap);
+        case PType::u16:
+            return load<uint16_t>(p, swap);
+        case PType::i32:
+            return load<int32_t>(p, swap);
+        case PType::u32:
+            return load<uint32_t>(p, swap);
+        default:
+            return -1;
     }
 }
 
 /// Float value of a coordinate read as double (or float: the conversion is then exact).
 bool to_float(double d, float& f) {
-    if (!std::isfinite(d) || std::fabs(d) > static_cast<double>(std::numeric_limits<float>::max())) return false;
+    if (!std::isfinite(d) || std::fabs(d) > static_cast<double>(std::numeric_limits<float>::max()))
+        return false;
     f = static_cast<float>(d);
     return true;
 }
@@ -200,14 +229,17 @@ struct Roles {
 
 class PlyReader {
 public:
-    PlyReader(const char* data, std::size_t size, const std::string& name) : data_(data), size_(size), name_(name) {}
+    PlyReader(const char* data, std::size_t size, const std::string& name)
+        : data_(data), size_(size), name_(name) {}
 
     Mesh run() {
         h_ = parse_header(data_, size_, name_);
         locate_elements();
         check_sizes();
-        if (h_.enc == Encoding::ascii) read_ascii();
-        else read_binary(h_.enc == Encoding::big ? host_little() : !host_little());
+        if (h_.enc == Encoding::ascii)
+            read_ascii();
+        else
+            read_binary(h_.enc == Encoding::big ? host_little() : !host_little());
         if (mesh_.triangles.empty()) throw InputError(name_, "no triangles");
         return std::move(mesh_);
     }
@@ -221,10 +253,17 @@ private:
     }
 
     void locate_elements() {
+        int strips = -1;
         for (std::size_t i = 0; i < h_.elements.size(); ++i) {
             const Element& el = h_.elements[i];
             if (el.name == "vertex" && vertex_ < 0) vertex_ = static_cast<int>(i);
             if (el.name == "face" && face_ < 0) face_ = static_cast<int>(i);
+            if (el.name == "tristrips" && strips < 0) strips = static_cast<int>(i);
+        }
+        // Triangle strips (Stanford scans: one list, -1 restarts a strip) when there is no face element.
+        if (face_ < 0 && strips >= 0) {
+            face_ = strips;
+            strips_ = true;
         }
         if (vertex_ < 0) throw InputError(name_, "the PLY header declares no vertex element", line_pos(1));
         const Element& v = h_.elements[std::size_t(vertex_)];
@@ -234,11 +273,13 @@ private:
             if (slot && !pr.list && *slot < 0) *slot = static_cast<int>(k);
         }
         if (vr_.x < 0 || vr_.y < 0 || vr_.z < 0)
-            throw InputError(name_, "the vertex element lacks scalar x, y and z properties", line_pos(v.line));
+            throw InputError(name_, "the vertex element lacks scalar x, y and z properties",
+                             line_pos(v.line));
         if (v.count >= kInvalid)
             throw InputError(name_, "too many vertices for 32-bit indices", line_pos(v.line));
         nv_ = v.count;
-        if (face_ < 0) throw InputError(name_, "no triangles (the PLY header declares no face element)");
+        if (face_ < 0)
+            throw InputError(name_, "no triangles (the PLY header declares no face or tristrips element)");
         const Element& f = h_.elements[std::size_t(face_)];
         for (std::size_t k = 0; k < f.props.size(); ++k) {
             const Prop& pr = f.props[k];
@@ -248,7 +289,8 @@ private:
             }
         }
         if (fr_.indices < 0)
-            throw InputError(name_, "the face element has no vertex_indices list", line_pos(f.line));
+            throw InputError(name_, "the " + f.name + " element has no vertex_indices list",
+                             line_pos(f.line));
         if (!is_integer(f.props[std::size_t(fr_.indices)].type))
             throw InputError(name_, "vertex_indices must have an integer item type", line_pos(f.line));
     }
@@ -278,9 +320,15 @@ private:
         mesh_.positions.resize(3 * nv_);
         // Triangles are counted as the body parses; reserving assumes triangles, within the body size.
         const Element& f = h_.elements[std::size_t(face_)];
-        std::size_t per_face = ascii ? 8 : type_size(f.props[std::size_t(fr_.indices)].count_type) +
-                                               3 * type_size(f.props[std::size_t(fr_.indices)].type);
-        reserve_huge(mesh_.triangles, 3 * std::min<uint64_t>(f.count, (size_ - h_.body) / per_face + 1));
+        std::size_t per_face = ascii ? 8
+                                     : type_size(f.props[std::size_t(fr_.indices)].count_type) +
+                                           3 * type_size(f.props[std::size_t(fr_.indices)].type);
+        if (strips_)  // a strip of L indices holds at most L - 2 triangles
+            reserve_huge(
+                mesh_.triangles,
+                3 * ((size_ - h_.body) / (ascii ? 2 : type_size(f.props[std::size_t(fr_.indices)].type))));
+        else
+            reserve_huge(mesh_.triangles, 3 * std::min<uint64_t>(f.count, (size_ - h_.body) / per_face + 1));
     }
 
     [[noreturn]] void fail(const std::string& msg, const char* at) const {
@@ -291,6 +339,26 @@ private:
         fail("truncated body: " + el.name + " " + std::to_string(i) + " of " + std::to_string(el.count) +
                  " is incomplete",
              at);
+    }
+
+    /// A strip a b c d e... gives (a b c) (c b d) (c d e)...: every other triangle is flipped to keep
+    /// one orientation; kInvalid (-1 in the file) restarts, and triangles repeating a vertex (used by
+    /// strip encoders to turn corners) are dropped.
+    void add_strip(const uint32_t* idx, std::size_t n) {
+        std::size_t run = 0;
+        for (std::size_t k = 0; k < n; ++k) {
+            if (idx[k] == kInvalid) {
+                run = 0;
+                continue;
+            }
+            if (++run < 3) continue;
+            uint32_t a = idx[k - 2], b = idx[k - 1], c = idx[k];
+            if (run % 2 == 0) std::swap(a, b);
+            if (a == b || b == c || a == c) continue;
+            mesh_.triangles.push_back(a);
+            mesh_.triangles.push_back(b);
+            mesh_.triangles.push_back(c);
+        }
     }
 
     void add_face(const uint32_t* idx, std::size_t n) {
@@ -312,9 +380,12 @@ private:
         const char* p = data_ + h_.body;
         for (std::size_t e = 0; e < h_.elements.size(); ++e) {
             const Element& el = h_.elements[e];
-            if (static_cast<int>(e) == vertex_) p = binary_vertices(el, p, swap);
-            else if (static_cast<int>(e) == face_) p = binary_faces(el, p, swap);
-            else p = binary_skip(el, p, swap);
+            if (static_cast<int>(e) == vertex_)
+                p = binary_vertices(el, p, swap);
+            else if (static_cast<int>(e) == face_)
+                p = binary_faces(el, p, swap);
+            else
+                p = binary_skip(el, p, swap);
         }
     }
 
@@ -339,7 +410,8 @@ private:
         int64_t n = load_int(p, pr.count_type, swap);
         if (n < 0) fail("negative list length in " + el.name + " " + std::to_string(i), p);
         p += cs;
-        if (static_cast<uint64_t>(n) > static_cast<std::size_t>(end - p) / type_size(pr.type)) truncated(el, i, p);
+        if (static_cast<uint64_t>(n) > static_cast<std::size_t>(end - p) / type_size(pr.type))
+            truncated(el, i, p);
         return p + static_cast<std::size_t>(n) * type_size(pr.type);
     }
 
@@ -382,7 +454,8 @@ private:
                     }
                 }
                 for (std::size_t i = 0; i < 3 * nv_; ++i)
-                    if (!std::isfinite(out[i])) fail("non-finite coordinate (NaN or infinity)", p + (i / 3) * stride);
+                    if (!std::isfinite(out[i]))
+                        fail("non-finite coordinate (NaN or infinity)", p + (i / 3) * stride);
             } else {
                 for (std::size_t i = 0; i < nv_; ++i) {
                     const char* q = p + i * stride;
@@ -397,8 +470,10 @@ private:
             const char* start = p;
             for (std::size_t k = 0; k < el.props.size(); ++k) {
                 const Prop& pr = el.props[k];
-                int c = static_cast<int>(k) == vr_.x ? 0 : static_cast<int>(k) == vr_.y ? 1
-                                                      : static_cast<int>(k) == vr_.z ? 2 : -1;
+                int c = static_cast<int>(k) == vr_.x   ? 0
+                        : static_cast<int>(k) == vr_.y ? 1
+                        : static_cast<int>(k) == vr_.z ? 2
+                                                       : -1;
                 if (c >= 0) {
                     if (static_cast<std::size_t>(end - p) < type_size(pr.type)) truncated(el, i, p);
                     if (!to_float(load_double(p, pr.type, swap), out[3 * i + std::size_t(c)]))
@@ -413,7 +488,7 @@ private:
     const char* binary_faces(const Element& el, const char* p, bool swap) {
         const char* end = data_ + size_;
         const Prop& ip = el.props[std::size_t(fr_.indices)];
-        if (!swap && el.props.size() == 1 && ip.count_type == PType::u8 &&
+        if (!strips_ && !swap && el.props.size() == 1 && ip.count_type == PType::u8 &&
             (ip.type == PType::i32 || ip.type == PType::u32)) {
             // The common layout (uchar count, int indices, nothing else): a tight loop.
             const bool is_signed = ip.type == PType::i32;
@@ -449,15 +524,24 @@ private:
                 if (static_cast<std::size_t>(end - p) < cs) truncated(el, i, p);
                 int64_t n = load_int(p, pr.count_type, swap);
                 p += cs;
-                if (n < 3) fail("face " + std::to_string(i) + " has fewer than three corners", start);
-                if (static_cast<uint64_t>(n) > static_cast<std::size_t>(end - p) / is) truncated(el, i, start);
+                if (n < 0 || (n < 3 && !strips_))
+                    fail("face " + std::to_string(i) + " has fewer than three corners", start);
+                if (static_cast<uint64_t>(n) > static_cast<std::size_t>(end - p) / is)
+                    truncated(el, i, start);
                 idx.resize(static_cast<std::size_t>(n));
                 for (std::size_t c = 0; c < idx.size(); ++c, p += is) {
                     int64_t v = load_int(p, pr.type, swap);
+                    if (strips_ && v == -1) {
+                        idx[c] = kInvalid;
+                        continue;
+                    }
                     if (v < 0 || static_cast<uint64_t>(v) >= nv_) fail(bad_index(v), start);
                     idx[c] = static_cast<uint32_t>(v);
                 }
-                add_face(idx.data(), idx.size());
+                if (strips_)
+                    add_strip(idx.data(), idx.size());
+                else
+                    add_face(idx.data(), idx.size());
             }
         }
         return p;
@@ -518,16 +602,25 @@ private:
                         int64_t n = ascii_int(t, el, i);
                         if (n < 0) fail_line("negative list length in " + el.name, t.line);
                         if (is_face && ki == fr_.indices) {
-                            if (n < 3) fail_line("face " + std::to_string(i) + " has fewer than three corners", t.line);
+                            if (n < 3 && !strips_)
+                                fail_line("face " + std::to_string(i) + " has fewer than three corners",
+                                          t.line);
                             if (static_cast<uint64_t>(n) > (size_ - h_.body))
                                 fail_line("list length larger than the file", t.line);
                             idx.resize(static_cast<std::size_t>(n));
                             for (auto& v : idx) {
                                 int64_t x = ascii_int(t, el, i);
+                                if (strips_ && x == -1) {
+                                    v = kInvalid;
+                                    continue;
+                                }
                                 if (x < 0 || static_cast<uint64_t>(x) >= nv_) fail_line(bad_index(x), t.line);
                                 v = static_cast<uint32_t>(x);
                             }
-                            add_face(idx.data(), idx.size());
+                            if (strips_)
+                                add_strip(idx.data(), idx.size());
+                            else
+                                add_face(idx.data(), idx.size());
                         } else {
                             for (int64_t c = 0; c < n; ++c) token(t, el, i, b, en);
                         }
@@ -543,13 +636,15 @@ private:
                     } else if (pr.type == PType::f64) {
                         double d;
                         ok = parse_double(b, en, d) != nullptr;
-                        if (ok && !to_float(d, out)) fail_line("non-finite or out-of-range coordinate", first_line);
+                        if (ok && !to_float(d, out))
+                            fail_line("non-finite or out-of-range coordinate", first_line);
                     } else {
                         int64_t v = 0;
                         ok = parse_int(b, en, v) != nullptr;
                         out = static_cast<float>(v);
                     }
-                    if (!ok) fail_line("malformed number " + quote(b, en) + " for property " + pr.name, t.line);
+                    if (!ok)
+                        fail_line("malformed number " + quote(b, en) + " for property " + pr.name, t.line);
                     if (!std::isfinite(out)) fail_line("non-finite coordinate (NaN or infinity)", t.line);
                 }
             }
@@ -561,6 +656,7 @@ private:
     const std::string& name_;
     Header h_;
     int vertex_ = -1, face_ = -1;
+    bool strips_ = false;
     Roles vr_, fr_;
     std::size_t nv_ = 0;
     Mesh mesh_;
@@ -595,7 +691,8 @@ void write_ply(OutBuffer& out, const Mesh& mesh, bool ascii, const FaceAttribute
     h += "comment written by meshcvd\n";
     h += "element vertex " + std::to_string(nv) + "\nproperty float x\nproperty float y\nproperty float z\n";
     h += "element face " + std::to_string(nt) + "\n";
-    h += nv > 0x7fffffffu ? "property list uchar uint vertex_indices\n" : "property list uchar int vertex_indices\n";
+    h += nv > 0x7fffffffu ? "property list uchar uint vertex_indices\n"
+                          : "property list uchar int vertex_indices\n";
     if (cl) h += "property int cluster\n";
     if (rgb) h += "property uchar red\nproperty uchar green\nproperty uchar blue\n";
     h += "end_header\n";

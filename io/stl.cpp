@@ -87,7 +87,8 @@ Mesh parse_binary(const char* data, std::size_t size, const std::string& name) {
         const char* rec = data + 84 + 50 * t + 12;  // skip the stored normal: it is recomputed by users
         for (int k = 0; k < 9; ++k) {
             float f = load_le_float(rec + 4 * k);
-            if (!std::isfinite(f)) throw InputError(name, "non-finite coordinate (NaN or infinity)", byte_pos(84 + 50 * t));
+            if (!std::isfinite(f))
+                throw InputError(name, "non-finite coordinate (NaN or infinity)", byte_pos(84 + 50 * t));
             soup[9 * t + std::size_t(k)] = f;
         }
     }
@@ -142,7 +143,8 @@ Mesh parse_ascii(const char* data, std::size_t size, const std::string& name) {
             if (nc < 3) throw InputError(name, "facet with fewer than three vertices", line_pos(facet_line));
             for (std::size_t k = 1; k + 1 < nc; ++k) {
                 soup.insert(soup.end(), poly.begin(), poly.begin() + 3);
-                soup.insert(soup.end(), poly.begin() + 3 * std::ptrdiff_t(k), poly.begin() + 3 * std::ptrdiff_t(k + 2));
+                soup.insert(soup.end(), poly.begin() + 3 * std::ptrdiff_t(k),
+                            poly.begin() + 3 * std::ptrdiff_t(k + 2));
             }
         }
     }
@@ -178,10 +180,12 @@ void unit_normal(const float* a, const float* b, const float* c, float n[3]) {
 Mesh parse_stl(const char* data, std::size_t size, const std::string& name) {
     // A binary file's size is exactly 84 + 50 n; that test alone tells most files apart, including
     // binary files whose header begins with "solid".
-    if (size >= 84 && 84 + 50 * static_cast<uint64_t>(load_le32(data + 80)) == size) return parse_binary(data, size, name);
+    if (size >= 84 && 84 + 50 * static_cast<uint64_t>(load_le32(data + 80)) == size)
+        return parse_binary(data, size, name);
     if (looks_ascii(data, size)) return parse_ascii(data, size, name);
     if (size < 84)
-        throw InputError(name, "not an STL file (too short for binary STL and not ascii 'solid ...')", byte_pos(0));
+        throw InputError(name, "not an STL file (too short for binary STL and not ascii 'solid ...')",
+                         byte_pos(0));
     return parse_binary(data, size, name);  // trailing bytes after the last record are ignored
 }
 

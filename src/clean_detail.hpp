@@ -57,4 +57,33 @@ inline void triangles_on_edge(uint32_t a, uint32_t b, const uint32_t* T, const u
     }
 }
 
+/// Scanning a vertex list per half-edge costs O(k^2) on an edge with k triangles (a "book" of k
+/// pages); half-edges between two vertices of more than kHeavy triangles each are grouped by sorting.
+inline constexpr uint32_t kHeavy = 64;
+
+inline bool is_heavy(uint32_t a, uint32_t b, const uint32_t* off) {
+    return off[a + 1] - off[a] > kHeavy && off[b + 1] - off[b] > kHeavy;
+}
+
+/// Groups half-edges (3t + i) by undirected edge and calls f(group) with each group's half-edges
+/// ascending (hence in triangle order); groups come in order of their (lower, higher) vertex.
+template <class F>
+void group_half_edges(const uint32_t* T, const std::vector<uint32_t>& half_edges, const F& f) {
+    std::vector<std::pair<uint64_t, uint32_t>> keyed;
+    keyed.reserve(half_edges.size());
+    for (uint32_t h : half_edges) {
+        const uint32_t a = T[h], b = T[h - h % 3 + (h % 3 + 1) % 3];
+        keyed.emplace_back(uint64_t(std::min(a, b)) << 32 | std::max(a, b), h);
+    }
+    std::sort(keyed.begin(), keyed.end());
+    std::vector<uint32_t> group;
+    for (std::size_t i = 0; i < keyed.size();) {
+        std::size_t j = i;
+        group.clear();
+        for (; j < keyed.size() && keyed[j].first == keyed[i].first; ++j) group.push_back(keyed[j].second);
+        f(group);
+        i = j;
+    }
+}
+
 }  // namespace meshcvd::detail

@@ -16,7 +16,9 @@ namespace meshcvd {
 
 namespace {
 
-inline double dot3(const double* u, const double* v) { return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]; }
+inline double dot3(const double* u, const double* v) {
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
+}
 
 // Closest point on segment [a, b]; returns t in [0, 1].
 double closest_on_segment(const double p[3], const double a[3], const double b[3], double out[3]) {
@@ -97,11 +99,12 @@ double closest_point_on_triangle(const double p[3], const double a[3], const dou
 struct ClosestPointIndex::Impl {
     RTCDevice device = nullptr;
     RTCScene scene = nullptr;
-    const float* verts = nullptr;     // Embree's own (padded) copy, read by the callback
+    const float* verts = nullptr;  // Embree's own (padded) copy, read by the callback
     const uint32_t* tris = nullptr;
     std::size_t nf = 0;
     double diag = 0;
-    double abs_slack = 0;  // absolute widening of the search radius, so exact ties are never culled
+    double abs_slack = 0;     // absolute widening of the search radius, so exact ties are never culled
+    double start_radius = 0;  // first radius tried by closest(): twice the mean edge length
 
     ~Impl() {
         if (scene) rtcReleaseScene(scene);
@@ -146,7 +149,8 @@ bool query_callback(RTCPointQueryFunctionArguments* args) {
 
 }  // namespace
 
-ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality) : impl_(std::make_unique<Impl>()) {
+ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality)
+    : impl_(std::make_unique<Impl>()) {
     Impl& m = *impl_;
     const std::size_t nv = mesh.num_vertices(), nf = mesh.num_triangles();
     m.nf = nf;
@@ -156,10 +160,26 @@ ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality) : i
             lo[k] = std::min(lo[k], double(mesh.positions[3 * i + k]));
             hi[k] = std::max(hi[k], double(mesh.positions[3 * i + k]));
         }
-    if (nv > 0) m.diag = std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) +
-                                   (hi[2] - lo[2]) * (hi[2] - lo[2]));
+    if (nv > 0)
+        m.diag = std::sqrt((hi[0] - lo[0]) * (hi[0] - lo[0]) + (hi[1] - lo[1]) * (hi[1] - lo[1]) +
+                           (hi[2] - lo[2]) * (hi[2] - lo[2]));
     m.abs_slack = 1e-7 * m.diag;
     if (nf == 0) return;
+    {
+        // Mean edge length from a sample of triangles (a fixed stride: deterministic, O(1000)).
+        const std::size_t stride = std::max<std::size_t>(1, nf / 1024);
+        double sum = 0;
+        std::size_t n = 0;
+        for (std::size_t t = 0; t < nf; t += stride)
+            for (int i = 0; i < 3; ++i) {
+                const float* a = mesh.positions.data() + 3 * std::size_t(mesh.triangles[3 * t + i]);
+                const float* b = mesh.positions.data() + 3 * std::size_t(mesh.triangles[3 * t + (i + 1) % 3]);
+                double d0 = a[0] - b[0], d1 = a[1] - b[1], d2 = a[2] - b[2];
+                sum += std::sqrt(d0 * d0 + d1 * d1 + d2 * d2);
+                ++n;
+            }
+        m.start_radius = std::max(2 * sum / double(n), 1e-6 * m.diag);
+    }
 
     m.device = rtcNewDevice(nullptr);
     if (!m.device) throw JobError("", "cannot create the Embree device for closest-point queries");
@@ -175,8 +195,8 @@ ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality) : i
         rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), nf));
     if (!vb || !ib) {
         rtcReleaseGeometry(geom);
-        throw JobError("", "out of memory building the closest-point index (" + std::to_string(nf) +
-                               " triangles)");
+        throw JobError(
+            "", "out of memory building the closest-point index (" + std::to_string(nf) + " triangles)");
     }
     std::copy(mesh.positions.begin(), mesh.positions.begin() + 3 * nv, vb);
     for (std::size_t i = 0; i < 3 * nf; ++i) {
@@ -245,8 +265,12 @@ void ClosestPointIndex::triangle(uint32_t t, double a[3], double b[3], double c[
     }
 }
 
-std::size_t ClosestPointIndex::num_triangles() const { return impl_->nf; }
-double ClosestPointIndex::diagonal() const { return impl_->diag; }
+std::size_t ClosestPointIndex::num_triangles() const {
+    return impl_->nf;
+}
+double ClosestPointIndex::diagonal() const {
+    return impl_->diag;
+}
 
 ClosestPointIndex::HitD ClosestPointIndex::closest_within(const double p[3], double radius) const {
     HitD hit{{p[0], p[1], p[2]}, kInvalid, HUGE_VAL};
@@ -271,6 +295,15 @@ ClosestPointIndex::HitD ClosestPointIndex::closest_within(const double p[3], dou
 }
 
 ClosestPointIndex::HitD ClosestPointIndex::closest(const double p[3]) const {
+    // Embree visits boxes in tree order, not nearest first, so a query that starts with an infinite
+    // radius reads many leaves before the radius shrinks. Growing a small radius instead costs a few
+    // cheap misses for far points and makes near ones (the usual case) several times faster; the
+    // answer is the same since closest_within returns the true nearest whenever it is within reach.
+    double r = impl_->start_radius;
+    for (int i = 0; i < 12 && r > 0 && r < impl_->diag; ++i, r *= 4) {
+        HitD h = closest_within(p, r);
+        if (h.triangle != kInvalid) return h;
+    }
     return closest_within(p, HUGE_VAL);
 }
 

@@ -11,9 +11,6 @@
 #include <limits>
 #include <numeric>
 #include <string>
-#include <cstdio>
-#include <cstdlib>
-#include <ctime>
 
 #include "meshcvd/error.hpp"
 
@@ -124,6 +121,12 @@ struct Sums {
     }
 };
 
+// Labels are read with relaxed atomic loads where other parts of minimize() may be writing them (see
+// there): the value read never matters, only whether it is one of the reader's own clusters.
+inline uint32_t label_at(const std::vector<uint32_t>& labels, uint32_t i) {
+    return __atomic_load_n(labels.data() + i, __ATOMIC_RELAXED);
+}
+
 // Around corner v of triangle t, walks from the triangle across t's edge e (ending at v) to the one
 // across edge e+1 (starting at v), away from t. True if every triangle passed is in cluster k.
 bool fan_in_cluster(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t t, int e, uint32_t k) {
@@ -141,7 +144,7 @@ bool fan_in_cluster(const ItemGraph& g, const std::vector<uint32_t>& labels, uin
             if ((x == v && y == o) || (x == o && y == v)) nxt = g.across[3 * cur + q];
         }
         if (nxt == b) return true;
-        if (nxt == kInvalid || nxt == t || labels[nxt] != k) return false;
+        if (nxt == kInvalid || nxt == t || label_at(labels, nxt) != k) return false;
         s = o;
         cur = nxt;
     }
@@ -153,14 +156,15 @@ bool fan_in_cluster(const ItemGraph& g, const std::vector<uint32_t>& labels, uin
 // move that would in fact keep k connected, never the reverse.
 bool can_leave(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t i, uint32_t k) {
     uint32_t same = 0;
-    for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a) same += labels[g.nbrs[a]] == k;
+    for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a) same += label_at(labels, g.nbrs[a]) == k;
     if (same <= 1) return true;  // a leaf (or isolated in k: then k holds other pieces anyway)
     if (g.kind == ItemKind::triangles) {
         // The k-neighbours (across t's edges) must stay linked through k around the shared corners:
         // with two of them, around their common corner; with three, around two of the corners.
         if (!g.corners || !g.across) return false;
         bool in[3];
-        for (int e = 0; e < 3; ++e) in[e] = g.across[3 * i + e] != kInvalid && labels[g.across[3 * i + e]] == k;
+        for (int e = 0; e < 3; ++e)
+            in[e] = g.across[3 * i + e] != kInvalid && label_at(labels, g.across[3 * i + e]) == k;
         uint32_t linked = 0;
         for (int e = 0; e < 3; ++e)
             if (in[e] && in[(e + 1) % 3] && fan_in_cluster(g, labels, i, e, k)) {
@@ -173,7 +177,9 @@ bool can_leave(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t
     const uint32_t b = g.ring_offsets[i], e = g.ring_offsets[i + 1], len = e - b;
     if (len == 0) return false;
     const uint32_t* r = g.ring.data() + b;
-    auto in_k = [&](uint32_t x) { return x != kInvalid && labels[x & ~ItemGraph::kRingNeighbour] == k; };
+    auto in_k = [&](uint32_t x) {
+        return x != kInvalid && label_at(labels, x & ~ItemGraph::kRingNeighbour) == k;
+    };
     uint32_t s = len;
     for (uint32_t q = 0; q < len; ++q)
         if (!in_k(r[q])) {
@@ -227,42 +233,46 @@ uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint
     const double inv_width = 1.0 / width, max_step = 8 * width;
     constexpr uint32_t kBuckets = 16;
     std::vector<std::vector<uint32_t>> bucket(kBuckets);
-    std::vector<float> dist;
-    huge_assign(dist, n, std::numeric_limits<float>::infinity());
-    std::vector<uint32_t> level_of;  // bucket an item was last queued in; older queue entries are stale
-    huge_assign(level_of, n, kInvalid);
-    std::vector<uint8_t> done;
-    huge_assign(done, n, uint8_t(0));
+    // Per item, in one cache line fetch: distance so far and the bucket it was last queued in
+    // (older queue entries are stale); kNever: not queued yet, kDone: final.
+    struct Node {
+        float dist;
+        uint32_t level;
+    };
+    constexpr uint32_t kNever = kInvalid, kDone = kInvalid - 1;
+    std::vector<Node> node;
+    huge_assign(node, n, Node{std::numeric_limits<float>::infinity(), kNever});
     uint64_t pending = 0, given = 0;
     for (uint32_t i = 0; i < n; ++i) {
         if (labels[i] == kInvalid) continue;
+        node[i] = Node{0.0f, kDone};  // inside its cluster: nothing to give
         for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a)
             if (labels[g.nbrs[a]] == kInvalid) {
-                dist[i] = 0;
-                level_of[i] = 0;
+                node[i].level = 0;
                 bucket[0].push_back(i);
                 ++pending;
                 break;
             }
-        if (level_of[i] == kInvalid) done[i] = 1;  // inside its cluster: nothing to give
     }
     for (uint32_t level = 0; pending > 0; ++level) {
         std::vector<uint32_t>& q = bucket[level % kBuckets];
         for (size_t idx = 0; idx < q.size(); ++idx) {  // may grow while we walk it
             const uint32_t x = q[idx];
             --pending;
-            if (done[x] || level_of[x] != level) continue;
-            done[x] = 1;
+            if (node[x].level != level) continue;
+            node[x].level = kDone;
+            const double dx = node[x].dist;
+            const uint32_t lx = labels[x];
             for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
                 const uint32_t y = g.nbrs[a];
-                if (done[y] || (frozen && frozen[y])) continue;
-                const float nd = static_cast<float>(dist[x] + std::min(item_distance(g, x, y), max_step));
-                if (!(nd < dist[y])) continue;
-                if (labels[y] == kInvalid) ++given;
-                dist[y] = nd;
-                labels[y] = labels[x];
+                Node& ny = node[y];
+                if (ny.level == kDone || (frozen && frozen[y])) continue;
+                const float nd = static_cast<float>(dx + std::min(item_distance(g, x, y), max_step));
+                if (!(nd < ny.dist)) continue;
+                if (ny.level == kNever) ++given;
                 const uint32_t lv = std::max(level, static_cast<uint32_t>(std::min(double(nd) * inv_width, 4e9)));
-                level_of[y] = lv;
+                ny = Node{nd, lv};
+                labels[y] = lx;
                 bucket[lv % kBuckets].push_back(y);
                 ++pending;
             }
@@ -274,15 +284,9 @@ uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint
 
 }  // namespace
 
-static double dbg_cpu() {
-    timespec ts;
-    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-    return ts.tv_sec + 1e-9 * ts.tv_nsec;
-}
 MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint32_t num_clusters,
                         const MinimizeOptions& opt) {
     MinimizeResult res;
-    if (getenv("CLU_DEBUG")) fprintf(stderr, "%.4f start\n", dbg_cpu());
     const uint32_t n = g.num_items();
     assert(labels.size() == n);
     const uint8_t* frozen = opt.frozen && !opt.frozen->empty() ? opt.frozen->data() : nullptr;
@@ -299,7 +303,6 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         if (nulls > 0) res.moves += grow_null(g, labels, frozen);
     }
 
-    if (getenv("CLU_DEBUG")) fprintf(stderr, "%.4f grown\n", dbg_cpu());
     Sums sums;
     sums.init(g, labels, num_clusters);
 
@@ -317,10 +320,13 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     // changes during phase A. Phase B then handles the edges between parts, serially, in item order.
     // The outcome depends on neither the thread count nor the scheduling.
     //
-    // Stop: a pass that moves at most n/1000 items (ACVD's early stop; the F still to gain is then
-    // below 0.05 % in our measurements), or max_passes.
+    // Stop: a pass that moves at most n/1000 items (ACVD's early stop), or that lowers F by less than
+    // 1e-4 of F (the tail of slow drift: measured on 1M-triangle tori and spheres, the F still to gain
+    // is then below 0.06 %, for twice the passes), or max_passes.
     constexpr uint32_t kParts = 8;
     const uint64_t tolerance = n / 1000;
+    constexpr double rel_tolerance = 1e-4;
+    double f = energy(g, labels, num_clusters);
     const uint32_t words = (n + 63) / 64;
     std::vector<uint8_t> part_table(num_clusters);
     for (uint32_t k = 0; k < num_clusters; ++k) part_table[k] = static_cast<uint8_t>(uint64_t(k) * kParts / num_clusters);
@@ -338,6 +344,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     struct PartState {
         std::vector<uint32_t> changed, iface;
         uint64_t moves = 0;
+        double gain = 0;  // F lost by this part's moves in this pass
     };
     std::vector<PartState> parts(kParts + 1);  // the last one is phase B's
 
@@ -407,6 +414,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 enqueue(x);
                 for (uint32_t b = g.nbr_offsets[x]; b < g.nbr_offsets[x + 1]; ++b) enqueue(g.nbrs[b]);
                 ++ps.moves;
+                ps.gain -= try1 ? d1 : d2;
                 break;
             }
         }
@@ -433,6 +441,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     for (uint32_t pass = 1; pass <= opt.max_passes; ++pass) {
         for (PartState& ps : parts) {
             ps.moves = 0;
+            ps.gain = 0;
             ps.iface.clear();
         }
         arena.execute([&] {
@@ -448,7 +457,12 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         std::sort(iface.begin(), iface.end());
         for (uint32_t i : iface) visit(kParts, i, i, true);
         uint64_t moves = 0;
-        for (const PartState& ps : parts) moves += ps.moves;
+        double gain = 0;
+        for (const PartState& ps : parts) {
+            moves += ps.moves;
+            gain += ps.gain;
+        }
+        f -= gain;
         res.passes = pass;
         res.moves += moves;
         // Clusters changed in this pass become the "changed in the previous pass" set.
@@ -468,11 +482,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
             cur[w] = own[w] | foreign[w];
             own[w] = foreign[w] = 0;
         }
-        if (getenv("CLU_DEBUG"))
-            fprintf(stderr, "%.4f pass %u moves %llu iface %zu E %.9g\n", dbg_cpu(), pass,
-                    (unsigned long long)moves, iface.size(),
-                    getenv("CLU_E") ? energy(g, labels, num_clusters) : 0.0);
-        if (moves <= tolerance) break;
+        if (moves <= tolerance || gain < rel_tolerance * f) break;
     }
     return res;
 }

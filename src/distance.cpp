@@ -412,8 +412,9 @@ Distance measure_distance(const Mesh& a, const Mesh& b, const DistanceOptions& o
 
     Side ab, ba;
     auto run = [&] {
-        std::string config = options.threads > 0 ? "threads=" + std::to_string(options.threads) : "";
-        RTCDevice device = rtcNewDevice(config.empty() ? nullptr : config.c_str());
+        // No "threads=" config: this Embree runs on TBB, so the arena below bounds its threads too,
+        // without the process-wide global_control that config would install.
+        RTCDevice device = rtcNewDevice(nullptr);
         if (!device) throw JobError("", "cannot start Embree for the distance measure");
         try {
             Scene scene_a(device, sa), scene_b(device, sb);

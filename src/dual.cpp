@@ -158,17 +158,20 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
     const std::vector<double> tri_area = triangle_areas(input);
 
     std::vector<uint32_t> label = clustering.cluster_of_item;
-    std::vector<uint32_t> dual_triangles, bad_vertices;
+    std::vector<uint32_t> dual_triangles, bad_vertices, unite;
     std::vector<uint8_t> bad_cluster;
     if (tri_items) {
         // Step 2: make the clustering dual-friendly, a bounded number of local rounds. Each scan also
         // builds the paper's dual of the clustering scanned.
-        const uint32_t max_rounds = options.manifold ? 6 : 0;
+        const uint32_t max_rounds = options.manifold ? 10 : 0;
         for (uint32_t round = 0;; ++round) {
             ViolationCounts vc = find_violations(input, adj, label, n, !options.preserve_topology, &bad_cluster,
-                                                 &bad_vertices, &dual_triangles);
+                                                 &bad_vertices, &dual_triangles, &unite);
             if (round == 0) st.violations_found = vc.total();
             if (vc.total() == 0 || round == max_rounds) break;
+            // Not re-minimized afterwards: minimizing eq. 7 again mostly rebuilds the configuration that
+            // was just repaired (measured on the shared meshes: the rounds stop converging).
+            st.cells_moved += split_bad_regions(input, adj, tri_area, label, n, bad_cluster, unite);
             st.cells_moved += repair_clustering(input, adj, label, n, bad_vertices);
             restore_connected(adj, tri_area, label, n);
             ++st.repair_rounds;

@@ -25,15 +25,31 @@ constexpr double kReliableAngle = 10.0 * kPi / 180.0;
 struct V3 {
     double x, y, z;
 };
-inline V3 operator-(V3 a, V3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
-inline V3 operator+(V3 a, V3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
-inline V3 operator*(double s, V3 a) { return {s * a.x, s * a.y, s * a.z}; }
-inline double dot(V3 a, V3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-inline V3 cross(V3 a, V3 b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
-inline double norm(V3 a) { return std::sqrt(dot(a, a)); }
+inline V3 operator-(V3 a, V3 b) {
+    return {a.x - b.x, a.y - b.y, a.z - b.z};
+}
+inline V3 operator+(V3 a, V3 b) {
+    return {a.x + b.x, a.y + b.y, a.z + b.z};
+}
+inline V3 operator*(double s, V3 a) {
+    return {s * a.x, s * a.y, s * a.z};
+}
+inline double dot(V3 a, V3 b) {
+    return a.x * b.x + a.y * b.y + a.z * b.z;
+}
+inline V3 cross(V3 a, V3 b) {
+    return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+inline double norm(V3 a) {
+    return std::sqrt(dot(a, a));
+}
 
-inline uint32_t next_corner(uint32_t c) { return c % 3 == 2 ? c - 2 : c + 1; }
-inline uint32_t prev_corner(uint32_t c) { return c % 3 == 0 ? c + 2 : c - 1; }
+inline uint32_t next_corner(uint32_t c) {
+    return c % 3 == 2 ? c - 2 : c + 1;
+}
+inline uint32_t prev_corner(uint32_t c) {
+    return c % 3 == 0 ? c + 2 : c - 1;
+}
 
 template <class F>
 void run_in_arena(int threads, F&& f) {
@@ -105,7 +121,8 @@ struct CornerTable {
             // Half-edge h goes T[h] -> T[next h]; the corner facing it is prev-next, i.e. (h + 2) % 3.
             uint32_t from = T[h], to = T[next_corner(h)];
             for (uint32_t j = 3 * u; j < 3 * u + 3; ++j)
-                if (T[j] == to && T[next_corner(j)] == from) opp[3 * t + (h % 3 + 2) % 3] = 3 * u + (j % 3 + 2) % 3;
+                if (T[j] == to && T[next_corner(j)] == from)
+                    opp[3 * t + (h % 3 + 2) % 3] = 3 * u + (j % 3 + 2) % 3;
         }
         // Degenerate triangles (repeated index) and non-manifold fans: lock their vertices.
         for (uint32_t t = 0; 3 * t < nc; ++t)
@@ -153,7 +170,8 @@ struct CornerTable {
 
     bool has_edge(uint32_t c, uint32_t w) const {
         bool found = false;
-        for_each_fan_corner(c, [&](uint32_t x) { found = found || T[next_corner(x)] == w || T[prev_corner(x)] == w; });
+        for_each_fan_corner(
+            c, [&](uint32_t x) { found = found || T[next_corner(x)] == w || T[prev_corner(x)] == w; });
         return found;
     }
 };
@@ -213,8 +231,8 @@ public:
             if (!opt_.valence_flips)
                 better = q_new > q_old + 1e-4;
             else
-                better = (e_val < 0 && q_new >= kValenceCost * q_old) || (e_val == 0 && q_new > q_old + 1e-4) ||
-                         (q_new * kValenceCost > q_old + 1e-4);
+                better = (e_val < 0 && q_new >= kValenceCost * q_old) ||
+                         (e_val == 0 && q_new > q_old + 1e-4) || (q_new * kValenceCost > q_old + 1e-4);
             if (!better) continue;
             // Never across a crease or a fold: the old and the new pair must both be nearly flat, and the
             // new triangles must face the way the old ones did. A sliver's normal says nothing about the
@@ -398,7 +416,8 @@ public:
             for (uint32_t t : near) {
                 double a[3], b[3], c[3];
                 index_.triangle(t, a, b, c);
-                V3 n = cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
+                V3 n = cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]},
+                             V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
                 double l = norm(n);
                 if (!(l > 0)) continue;
                 Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
@@ -416,9 +435,10 @@ public:
     template <class F>
     void parallel(uint32_t n, F&& f) const {
         run_in_arena(threads_, [&] {
-            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 512), [&](const tbb::blocked_range<uint32_t>& r) {
-                for (uint32_t i = r.begin(); i != r.end(); ++i) f(i);
-            });
+            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 512),
+                              [&](const tbb::blocked_range<uint32_t>& r) {
+                                  for (uint32_t i = r.begin(); i != r.end(); ++i) f(i);
+                              });
         });
     }
 

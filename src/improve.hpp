@@ -10,11 +10,11 @@
 namespace meshcvd {
 
 struct ImproveOptions {
-    uint32_t flip_passes = 10;       ///< at most this many flip sweeps before each smoothing step (and after)
+    uint32_t flip_passes = 10;  ///< at most this many flip sweeps before each smoothing step (and after)
     /// Jacobi tangential smoothing steps, each followed by projection. 10 (brief: 3) and weight 0.8 (brief:
     /// 0.5): measured on max_planck/elephant/fandisk, 3 x 0.5 stops ~1.5 degrees of mean min angle short.
     uint32_t smoothing_steps = 10;
-    double smoothing_weight = 0.8;   ///< fraction of the way to the one-ring centroid moved per step
+    double smoothing_weight = 0.8;  ///< fraction of the way to the one-ring centroid moved per step
     /// Also flip edges to bring valences towards 6 (at a bounded cost in minimum angle).
     bool valence_flips = true;
     /// An edge flips only if its two triangles' normals are within this angle, before and after the
@@ -28,8 +28,8 @@ struct ImproveOptions {
 struct ImproveStats {
     uint64_t flips = 0;
     uint32_t smoothing_steps = 0;
-    uint64_t reverted_moves = 0;     ///< smoothing moves undone because a triangle would fold
-    uint32_t fixed_vertices = 0;     ///< vertices held in place in the last smoothing step (crease, boundary)
+    uint64_t reverted_moves = 0;  ///< smoothing moves undone because a triangle would fold
+    uint32_t fixed_vertices = 0;  ///< vertices held in place in the last smoothing step (crease, boundary)
 };
 
 /// Raises triangle quality; keeps the vertex count, manifoldness, orientation and topology. Edges that

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cassert>
+#include <cmath>
 #include <numeric>
 
 namespace meshcvd {
@@ -68,7 +69,8 @@ void cluster_sequence(const std::vector<uint32_t>& fan, bool closed, const std::
 
 ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& label,
                                 uint32_t num_clusters, bool allow_handles, std::vector<uint8_t>* bad_cluster,
-                                std::vector<uint32_t>* bad_vertices, std::vector<uint32_t>* dual_triangles) {
+                                std::vector<uint32_t>* bad_vertices, std::vector<uint32_t>* dual_triangles,
+                                std::vector<uint32_t>* unite) {
     ViolationCounts vc;
     const uint32_t nv = adj.num_vertices, nt = adj.num_triangles, omega = num_clusters;
     const auto& T = mesh.triangles;
@@ -79,16 +81,23 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
         if (c < num_clusters) bad[c] |= bits;
     };
     if (dual_triangles) dual_triangles->clear();
+    if (unite) unite->clear();
+    auto join = [&](uint32_t a, uint32_t b) {
+        if (unite && a < num_clusters && b < num_clusters) unite->insert(unite->end(), {a, b});
+    };
     // One sequential pass over the triangles: F and E of every closed cluster (an edge inside a cluster
     // once, an edge between two clusters once for each), the vertices on a cluster boundary, and the
     // cluster of every vertex's first triangle.
     std::vector<int64_t> chi(num_clusters, 0);
+    std::vector<uint32_t> tri_count(num_clusters, 0);
+    auto chi_area_rank = [&](uint32_t c) { return c < num_clusters ? uint64_t(tri_count[c]) << 32 | c : ~uint64_t(0); };
     std::vector<uint32_t> first_label(nv, kInvalid);
     std::vector<uint8_t> on_cut(nv, 0);
     for (uint32_t t = 0; t < nt; ++t) {
         const uint32_t c = label[t];
         if (c >= num_clusters) continue;
         ++chi[c];
+        ++tri_count[c];
         for (uint32_t i = 0; i < 3; ++i) {
             const uint32_t u = adj.tri_neighbors[3 * t + i];
             if (u == kInvalid) {
@@ -155,7 +164,8 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
     for (uint32_t c = 0; c < num_clusters; ++c) {
         bool ok = allow_handles ? (chi[c] == 1 || chi[c] < 0) : chi[c] == 1;
         if (!ok) ++vc.non_disk_clusters;
-        if (chi[c] != 1) flag(c, ok ? 2 : 3);
+        if (chi[c] != 1) flag(c, ok ? 2 : 7);
+        if (!ok) join(c, c);
     }
     std::sort(pair_ends.begin(), pair_ends.end());
     std::vector<uint32_t> neighbours(num_clusters + 1, 0);
@@ -164,12 +174,20 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
         while (j < pair_ends.size() && pair_ends[j].first == pair_ends[i].first) ++j;
         uint32_t a = static_cast<uint32_t>(pair_ends[i].first >> 32);
         uint32_t b = static_cast<uint32_t>(pair_ends[i].first);
+        if (b > num_clusters) {  // a triangle without a cluster (only between repair steps)
+            i = j;
+            continue;
+        }
         ++neighbours[a];
         ++neighbours[b];
         if (j - i != 2) {
             ++vc.multi_arc_pairs;
             flag(a);
             flag(b);
+            if (unite && a < num_clusters && b < num_clusters)
+                unite->insert(unite->end(), {chi_area_rank(a) <= chi_area_rank(b) ? a : b, num_clusters});
+            else if (unite)
+                unite->insert(unite->end(), {std::min(a, b), num_clusters});
             for (std::size_t k = i; k < j; ++k) mark_vertex(pair_ends[k].second);
         }
         i = j;
@@ -178,6 +196,7 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
         if (neighbours[c] < 3) {
             ++vc.few_neighbours;
             flag(c);
+            if (unite) unite->insert(unite->end(), {c, num_clusters});
         }
     }
     std::sort(triples.begin(), triples.end());
@@ -185,6 +204,14 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
         if (triples[i].first != triples[i - 1].first) continue;
         ++vc.repeated_triples;
         for (uint32_t c : triples[i].first) flag(c);
+        if (unite) {
+            // The smallest of the three is dissolved: record it against the other two.
+            const auto& k = triples[i].first;
+            uint32_t small = k[0] < num_clusters ? k[0] : k[1];
+            for (uint32_t c : k)
+                if (c < num_clusters && chi_area_rank(c) < chi_area_rank(small)) small = c;
+            unite->insert(unite->end(), {small, num_clusters});
+        }
         mark_vertex(triples[i].second);
         mark_vertex(triples[i - 1].second);
     }
@@ -251,6 +278,197 @@ uint64_t repair_clustering(const Mesh& mesh, const Adjacency& adj, std::vector<u
             }
         }
         for (uint32_t t : fan) move(t, best);
+    }
+    return moved;
+}
+
+uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::vector<double>& tri_area,
+                           std::vector<uint32_t>& label, uint32_t num_clusters, const std::vector<uint8_t>& bad_cluster,
+                           const std::vector<uint32_t>& unite) {
+    if (unite.empty()) return 0;
+    const uint32_t nt = adj.num_triangles;
+    const auto& P = mesh.positions;
+    const auto& T = mesh.triangles;
+    // (c, c): c is not a disk and is cut in three; (c, N): c is dissolved into its neighbours.
+    std::vector<uint8_t> to_split(num_clusters, 0), to_dissolve(num_clusters, 0);
+    for (std::size_t i = 0; i + 1 < unite.size(); i += 2) {
+        if (unite[i] >= num_clusters) continue;
+        if (unite[i + 1] == unite[i]) to_split[unite[i]] = 1;
+        else to_dissolve[unite[i]] = 1;
+    }
+    std::vector<uint32_t> tri_count(num_clusters, 0);
+    for (uint32_t t = 0; t < nt; ++t)
+        if (label[t] < num_clusters) ++tri_count[label[t]];
+    std::vector<uint32_t> region_of(num_clusters, kInvalid), freed_by_dissolve;
+    std::vector<std::vector<uint32_t>> labels_of;
+    for (uint32_t c = 0; c < num_clusters; ++c) {
+        if (to_split[c]) {
+            region_of[c] = static_cast<uint32_t>(labels_of.size());
+            labels_of.push_back({c});
+        } else if (to_dissolve[c] && tri_count[c] > 0) {
+            freed_by_dissolve.push_back(c);
+        }
+    }
+    std::vector<uint8_t> in_region(num_clusters, 0);
+    for (uint32_t c = 0; c < num_clusters; ++c) in_region[c] = to_split[c] | to_dissolve[c];
+    std::size_t need = 2 * labels_of.size();
+    std::size_t f = 0;
+    for (auto& l : labels_of)
+        while (l.size() < 3 && f < freed_by_dissolve.size()) l.push_back(freed_by_dissolve[f++]);
+    if (f < freed_by_dissolve.size()) {
+        // More labels freed than needed: halve the largest sound clusters (a disk cut once gives two disks).
+        std::vector<uint32_t> order;
+        for (uint32_t c = 0; c < num_clusters; ++c)
+            if (!bad_cluster[c] && !in_region[c]) order.push_back(c);
+        std::sort(order.begin(), order.end(), [&](uint32_t x, uint32_t y) {
+            return tri_count[x] != tri_count[y] ? tri_count[x] > tri_count[y] : x < y;
+        });
+        for (std::size_t i = 0; i < order.size() && f < freed_by_dissolve.size(); ++i) {
+            region_of[order[i]] = static_cast<uint32_t>(labels_of.size());
+            labels_of.push_back({order[i], freed_by_dissolve[f++]});
+            in_region[order[i]] = 1;
+        }
+    }
+    need = 0;
+    for (auto& l : labels_of) need += l.size() < 3 && to_split[l[0]] ? 3 - l.size() : 0;
+    const std::size_t nreg = labels_of.size();
+
+    auto centroid = [&](uint32_t t, double out[3]) {
+        for (int k = 0; k < 3; ++k)
+            out[k] = (double(P[3 * T[3 * t] + k]) + P[3 * T[3 * t + 1] + k] + P[3 * T[3 * t + 2] + k]) / 3.0;
+    };
+    std::vector<double> area(num_clusters, 0.0), mom(10 * nreg, 0.0);
+    for (uint32_t t = 0; t < nt; ++t) {
+        const uint32_t c = label[t];
+        if (c >= num_clusters) continue;
+        const double w = tri_area[t] + 1e-300;
+        area[c] += w;
+        if (region_of[c] == kInvalid) continue;
+        double p[3];
+        centroid(t, p);
+        double* m = &mom[10 * std::size_t(region_of[c])];
+        m[0] += w;
+        for (int k = 0; k < 3; ++k) m[1 + k] += w * p[k];
+        m[4] += w * p[0] * p[0], m[5] += w * p[0] * p[1], m[6] += w * p[0] * p[2];
+        m[7] += w * p[1] * p[1], m[8] += w * p[1] * p[2], m[9] += w * p[2] * p[2];
+    }
+    // Labels for regions of fewer than three clusters: merge the lightest sound cluster into its lightest
+    // sound neighbour (two disks sharing one arc make a disk), so N stays.
+    std::vector<uint32_t> remap(num_clusters);
+    std::iota(remap.begin(), remap.end(), 0u);
+    if (need > 0) {
+        std::vector<uint64_t> pairs;
+        for (uint32_t t = 0; t < nt; ++t) {
+            for (uint32_t i = 0; i < 3; ++i) {
+                const uint32_t u = adj.tri_neighbors[3 * t + i];
+                if (u == kInvalid || label[u] == label[t] || label[t] >= num_clusters || label[u] >= num_clusters)
+                    continue;
+                pairs.push_back((uint64_t(label[t]) << 32) | label[u]);
+            }
+        }
+        std::sort(pairs.begin(), pairs.end());
+        pairs.erase(std::unique(pairs.begin(), pairs.end()), pairs.end());
+        std::vector<uint32_t> order(num_clusters);
+        std::iota(order.begin(), order.end(), 0u);
+        std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+            return area[a] != area[b] ? area[a] < area[b] : a < b;
+        });
+        std::vector<uint8_t> used(num_clusters, 0);
+        std::vector<uint32_t> freed;
+        for (uint32_t a : order) {
+            if (freed.size() == need) break;
+            if (bad_cluster[a] || in_region[a] || used[a]) continue;
+            auto it = std::lower_bound(pairs.begin(), pairs.end(), uint64_t(a) << 32);
+            uint32_t best = kInvalid;
+            for (; it != pairs.end() && (*it >> 32) == a; ++it) {
+                const uint32_t b = static_cast<uint32_t>(*it);
+                if (bad_cluster[b] || in_region[b] || used[b]) continue;
+                if (best == kInvalid || area[b] < area[best]) best = b;
+            }
+            if (best == kInvalid) continue;
+            used[a] = used[best] = 1;
+            remap[a] = best;
+            freed.push_back(a);
+        }
+        std::size_t g = 0;
+        for (auto& l : labels_of)
+            while (to_split[l[0]] && l.size() < 3 && g < freed.size()) l.push_back(freed[g++]);
+    }
+    // Each region is cut into as many sectors of equal area as it has labels, around the axis of least
+    // spread (the normal of a ring): consecutive sectors meet along one arc, a ring cut in three or more
+    // gives disks (a cut in two would give two pieces meeting twice).
+    std::vector<double> frame(9 * nreg, 0.0);
+    for (std::size_t g = 0; g < nreg; ++g) {
+        const double* m = &mom[10 * g];
+        double mu[3] = {m[1] / m[0], m[2] / m[0], m[3] / m[0]};
+        double C[3][3] = {{m[4] / m[0] - mu[0] * mu[0], m[5] / m[0] - mu[0] * mu[1], m[6] / m[0] - mu[0] * mu[2]},
+                          {0, m[7] / m[0] - mu[1] * mu[1], m[8] / m[0] - mu[1] * mu[2]},
+                          {0, 0, m[9] / m[0] - mu[2] * mu[2]}};
+        C[1][0] = C[0][1], C[2][0] = C[0][2], C[2][1] = C[1][2];
+        double axes[2][3] = {{1.0, 0.7, 0.3}, {-0.3, 1.0, 0.5}};
+        for (int a = 0; a < 2; ++a) {
+            double* v = axes[a];
+            for (int it = 0; it < 40; ++it) {
+                double w[3];
+                for (int r = 0; r < 3; ++r) w[r] = C[r][0] * v[0] + C[r][1] * v[1] + C[r][2] * v[2];
+                if (a == 1) {
+                    const double d = w[0] * axes[0][0] + w[1] * axes[0][1] + w[2] * axes[0][2];
+                    for (int r = 0; r < 3; ++r) w[r] -= d * axes[0][r];
+                }
+                const double len = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+                if (!(len > 0)) break;
+                for (int r = 0; r < 3; ++r) v[r] = w[r] / len;
+            }
+        }
+        double* fr = &frame[9 * g];
+        for (int r = 0; r < 3; ++r) fr[r] = mu[r], fr[3 + r] = axes[0][r], fr[6 + r] = axes[1][r];
+    }
+    struct Item {
+        uint32_t region;
+        double angle;
+        uint32_t t;
+    };
+    std::vector<Item> items;
+    std::vector<double> region_area(nreg, 0.0);
+    uint64_t moved = 0;
+    for (uint32_t t = 0; t < nt; ++t) {
+        const uint32_t c = label[t];
+        if (c >= num_clusters) continue;
+        if (region_of[c] == kInvalid) {
+            const uint32_t to = to_dissolve[c] ? kInvalid : remap[c];
+            if (to != c) {
+                label[t] = to;
+                ++moved;
+            }
+            continue;
+        }
+        const uint32_t g = region_of[c];
+        double p[3], x = 0, y = 0;
+        centroid(t, p);
+        const double* fr = &frame[9 * std::size_t(g)];
+        for (int r = 0; r < 3; ++r) {
+            x += (p[r] - fr[r]) * fr[3 + r];
+            y += (p[r] - fr[r]) * fr[6 + r];
+        }
+        items.push_back({g, std::atan2(y, x), t});
+        region_area[g] += tri_area[t];
+    }
+    std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {
+        return a.region != b.region ? a.region < b.region : (a.angle != b.angle ? a.angle < b.angle : a.t < b.t);
+    });
+    double acc = 0;
+    for (std::size_t i = 0; i < items.size(); ++i) {
+        if (i == 0 || items[i].region != items[i - 1].region) acc = 0;
+        const uint32_t g = items[i].region, t = items[i].t;
+        const auto& l = labels_of[g];
+        const double share = region_area[g] > 0 ? acc / region_area[g] : 0.0;
+        const uint32_t sector = std::min<uint32_t>(static_cast<uint32_t>(l.size()) - 1,
+                                                   static_cast<uint32_t>(share * double(l.size())));
+        acc += tri_area[t];
+        if (label[t] != l[sector]) {
+            label[t] = l[sector];
+            ++moved;
+        }
     }
     return moved;
 }

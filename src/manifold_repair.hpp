@@ -35,7 +35,8 @@ struct ViolationCounts {
 };
 
 /// Counts closed-ball violations of a triangle clustering and flags the clusters involved
-/// (bad_cluster[c] bit 1; bit 2: the cluster is not a disk, Euler characteristic != 1 or pinched) and the input vertices where they show (pinches, ends of extra arcs, repeated
+/// (bad_cluster[c] bit 1; bit 2: the cluster is not a disk, Euler characteristic != 1 or pinched; bit 4:
+/// not a disk and not accepted, to be split) and the input vertices where they show (pinches, ends of extra arcs, repeated
 /// corners; sorted, unique). With allow_handles, a cluster of negative Euler characteristic is accepted
 /// (most often a disk with handles inside: its dual closes them, the paper's filtering; if it is not, the
 /// output check catches it). Boundary loops count as one more cluster (their cap). The same pass gives the
@@ -43,10 +44,12 @@ struct ViolationCounts {
 /// triangles fanned from its smallest cluster id in the fan's counter-clockwise order (oriented like the
 /// input); boundary vertices give none (the cap of the loop would be the apex of their fan, and the output
 /// boundary is the link of that cap). One sequential pass over the triangles, then fan walks only at
-/// vertices on a cluster boundary. Every output may be null.
+/// vertices on a cluster boundary. `unite` receives pairs of clusters to repair together (see
+/// split_bad_regions). Every output may be null.
 ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& label,
                                 uint32_t num_clusters, bool allow_handles, std::vector<uint8_t>* bad_cluster,
-                                std::vector<uint32_t>* bad_vertices, std::vector<uint32_t>* dual_triangles = nullptr);
+                                std::vector<uint32_t>* bad_vertices, std::vector<uint32_t>* dual_triangles = nullptr,
+                                std::vector<uint32_t>* unite = nullptr);
 
 /// One round of local repair of a triangle clustering at the vertices find_violations reported: the runs
 /// of a pinched cluster other than its longest go to the cluster before them in the fan; any other bad
@@ -54,6 +57,17 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
 /// cluster; may disconnect one (the caller restores connectivity). Returns the number of triangles moved.
 uint64_t repair_clustering(const Mesh& mesh, const Adjacency& adj, std::vector<uint32_t>& label,
                            uint32_t num_clusters, const std::vector<uint32_t>& bad_vertices);
+
+/// Repairs the regions where violations are: clusters that are not disks (annuli around thin parts), pairs
+/// meeting along several arcs and triples meeting at several corners are joined (`unite` from
+/// find_violations), and each joined region is cut again into as many sectors of equal area as it has
+/// clusters, at least three, around its axis of least spread (consecutive sectors meet along one arc; a
+/// ring cut in three or more gives disks). Missing labels come from merging the lightest sound cluster into
+/// its lightest sound neighbour, so N stays. Returns the triangles relabelled; the caller restores
+/// connectivity.
+uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::vector<double>& tri_area,
+                           std::vector<uint32_t>& label, uint32_t num_clusters, const std::vector<uint8_t>& bad_cluster,
+                           const std::vector<uint32_t>& unite);
 
 /// Relabels pieces of disconnected clusters (over triangle neighbours) with the label of an adjacent
 /// cluster and re-seeds clusters left empty so that there are exactly N connected non-empty clusters.

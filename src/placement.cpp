@@ -5,10 +5,10 @@
 #include <tbb/task_arena.h>
 
 // Eigen3 is not yet a CMake dependency (find_package(Eigen3)); its headers include each other relatively.
-#include <eigen3/Eigen/Dense>
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <eigen3/Eigen/Dense>
 #include <memory>
 
 #include "meshcvd/error.hpp"
@@ -60,8 +60,7 @@ TriGeom tri_geom(const Mesh& m, uint32_t t) {
 
 std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
                                   const std::vector<uint32_t>& cluster_of_item, uint32_t num_clusters,
-                                  Placement placement, const ClosestPointIndex* index,
-                                  int threads) {
+                                  Placement placement, const ClosestPointIndex* index, int threads) {
     const uint32_t nv = static_cast<uint32_t>(input.num_vertices());
     const uint32_t nf = static_cast<uint32_t>(input.num_triangles());
     const bool tri_items = kind == ItemKind::triangles;
@@ -141,8 +140,10 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
             const uint32_t* tv = T + 3 * std::size_t(t);
             if (tri_items) {
                 for (int k = 0; k < 3; ++k)
-                    s[k] += w * (double(P[3 * std::size_t(tv[0]) + k]) + P[3 * std::size_t(tv[1]) + k] +
-                                 P[3 * std::size_t(tv[2]) + k]) / 3.0;
+                    s[k] += w *
+                            (double(P[3 * std::size_t(tv[0]) + k]) + P[3 * std::size_t(tv[1]) + k] +
+                             P[3 * std::size_t(tv[2]) + k]) /
+                            3.0;
             } else {
                 w /= 3.0;
                 for (int k = 0; k < 3; ++k) s[k] += w * P[3 * std::size_t(T[code]) + k];

@@ -22,7 +22,6 @@ namespace meshcvd {
 /// A cluster with no item keeps (0, 0, 0). Deterministic at any thread count (0 = all cores).
 std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
                                   const std::vector<uint32_t>& cluster_of_item, uint32_t num_clusters,
-                                  Placement placement, const ClosestPointIndex* index,
-                                  int threads);
+                                  Placement placement, const ClosestPointIndex* index, int threads);
 
 }  // namespace meshcvd

@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <cstring>
 #include <fstream>
+#include <iterator>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -53,19 +54,24 @@ inline bool read_simple_ply(const std::string& path, Mesh& mesh) {
     if (format != "binary_little_endian" || vprops != 3 || (nf > 0 && !face_ok)) return false;
     mesh.positions.resize(3 * nv);
     if (!f.read(reinterpret_cast<char*>(mesh.positions.data()), std::streamsize(12 * nv))) return false;
+    // The rest of the file in one read, then parsed from memory (per-face stream reads are slow).
+    std::vector<char> rest((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
     mesh.triangles.clear();
     mesh.triangles.reserve(3 * nf);
-    std::vector<uint32_t> poly;
+    std::size_t at = 0;
     for (uint64_t i = 0; i < nf; ++i) {
-        unsigned char n = 0;
-        if (!f.read(reinterpret_cast<char*>(&n), 1)) return false;
-        poly.resize(n);
-        if (!f.read(reinterpret_cast<char*>(poly.data()), std::streamsize(4) * n)) return false;
-        for (unsigned k = 1; k + 1 < n; ++k) {  // fan triangulation
-            mesh.triangles.push_back(poly[0]);
-            mesh.triangles.push_back(poly[k]);
-            mesh.triangles.push_back(poly[k + 1]);
+        if (at >= rest.size()) return false;
+        const unsigned n = static_cast<unsigned char>(rest[at++]);
+        if (at + 4ull * n > rest.size() || n < 3) return false;
+        uint32_t first, prev, cur;
+        std::memcpy(&first, &rest[at], 4);
+        std::memcpy(&prev, &rest[at + 4], 4);
+        for (unsigned k = 2; k < n; ++k) {  // fan triangulation
+            std::memcpy(&cur, &rest[at + 4ull * k], 4);
+            mesh.triangles.insert(mesh.triangles.end(), {first, prev, cur});
+            prev = cur;
         }
+        at += 4ull * n;
     }
     for (uint32_t v : mesh.triangles)
         if (v >= nv) return false;

@@ -136,7 +136,7 @@ Topology check_topology(const Mesh& mesh) {
     constexpr uint32_t kTriChunk = 1u << 14;
     const uint32_t ntc = (nf + kTriChunk - 1) / kTriChunk;
     std::vector<uint64_t> repeated_in(ntc, 0), degenerate_in(ntc, 0);
-    std::vector<std::array<uint32_t, 4>> keys(nf);
+    std::vector<std::array<uint32_t, 3>> keys(nf);
     tbb::parallel_for(
         tbb::blocked_range<uint32_t>(0, ntc, 1),
         [&](const tbb::blocked_range<uint32_t>& range) {
@@ -158,8 +158,8 @@ Topology check_topology(const Mesh& mesh) {
                         double nz = e1[0] * e2[1] - e1[1] * e2[0];
                         if (!(nx != 0 || ny != 0 || nz != 0)) ++degenerate_in[chunk];
                     }
-                    std::array<uint32_t, 4> k{c[0], c[1], c[2], t};
-                    std::sort(k.begin(), k.begin() + 3);
+                    std::array<uint32_t, 3> k{c[0], c[1], c[2]};
+                    std::sort(k.begin(), k.end());
                     keys[t] = k;
                 }
             }
@@ -170,11 +170,9 @@ Topology check_topology(const Mesh& mesh) {
         repeated += repeated_in[c];
         r.degenerate_triangles += degenerate_in[c];
     }
-    // Keys are unique (they carry t), so the sorted order does not depend on scheduling.
+    // Equal keys are indistinguishable, so the sorted array (and the count) cannot depend on scheduling.
     tbb::parallel_sort(keys.begin(), keys.end());
-    for (uint32_t i = 1; i < nf; ++i)
-        if (keys[i][0] == keys[i - 1][0] && keys[i][1] == keys[i - 1][1] && keys[i][2] == keys[i - 1][2])
-            ++r.duplicate_triangles;
+    for (uint32_t i = 1; i < nf; ++i) r.duplicate_triangles += keys[i] == keys[i - 1];
     keys.clear();
     keys.shrink_to_fit();
 
@@ -186,7 +184,7 @@ Topology check_topology(const Mesh& mesh) {
     struct VertexChunk {
         uint64_t edges = 0, boundary = 0, nonmanifold_edges = 0, nonmanifold_vertices = 0, inconsistent = 0;
         std::vector<uint32_t> boundary_edges;          // pairs (v, w)
-        std::vector<std::array<uint32_t, 3>> relations;  // (t0, t1, 1 if same direction)
+        std::vector<uint32_t> relations;  // pairs (t0, t1 | kSameWay if both run the edge the same way)
     };
     struct Spoke {
         uint32_t w, local;
@@ -195,6 +193,7 @@ Topology check_topology(const Mesh& mesh) {
         bool operator<(const Spoke& o) const { return w != o.w ? w < o.w : local < o.local; }
     };
     constexpr uint32_t kVertexChunk = 1u << 13;
+    constexpr uint32_t kSameWay = 1u << 31;  // triangle indices are < 2^31 (checked above)
     const uint32_t nvc = (nv + kVertexChunk - 1) / kVertexChunk;
     std::vector<VertexChunk> chunks(nvc);
     std::vector<uint32_t> edges_at(nv, 0);  // edges counted at their lower end, for chi per component
@@ -261,8 +260,9 @@ Topology check_topology(const Mesh& mesh) {
                             } else if (!spokes[g].repeated && !spokes[g + 1].repeated) {
                                 const uint8_t same = spokes[g].forward == spokes[g + 1].forward;
                                 out.inconsistent += same;
-                                out.relations.push_back(
-                                    {vt_tris[b + spokes[g].local], vt_tris[b + spokes[g + 1].local], same});
+                                out.relations.push_back(vt_tris[b + spokes[g].local]);
+                                out.relations.push_back(vt_tris[b + spokes[g + 1].local] |
+                                                        (same ? kSameWay : 0u));
                             }
                         }
                         g = h;
@@ -291,8 +291,11 @@ Topology check_topology(const Mesh& mesh) {
         r.nonmanifold_vertices += c.nonmanifold_vertices;
         r.inconsistent_edges += c.inconsistent;
         // Consistent neighbours keep equal orientation; a same-way edge asks for a flip of one of them.
-        for (const auto& rel : c.relations)
-            if (!tsets.relate(rel[0], rel[1], static_cast<uint8_t>(rel[2]))) orientable = false;
+        for (std::size_t i = 0; i < c.relations.size(); i += 2) {
+            const uint32_t t1 = c.relations[i + 1] & ~kSameWay;
+            const uint8_t same = (c.relations[i + 1] & kSameWay) != 0;
+            if (!tsets.relate(c.relations[i], t1, same)) orientable = false;
+        }
         // Boundary loops: connected pieces of the graph of boundary edges.
         for (std::size_t i = 0; i < c.boundary_edges.size(); i += 2) {
             const uint32_t u = c.boundary_edges[i], w = c.boundary_edges[i + 1];

@@ -335,6 +335,31 @@ TEST(Clean, CutsFourTrianglesOnOneEdgeIntoTwoPairs) {
     EXPECT_EQ(c.inconsistent_edges, 0u);
 }
 
+TEST(Clean, CutsFinOnClosedTetrahedron) {
+    // The fin pairs with one tetrahedron face on their edge; the cut-off face still reaches the kept
+    // pair around both ends of the edge (through the tetrahedron), so splitting fans once is not
+    // enough and the face has to be isolated at one end.
+    Mesh m;
+    add_vertex(m, 0, 0, 0);
+    add_vertex(m, 1, 0, 0);
+    add_vertex(m, 0, 1, 0);
+    add_vertex(m, 0, 0, 1);
+    add_vertex(m, -1, -1, 0.5);
+    add_triangle(m, 0, 3, 4);  // the fin, first
+    add_triangle(m, 0, 2, 1);
+    add_triangle(m, 0, 1, 3);
+    add_triangle(m, 0, 3, 2);
+    add_triangle(m, 1, 2, 3);
+    ASSERT_EQ(check(m).nonmanifold_edges, 1u);
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.nonmanifold_edges_cut, 1u);
+    EXPECT_GE(r.report.vertex_copies, 1u);
+    const Check c = check(r.mesh);
+    EXPECT_TRUE(c.ok());
+    EXPECT_EQ(c.inconsistent_edges, 0u);
+    EXPECT_EQ(r.mesh.num_triangles(), 5u);
+}
+
 TEST(Clean, SplitsBowtieVertex) {
     Mesh m;
     const uint32_t o = add_vertex(m, 0, 0, 0);

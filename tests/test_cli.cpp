@@ -16,7 +16,7 @@
 
 namespace {
 
-struct Run {
+struct CmdResult {
     int code;
     std::string out, err;
 };
@@ -42,11 +42,11 @@ bool exists(const std::string& p) {
     return stat(p.c_str(), &st) == 0;
 }
 
-Run run(const std::string& args) {
+CmdResult run(const std::string& args) {
     std::string o = tmpdir() + "/stdout.txt", e = tmpdir() + "/stderr.txt";
     std::string cmd = std::string(MESHCVD_CLI) + " " + args + " >" + o + " 2>" + e + " </dev/null";
     int status = std::system(cmd.c_str());
-    Run r;
+    CmdResult r;
     r.code = WIFEXITED(status) ? WEXITSTATUS(status) : 128;
     r.out = slurp(o);
     r.err = slurp(e);
@@ -69,7 +69,7 @@ std::string torus_file() {
     return p;
 }
 
-void expect_one_error_line(const Run& r, int code, const std::string& must_contain) {
+void expect_one_error_line(const CmdResult& r, int code, const std::string& must_contain) {
     EXPECT_EQ(r.code, code) << r.err;
     EXPECT_EQ(lines(r.err), 1) << r.err;
     EXPECT_EQ(r.err.rfind("meshcvd: ", 0), 0u) << r.err;
@@ -77,12 +77,12 @@ void expect_one_error_line(const Run& r, int code, const std::string& must_conta
 }
 
 TEST(Cli, HelpAndVersion) {
-    Run h = run("--help");
+    CmdResult h = run("--help");
     EXPECT_EQ(h.code, 0);
     for (const char* opt : {"--seed", "--threads", "--quiet", "--json", "--placement", "--items", "--gradation",
                             "--preserve-topology", "--clusters", "--stats", "--demo"})
         EXPECT_NE(h.out.find(opt), std::string::npos) << opt;
-    Run v = run("--version");
+    CmdResult v = run("--version");
     EXPECT_EQ(v.code, 0);
     EXPECT_NE(v.out.find("meshcvd"), std::string::npos);
 }
@@ -111,14 +111,14 @@ TEST(Cli, BadInputExit1WithOneLine) {
 }
 
 TEST(Cli, UnwritableOutputExit1) {
-    Run r = run(torus_file() + " -o " + tmpdir() + "/no/such/folder/out.ply");
+    CmdResult r = run(torus_file() + " -o " + tmpdir() + "/no/such/folder/out.ply");
     expect_one_error_line(r, 1, "out.ply");
     EXPECT_FALSE(exists(tmpdir() + "/no"));
 }
 
 TEST(Cli, ImpossibleNExit1) {
     std::string out = tmpdir() + "/imp.ply";
-    Run r = run(torus_file() + " -n 2 -o " + out);
+    CmdResult r = run(torus_file() + " -n 2 -o " + out);
     expect_one_error_line(r, 1, "N");
     EXPECT_FALSE(exists(out));
     r = run(torus_file() + " -n 0 -o " + out);
@@ -130,7 +130,7 @@ TEST(Cli, ConvertIsExact) {
     meshcvd::Mesh in = meshcvd::read_mesh(torus_file());
     for (const char* ext : {".obj", ".off", ".ply", ".obj.gz"}) {
         std::string out = tmpdir() + "/conv" + ext;
-        Run r = run(torus_file() + " -o " + out + " --quiet");
+        CmdResult r = run(torus_file() + " -o " + out + " --quiet");
         ASSERT_EQ(r.code, 0) << r.err;
         EXPECT_TRUE(r.out.empty());
         meshcvd::Mesh back = meshcvd::read_mesh(out);
@@ -141,7 +141,7 @@ TEST(Cli, ConvertIsExact) {
 
 TEST(Cli, CoarsenEndToEnd) {
     std::string out = tmpdir() + "/coarse.ply", cl = tmpdir() + "/clusters.ply";
-    Run r = run(torus_file() + " -n 300 -o " + out + " --clusters " + cl + " --json");
+    CmdResult r = run(torus_file() + " -n 300 -o " + out + " --clusters " + cl + " --json");
     ASSERT_EQ(r.code, 0) << r.err;
     EXPECT_EQ(r.out.front(), '{');
     EXPECT_NE(r.out.find("\"run\""), std::string::npos);
@@ -157,7 +157,7 @@ TEST(Cli, CoarsenEndToEnd) {
 TEST(Cli, StatsJsonKeys) {
     std::string out = tmpdir() + "/coarse_s.ply";
     ASSERT_EQ(run(torus_file() + " -n 200 -o " + out + " --quiet").code, 0);
-    Run r = run("stats " + torus_file() + " " + out + " --json --samples 20000");
+    CmdResult r = run("stats " + torus_file() + " " + out + " --json --samples 20000");
     ASSERT_EQ(r.code, 0) << r.err;
     for (const char* k : {"\"min_angle_deg\"", "\"avg_min_angle_deg\"", "\"pct_min_angle_below_30\"", "\"q_min\"",
                           "\"q_avg\"", "\"hausdorff_pct_diag\"", "\"input\"", "\"output\"", "\"distance\""})
@@ -179,9 +179,9 @@ TEST(Cli, SameOutputForAnyThreadCount) {
 
 TEST(Cli, Demo) {
     std::string out = tmpdir() + "/demo.ply";
-    Run r = run("--demo -n 500 -o " + out);
+    CmdResult r = run("--demo -n 500 -o " + out);
     ASSERT_EQ(r.code, 0) << r.err;
-    EXPECT_NE(r.out.find("hausdorff"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("Hausdorff"), std::string::npos) << r.out;
     EXPECT_EQ(meshcvd::read_mesh(out).num_vertices(), 500u);
 }
 

@@ -35,7 +35,8 @@ Mesh make_bad_sphere(int rings, int sectors, uint64_t seed, double jitter = 0.0)
     push(kPi, 0);  // south pole
     const uint32_t south = uint32_t(m.num_vertices() - 1);
     auto ring_v = [&](int r, int s) { return uint32_t(1 + (r - 1) * sectors + (s % sectors)); };
-    for (int s = 0; s < sectors; ++s) m.triangles.insert(m.triangles.end(), {0, ring_v(1, s), ring_v(1, s + 1)});
+    for (int s = 0; s < sectors; ++s)
+        m.triangles.insert(m.triangles.end(), {0, ring_v(1, s), ring_v(1, s + 1)});
     for (int r = 1; r + 1 < rings; ++r)
         for (int s = 0; s < sectors; ++s) {
             uint32_t a = ring_v(r, s), b = ring_v(r + 1, s), c = ring_v(r + 1, s + 1), d = ring_v(r, s + 1);
@@ -210,7 +211,8 @@ TEST(Improve, RandomMeshesUnguardedStayManifold) {
 TEST(Improve, CreaseIsKept) {
     // A cube's vertices must not leave its corners and edges: the dihedral there is 90 degrees.
     Mesh cube;
-    const float v[8][3] = {{0, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 0}, {0, 0, 1}, {1, 0, 1}, {1, 1, 1}, {0, 1, 1}};
+    const float v[8][3] = {{0, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 0},
+                           {0, 0, 1}, {1, 0, 1}, {1, 1, 1}, {0, 1, 1}};
     for (auto& p : v) cube.positions.insert(cube.positions.end(), {p[0], p[1], p[2]});
     cube.triangles = {0, 2, 1, 0, 3, 2, 4, 5, 6, 4, 6, 7, 0, 1, 5, 0, 5, 4,
                       1, 2, 6, 1, 6, 5, 2, 3, 7, 2, 7, 6, 3, 0, 4, 3, 4, 7};

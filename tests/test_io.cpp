@@ -1,6 +1,7 @@
 // Mesh I/O: exact round trips through every format and compression, hand-built files with unusual
 // layouts, and every kind of malformed input (each must throw InputError naming file and place).
 
+#include <dirent.h>
 #include <gtest/gtest.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -11,7 +12,6 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <dirent.h>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -57,7 +57,8 @@ protected:
         std::vector<std::string> out;
         if (DIR* d = ::opendir(dir_.c_str())) {
             while (dirent* e = ::readdir(d))
-                if (std::strcmp(e->d_name, ".") != 0 && std::strcmp(e->d_name, "..") != 0) out.push_back(e->d_name);
+                if (std::strcmp(e->d_name, ".") != 0 && std::strcmp(e->d_name, "..") != 0)
+                    out.push_back(e->d_name);
             ::closedir(d);
         }
         return out;
@@ -113,7 +114,8 @@ Mesh parse(const std::string& bytes, Format f, const std::string& name = "mem") 
     return parse_mesh(bytes.data(), bytes.size(), f, name);
 }
 
-void expect_parse_error(const std::string& bytes, Format f, const std::string& needle, const std::string& where = {}) {
+void expect_parse_error(const std::string& bytes, Format f, const std::string& needle,
+                        const std::string& where = {}) {
     expect_input_error([&] { parse(bytes, f, "bad.file"); }, needle, "bad.file", where);
 }
 
@@ -169,15 +171,15 @@ TEST_F(IoTest, RoundTripEveryFormatIsExact) {
     };
     // values that stress shortest formatting: tiny, huge, negative zero, denormal
     Mesh odd = small_quad();
-    odd.positions = {-0.0f, 1e-38f, 3.4e38f, 1.17549435e-38f, -1.0f / 3.0f, 16777217.0f, 1e-45f, 0.1f, -7.5e-12f,
-                     123456.789f, -0.0f, 2.0f};
+    odd.positions = {-0.0f,  1e-38f, 3.4e38f,   1.17549435e-38f, -1.0f / 3.0f, 16777217.0f,
+                     1e-45f, 0.1f,   -7.5e-12f, 123456.789f,     -0.0f,        2.0f};
     meshes.push_back({"odd", odd});
     struct Target {
         std::string ext;
         bool ascii;
     };
-    const std::vector<Target> targets = {{".ply", false}, {".ply", true},  {".obj", false}, {".off", false},
-                                         {".stl", false}, {".stl", true},  {".PLY", false}, {".Obj", false}};
+    const std::vector<Target> targets = {{".ply", false}, {".ply", true}, {".obj", false}, {".off", false},
+                                         {".stl", false}, {".stl", true}, {".PLY", false}, {".Obj", false}};
     for (const auto& [name, mesh] : meshes) {
         for (const Target& t : targets) {
             for (const char* gz : {"", ".gz"}) {
@@ -237,8 +239,9 @@ TEST_F(IoTest, FaceAttributesGoIntoPlyOnly) {
     ascii.ascii = true;
     write_mesh(path("c.ply"), m, ascii, fa);
     std::string text = read_file(path("c.ply"));
-    EXPECT_NE(text.find("property int cluster\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n"),
-              std::string::npos);
+    EXPECT_NE(
+        text.find("property int cluster\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n"),
+        std::string::npos);
     EXPECT_NE(text.find("3 0 1 2 7 255 0 10\n3 0 2 3 -1 1 2 3\n"), std::string::npos) << text;
     expect_same(m, read_mesh(path("c.ply")), "ascii with attributes");
     write_mesh(path("c_bin.ply"), m, {}, fa);
@@ -288,7 +291,8 @@ TEST_F(IoTest, PlyAnyTypesBothEndiansAndExtraElements) {
     const int16_t zs[5] = {-3, 0, 7, 32000, 1};
     const std::vector<std::vector<int16_t>> faces = {{0, 1, 2}, {1, 2, 3, 4}, {4, 3, 0}};
     Mesh expect;
-    for (int i = 0; i < 5; ++i) expect.positions.insert(expect.positions.end(), {float(xs[i]), ys[i], float(zs[i])});
+    for (int i = 0; i < 5; ++i)
+        expect.positions.insert(expect.positions.end(), {float(xs[i]), ys[i], float(zs[i])});
     expect.triangles = {0, 1, 2, 1, 2, 3, 1, 3, 4, 4, 3, 0};
     const char* header_fmt =
         "ply\nformat %s 1.0\ncomment odd types\nobj_info test\nelement vertex 5\nproperty float64 x\n"
@@ -341,6 +345,31 @@ TEST_F(IoTest, PlyFaceElementBeforeVertices) {
     EXPECT_EQ(m.positions.size(), 9u);
 }
 
+TEST_F(IoTest, PlyTriangleStrips) {
+    // Stanford-style strips: -1 restarts; every other triangle flipped; corner-turning repeats dropped.
+    const std::string head =
+        "ply\nformat %s 1.0\nelement vertex 5\nproperty float x\nproperty float y\nproperty float z\n"
+        "element tristrips 1\nproperty list int int vertex_indices\nend_header\n";
+    const std::vector<int32_t> strip = {0, 1, 2, 3, -1, 2, 3, 4, 4, -1, 1};
+    const std::vector<uint32_t> expect = {0, 1, 2, 2, 1, 3, 2, 3, 4};
+    char h[512];
+    std::snprintf(h, sizeof h, head.c_str(), "ascii");
+    std::string a = std::string(h) + "0 0 0\n1 0 0\n0 1 0\n1 1 0\n2 1 0\n" + std::to_string(strip.size());
+    for (int32_t v : strip) a += " " + std::to_string(v);
+    a += "\n";
+    EXPECT_EQ(parse(a, Format::ply).triangles, expect);
+    std::snprintf(h, sizeof h, head.c_str(), "binary_big_endian");
+    Bytes b;
+    b.big = true;
+    b.s = h;
+    for (float f : {0.f, 0.f, 0.f, 1.f, 0.f, 0.f, 0.f, 1.f, 0.f, 1.f, 1.f, 0.f, 2.f, 1.f, 0.f}) b.put(f);
+    b.put(int32_t(strip.size()));
+    for (int32_t v : strip) b.put(v);
+    EXPECT_EQ(parse(b.s, Format::ply).triangles, expect);
+    b.s.replace(b.s.size() - 4, 4, std::string("\xff\xff\xff\xfe", 4));  // -2
+    expect_parse_error(b.s, Format::ply, "vertex index -2 out of range");
+}
+
 TEST_F(IoTest, ObjCornerFormsNegativeIndicesAndPolygons) {
     std::string s =
         "# comment\nmtllib x.mtl\no thing\nv 0 0 0\nv 1 0 0 1.0\nv 1 1 0 0.5 0.5 0.5\nv 0 1 0\n"
@@ -367,8 +396,9 @@ TEST_F(IoTest, OffVariants) {
     Mesh a = parse(coff, Format::off);
     EXPECT_EQ(a.positions, pos);
     EXPECT_EQ(a.triangles, quad);
-    Mesh b = parse("NOFF 4 2 0\n0 0 0 0 0 1\n1 0 0 0 0 1\n1 1 0 0 0 1\n0 1 0 0 0 1\n3 0 1 2\n3 0 2 3 255 0 0\n",
-                   Format::off);
+    Mesh b =
+        parse("NOFF 4 2 0\n0 0 0 0 0 1\n1 0 0 0 0 1\n1 1 0 0 0 1\n0 1 0 0 0 1\n3 0 1 2\n3 0 2 3 255 0 0\n",
+              Format::off);
     EXPECT_EQ(b.positions, pos);
     EXPECT_EQ(b.triangles, quad);
     Mesh c = parse("OFF\r\n4 2 5\r\n0 0 0\r\n1 0 0\r\n1 1 0\r\n0 1 0\r\n3 0 1 2\r\n3 0 2 3", Format::off);
@@ -387,7 +417,8 @@ TEST_F(IoTest, StlAsciiAndBinaryDetection) {
     for (std::size_t t = 0; t < 2; ++t) {
         for (int k = 0; k < 3; ++k) b.put(0.0f);
         for (int c = 0; c < 3; ++c)
-            for (int k = 0; k < 3; ++k) b.put(m.positions[3 * m.triangles[3 * t + std::size_t(c)] + std::size_t(k)]);
+            for (int k = 0; k < 3; ++k)
+                b.put(m.positions[3 * m.triangles[3 * t + std::size_t(c)] + std::size_t(k)]);
         b.put(uint16_t(0));
     }
     expect_same(m, parse(b.s, Format::stl), "binary starting with solid");
@@ -402,7 +433,8 @@ TEST_F(IoTest, StlAsciiAndBinaryDetection) {
     expect_same(m, parse(padded, Format::stl), "binary with trailing bytes");
     // upper-case ascii, two solids, a quad facet
     std::string ascii =
-        "SOLID one\nFACET NORMAL 0 0 1\nOUTER LOOP\nVERTEX 0 0 0\nVERTEX 1 0 0\nVERTEX 1 1 0\nENDLOOP\nENDFACET\n"
+        "SOLID one\nFACET NORMAL 0 0 1\nOUTER LOOP\nVERTEX 0 0 0\nVERTEX 1 0 0\nVERTEX 1 1 "
+        "0\nENDLOOP\nENDFACET\n"
         "ENDSOLID one\nsolid two\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 1 1 0\n"
         "   vertex 0 1 0\n  endloop\n endfacet\nendsolid two\n";
     expect_same(m, parse(ascii, Format::stl), "ascii");
@@ -473,11 +505,12 @@ TEST_F(IoTest, BadGzip) {
 TEST_F(IoTest, BadPly) {
     expect_parse_error("plx\nformat ascii 1.0\nend_header\n", Format::ply, "bad magic", "line 1");
     expect_parse_error("ply\nformat ascii 1.0\nelement vertex 3\n", Format::ply, "end_header");
-    expect_parse_error("ply\nformat binary_middle_endian 1.0\nend_header\n", Format::ply, "encoding", "line 2");
-    expect_parse_error("ply\nformat ascii 1.0\nelement vertex 1\nproperty float128 x\nend_header\n", Format::ply,
-                       "malformed property", "line 4");
-    expect_parse_error("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n0\n", Format::ply,
-                       "lacks scalar x, y and z", "line 3");
+    expect_parse_error("ply\nformat binary_middle_endian 1.0\nend_header\n", Format::ply, "encoding",
+                       "line 2");
+    expect_parse_error("ply\nformat ascii 1.0\nelement vertex 1\nproperty float128 x\nend_header\n",
+                       Format::ply, "malformed property", "line 4");
+    expect_parse_error("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n0\n",
+                       Format::ply, "lacks scalar x, y and z", "line 3");
     // ascii body problems, each with its line
     std::string small = kSmallPly;
     auto replace = [](std::string s, const std::string& from, const std::string& to) {
@@ -537,8 +570,9 @@ TEST_F(IoTest, BadBinaryPly) {
     two[faces + 13] = 2;
     expect_parse_error(two, Format::ply, "fewer than three corners", "byte " + std::to_string(faces + 13));
     // general (non-fast) path: big endian with the same defects
-    std::string be = "ply\nformat binary_big_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-                     "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
+    std::string be =
+        "ply\nformat binary_big_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
     Bytes b;
     b.big = true;
     b.s = be;
@@ -557,7 +591,10 @@ TEST_F(IoTest, BadObj) {
     expect_parse_error("v 0 0 0\nv 1 nan 0\nv 0 1 0\nf 1 2 3\n", Format::obj, "non-finite", "line 2");
     expect_parse_error("v 0 0 0\nv 1 0 0x\nv 0 1 0\nf 1 2 3\n", Format::obj, "malformed number", "line 2");
     expect_parse_error("v 0 0\n", Format::obj, "fewer than three coordinates", "line 1");
-    expect_parse_error("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 a\n", Format::obj, "malformed face corner", "line 4");
+    expect_parse_error("v 0 0 0\nv 1 0 0\nv 0 1 0\nf\n", Format::obj, "fewer than three corners", "line 4");
+    expect_parse_error("v\n", Format::obj, "fewer than three coordinates", "line 1");
+    expect_parse_error("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 a\n", Format::obj, "malformed face corner",
+                       "line 4");
     expect_parse_error("v 0 0 0\nv 1 0 0\nv 0 1 0\n", Format::obj, "no triangles");
     expect_parse_error("# only a comment\n", Format::obj, "no triangles");
 }

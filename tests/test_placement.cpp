@@ -57,13 +57,16 @@ Mesh make_cube(int n) {
     return m;
 }
 
-uint32_t octant(double x, double y, double z) { return (x > 0.5 ? 1 : 0) | (y > 0.5 ? 2 : 0) | (z > 0.5 ? 4 : 0); }
+uint32_t octant(double x, double y, double z) {
+    return (x > 0.5 ? 1 : 0) | (y > 0.5 ? 2 : 0) | (z > 0.5 ? 4 : 0);
+}
 
 std::vector<uint32_t> octant_clusters(const Mesh& m, ItemKind kind) {
     std::vector<uint32_t> c;
     const float* P = m.positions.data();
     if (kind == ItemKind::vertices) {
-        for (size_t v = 0; v < m.num_vertices(); ++v) c.push_back(octant(P[3 * v], P[3 * v + 1], P[3 * v + 2]));
+        for (size_t v = 0; v < m.num_vertices(); ++v)
+            c.push_back(octant(P[3 * v], P[3 * v + 1], P[3 * v + 2]));
     } else {
         for (size_t t = 0; t < m.num_triangles(); ++t) {
             double s[3] = {0, 0, 0};
@@ -169,9 +172,13 @@ void check_index_against_brute_force(const Mesh& m, uint64_t seed) {
 }
 }  // namespace
 
-TEST(ClosestPointIndex, SphereMatchesBruteForce) { check_index_against_brute_force(make_sphere(4000, 0.5, 3), 11); }
+TEST(ClosestPointIndex, SphereMatchesBruteForce) {
+    check_index_against_brute_force(make_sphere(4000, 0.5, 3), 11);
+}
 
-TEST(ClosestPointIndex, TorusMatchesBruteForce) { check_index_against_brute_force(make_torus(4000, 0.35, 0.5, 2), 12); }
+TEST(ClosestPointIndex, TorusMatchesBruteForce) {
+    check_index_against_brute_force(make_torus(4000, 0.35, 0.5, 2), 12);
+}
 
 TEST(ClosestPointIndex, TrianglesWithinMatchesBruteForce) {
     Mesh m = make_torus(3000, 0.35, 0.5, 5);
@@ -230,7 +237,8 @@ TEST(Placement, CubeClosestAndProject) {
             // closest: exactly an input vertex, in the cluster's octant.
             bool is_vertex = false;
             for (size_t v = 0; v < cube.num_vertices() && !is_vertex; ++v)
-                is_vertex = cube.positions[3 * v] == cv[3 * c] && cube.positions[3 * v + 1] == cv[3 * c + 1] &&
+                is_vertex = cube.positions[3 * v] == cv[3 * c] &&
+                            cube.positions[3 * v + 1] == cv[3 * c + 1] &&
                             cube.positions[3 * v + 2] == cv[3 * c + 2];
             EXPECT_TRUE(is_vertex) << c;
             // project: on the surface (one coordinate 0 or 1), in the octant, not at the corner.
@@ -290,7 +298,8 @@ TEST(Placement, DeterministicAcrossThreadsAndEmptyCluster) {
         for (uint32_t c : cl) used[c] = true;
         for (uint32_t c = 0; c < n; ++c) {
             if (!used[c]) continue;
-            double r = std::sqrt(a[3 * c] * a[3 * c] + a[3 * c + 1] * a[3 * c + 1] + a[3 * c + 2] * a[3 * c + 2]);
+            double r =
+                std::sqrt(a[3 * c] * a[3 * c] + a[3 * c + 1] * a[3 * c + 1] + a[3 * c + 2] * a[3 * c + 2]);
             EXPECT_NEAR(r, 1.0, 0.02) << c;
         }
     }

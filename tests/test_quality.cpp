@@ -82,6 +82,13 @@ void expect_all_finite(const Quality& q) {
 
 const double kSqrt2 = std::sqrt(2.0), kSqrt3 = std::sqrt(3.0);
 
+// Fewer samples than the default keep the suite fast under sanitizers; fixtures are tiny.
+DistanceOptions few(uint64_t samples = 20000) {
+    DistanceOptions o;
+    o.samples = samples;
+    return o;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------------
@@ -336,6 +343,39 @@ TEST(Topology, NonManifoldVertex) {
     EXPECT_EQ(p.euler, 7 - 12 + 8);
 }
 
+TEST(Topology, ThreeFansAndFourTrianglesOnAnEdge) {
+    // Three triangles meeting only at vertex 0: one non-manifold vertex (counted once), one loop.
+    Mesh m = make({0, 0, 0, 1, 0, 0, 1, 1, 0, -1, 0, 0, -1, 1, 0, 0, -1, 0, 1, -1, 0},
+                  {0, 1, 2, 0, 3, 4, 0, 5, 6});
+    Topology t = check_topology(m);
+    EXPECT_EQ(t.nonmanifold_vertices, 1u);
+    EXPECT_EQ(t.boundary_loops, 1u);
+    EXPECT_EQ(t.boundary_edges, 9u);
+    // Four triangles on edge 0-1, alternating orientation: one non-manifold edge, no boundary pair
+    // judged for consistency.
+    Mesh f = make({0, 0, 0, 1, 0, 0, 0.5f, 1, 0, 0.5f, -1, 0, 0.5f, 0, 1, 0.5f, 0, -1},
+                  {0, 1, 2, 1, 0, 3, 0, 1, 4, 1, 0, 5});
+    Topology tf = check_topology(f);
+    EXPECT_EQ(tf.nonmanifold_edges, 1u);
+    EXPECT_EQ(tf.nonmanifold_vertices, 0u);
+    EXPECT_EQ(tf.inconsistent_edges, 0u);
+    EXPECT_EQ(tf.edges, 9u);
+    EXPECT_FALSE(tf.manifold);
+}
+
+TEST(Topology, TorusWithAHole) {
+    Mesh m = make_torus(4000, 0.35, 0.5, 4);
+    m.triangles.resize(m.triangles.size() - 3);  // drop the last triangle
+    Topology t = check_topology(m);
+    EXPECT_FALSE(t.closed);
+    EXPECT_TRUE(t.manifold);
+    EXPECT_TRUE(t.oriented);
+    EXPECT_EQ(t.boundary_edges, 3u);
+    EXPECT_EQ(t.boundary_loops, 1u);
+    EXPECT_EQ(t.euler, -1);
+    EXPECT_EQ(t.genus, -1);
+}
+
 TEST(Topology, FlippedTriangleIsInconsistent) {
     Mesh m = make_torus(4000, 0.35, 0.5, 2);
     std::swap(m.triangles[3 * 17 + 1], m.triangles[3 * 17 + 2]);
@@ -519,7 +559,7 @@ TEST(Topology, SharedMeshesMatchManifest) {
 
 TEST(Distance, ParallelSquares) {
     for (double d : {0.25, 1.0, 3.5}) {
-        Distance r = measure_distance(square(0), square(float(d)));
+        Distance r = measure_distance(square(0), square(float(d)), few());
         EXPECT_NEAR(r.hausdorff, d, 1e-12 * d);
         EXPECT_NEAR(r.a_to_b_max, d, 1e-12 * d);
         EXPECT_NEAR(r.b_to_a_max, d, 1e-12 * d);
@@ -533,36 +573,36 @@ TEST(Distance, ParallelSquares) {
 TEST(Distance, OneSidedMaxima) {
     // a: unit square; b: the square [0.4, 0.6]^2 in the same plane. b lies on a: b->a = 0; the farthest
     // point of a from b is a corner, at distance 0.4 sqrt2 from b's nearest corner.
-    Distance r = measure_distance(square(0), square(0, 0.4f, 0.4f, 0.2f));
+    Distance r = measure_distance(square(0), square(0, 0.4f, 0.4f, 0.2f), few());
     EXPECT_NEAR(r.a_to_b_max, 0.4 * kSqrt2, 1e-6);
     EXPECT_NEAR(r.b_to_a_max, 0, 1e-7);
     EXPECT_NEAR(r.hausdorff, 0.4 * kSqrt2, 1e-6);
     EXPECT_GT(r.mean, 0);
     EXPECT_LT(r.mean, 0.4 * kSqrt2);
     // Shifted in plane by 0.5: both one-sided maxima are 0.5, reached at vertices.
-    Distance s = measure_distance(square(0), square(0, 0.5f, 0, 1));
+    Distance s = measure_distance(square(0), square(0, 0.5f, 0, 1), few());
     EXPECT_NEAR(s.a_to_b_max, 0.5, 1e-6);
     EXPECT_NEAR(s.b_to_a_max, 0.5, 1e-6);
 }
 
 TEST(Distance, CubeAgainstSubdividedCube) {
     Mesh c = cube(), s = subdivide(subdivide(cube()));
-    Distance r = measure_distance(c, s);
+    Distance r = measure_distance(c, s, few());
     EXPECT_LT(r.hausdorff, 1e-6 * r.diagonal);
     EXPECT_LT(r.mean, 1e-6 * r.diagonal);
-    Distance back = measure_distance(s, c);
+    Distance back = measure_distance(s, c, few());
     EXPECT_LT(back.hausdorff, 1e-6 * back.diagonal);
     // Moving one corner of the fine copy by 0.1 along the outward diagonal shows up as the maximum.
     Mesh moved = s;
     for (int k = 0; k < 3; ++k) moved.positions[3 * 6 + k] += float(0.1 / kSqrt3);
-    Distance m = measure_distance(c, moved);
+    Distance m = measure_distance(c, moved, few());
     EXPECT_NEAR(m.b_to_a_max, 0.1, 1e-6);
 }
 
 TEST(Distance, IdenticalAtAnyThreadCount) {
     Mesh a = make_torus(20000, 0.35, 0.5, 1), b = make_torus(3000, 0.3, 0.2, 2);
     DistanceOptions o;
-    o.samples = 50000;
+    o.samples = 30000;
     o.threads = 1;
     Distance r1 = measure_distance(a, b, o);
     o.threads = 2;
@@ -592,7 +632,7 @@ TEST(Distance, HugeAndTinyCoordinatesAndFewSamples) {
         Mesh a = square(0), b = square(0.5f);
         for (float& x : a.positions) x *= s;
         for (float& x : b.positions) x *= s;
-        Distance r = measure_distance(a, b);
+        Distance r = measure_distance(a, b, few());
         EXPECT_NEAR(r.hausdorff / s, 0.5, 1e-6) << s;
         EXPECT_NEAR(r.mean / s, 0.5, 1e-6) << s;
         EXPECT_NEAR(r.hausdorff_pct_diag, 50 / kSqrt2, 1e-4) << s;
@@ -606,7 +646,7 @@ TEST(Distance, HugeAndTinyCoordinatesAndFewSamples) {
 TEST(Distance, DegenerateSurfaces) {
     // b has only zero-area triangles (a segment from (0,0,1) to (1,0,1)): distances stay finite.
     Mesh seg = make({0, 0, 1, 0.5f, 0, 1, 1, 0, 1}, {0, 1, 2});
-    Distance r = measure_distance(square(0), seg);
+    Distance r = measure_distance(square(0), seg, few());
     EXPECT_TRUE(std::isfinite(r.hausdorff));
     EXPECT_TRUE(std::isfinite(r.mean));
     EXPECT_THROW(measure_distance(Mesh{}, square(0)), InputError);
@@ -650,7 +690,7 @@ TEST(Report, TextTable) {
     Mesh m = make_torus(2000);
     Topology t = check_topology(m);
     Quality q = measure_quality(m);
-    Distance d = measure_distance(m, m);
+    Distance d = measure_distance(m, m, few());
     std::string both = report_text(&t, &q, t, q, &d);
     EXPECT_NE(both.find("input"), std::string::npos);
     EXPECT_NE(both.find("Hausdorff"), std::string::npos);

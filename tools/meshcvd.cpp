@@ -87,7 +87,7 @@ int main(int argc, char** argv) {
     uint64_t samples = 300000;
 
     app.add_option("input", input, "Input mesh (.ply .obj .off .stl, optionally .gz)");
-    app.add_option("-n,--vertices", n, "Number of output vertices N (omit to convert unchanged)");
+    auto* n_opt = app.add_option("-n,--vertices", n, "Number of output vertices N (omit to convert unchanged)");
     app.add_option("-o,--output", output, "Output mesh; format from the extension");
     app.add_option("--seed", seed, "Random seed of the initial clusters")->capture_default_str();
     app.add_option("--threads", threads, "Worker threads (0 = all cores); output never depends on it")
@@ -193,6 +193,8 @@ int main(int argc, char** argv) {
         meshcvd::WriteOptions wopt;
         wopt.ascii = ascii;
 
+        if (n_opt->count() > 0 && n == 0)
+            throw meshcvd::JobError("", "N = 0 gives no mesh: the smallest N that gives a mesh is 4");
         if (n == 0) {  // conversion only
             auto t1 = Clock::now();
             if (!output.empty()) meshcvd::write_mesh(output, mesh, wopt);

@@ -21,6 +21,8 @@ struct DualOptions {
     bool manifold = true;            ///< repair the clustering so the dual is a manifold (N unchanged)
     bool preserve_topology = false;  ///< keep genus and components (JobError naming the smallest N if impossible)
     Placement placement = Placement::closest;
+    double gradation = 0.0;  ///< the clustering's, for re-minimizing after the repair splits clusters
+    int threads = 0;         ///< for that re-minimization (0 = default; the result never depends on it)
 };
 
 struct DualStats {
