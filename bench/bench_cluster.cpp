@@ -74,14 +74,15 @@ void run(const char* name, const Mesh& mesh, uint32_t n, int threads, ItemKind k
     Clustering c = cluster(mesh, o);
     double total = now() - t0, cpu = cpu_now() - c0;
     const ClusterStats& s = c.stats;
-    std::printf("%-22s %8zu %7u %s %4.1f %-8s %6.3f %6.3f %6.3f %6.3f %6.3f %5u %9llu %3u %12.6g %6.3f %6.3f\n", name,
-                kind == ItemKind::triangles ? mesh.num_triangles() : mesh.num_vertices(), n,
-                kind == ItemKind::triangles ? "tri" : "vtx", gradation,
-                init == ClusterOptions::Init::spread_seeds     ? "spread"
-                : init == ClusterOptions::Init::weighted_seeds ? "weighted"
-                                                               : "random", s.seconds_adjacency,
-                s.seconds_item_graph, s.seconds_init, s.seconds_minimize, s.seconds_connectivity, s.passes,
-                static_cast<unsigned long long>(s.moves), s.connectivity_rounds, s.energy, total, cpu);
+    std::printf(
+        "%-22s %8zu %7u %s %4.1f %-8s %6.3f %6.3f %6.3f %6.3f %6.3f %5u %9llu %3u %12.6g %6.3f %6.3f\n", name,
+        kind == ItemKind::triangles ? mesh.num_triangles() : mesh.num_vertices(), n,
+        kind == ItemKind::triangles ? "tri" : "vtx", gradation,
+        init == ClusterOptions::Init::spread_seeds     ? "spread"
+        : init == ClusterOptions::Init::weighted_seeds ? "weighted"
+                                                       : "random",
+        s.seconds_adjacency, s.seconds_item_graph, s.seconds_init, s.seconds_minimize, s.seconds_connectivity,
+        s.passes, static_cast<unsigned long long>(s.moves), s.connectivity_rounds, s.energy, total, cpu);
     std::fflush(stdout);
 }
 
@@ -96,8 +97,9 @@ int main(int argc, char** argv) {
         if (!std::strcmp(argv[a], "--sweep")) sweep = true;
         if (!std::strcmp(argv[a], "--sphere")) sphere_only = true;
     }
-    std::printf("%-22s %8s %7s %s %4s %-8s %6s %6s %6s %6s %6s %5s %9s %3s %12s %6s %6s\n", "input", "items", "N", "kind",
-                "grad", "init", "adj", "graph", "init", "minim", "conn", "pass", "moves", "rnd", "energy", "total", "cpu");
+    std::printf("%-22s %8s %7s %s %4s %-8s %6s %6s %6s %6s %6s %5s %9s %3s %12s %6s %6s\n", "input", "items",
+                "N", "kind", "grad", "init", "adj", "graph", "init", "minim", "conn", "pass", "moves", "rnd",
+                "energy", "total", "cpu");
     const auto S = ClusterOptions::Init::spread_seeds, W = ClusterOptions::Init::weighted_seeds,
                R = ClusterOptions::Init::random_seeds;
     const auto TRI = ItemKind::triangles;

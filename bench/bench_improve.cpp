@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <random>
 #include <vector>
 
@@ -23,6 +24,10 @@ namespace {
 
 double now() {
     return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+// Process CPU seconds (all threads): on a shared, loaded machine wall time says little.
+double cpu() {
+    return double(std::clock()) / CLOCKS_PER_SEC;
 }
 
 // The alternative the brief asks to measure: a binary BVH, median split on the longest centroid axis,
@@ -161,21 +166,24 @@ int main(int argc, char** argv) {
 
     for (IndexQuality q : {IndexQuality::low, IndexQuality::medium, IndexQuality::high}) {
         const char* name = q == IndexQuality::low ? "low" : q == IndexQuality::medium ? "medium" : "high";
-        double b0 = now();
+        double b0 = now(), c0 = cpu();
         ClosestPointIndex index(torus, q);
-        double b1 = now();
+        double b1 = now(), c1 = cpu();
         std::vector<ClosestPointIndex::Hit> hits(nq);
         index.closest_batch(pts.data(), nq, hits.data(), threads);
-        double b2 = now();
+        double b2 = now(), c2 = cpu();
         index.closest_batch(far.data(), nfar, hits.data(), threads);
-        double b3 = now();
-        std::printf("embree %-6s build %.3f s | %zu near queries %.3f s, %zu far %.3f s (%d threads)\n", name,
-                    b1 - b0, nq, b2 - b1, nfar, b3 - b2, threads);
+        double b3 = now(), c3 = cpu();
+        std::printf(
+            "embree %-6s build %.2f s (cpu %.2f) | %zu near: %.2f s (cpu %.2f us/query) | %zu far: %.2f s "
+            "(cpu %.1f us/query)\n",
+            name, b1 - b0, c1 - c0, nq, b2 - b1, (c2 - c1) * 1e6 / double(nq), nfar, b3 - b2,
+            (c3 - c2) * 1e6 / double(nfar));
     }
     {
-        double b0 = now();
+        double b0 = now(), c0 = cpu();
         SimpleBvh bvh(torus);
-        double b1 = now();
+        double b1 = now(), c1 = cpu();
         std::vector<double> d(nq);
         auto run = [&](const std::vector<float>& p3, size_t n) {
             in_arena(threads, [&] {
@@ -190,9 +198,9 @@ int main(int argc, char** argv) {
             });
         };
         run(far, nfar);
-        double b2 = now();
+        double b2 = now(), c2 = cpu();
         run(pts, nq);
-        double b3 = now();
+        double b3 = now(), c3 = cpu();
         // Agreement with the Embree index on a sample of the near queries.
         ClosestPointIndex index(torus);
         size_t bad = 0;
@@ -201,9 +209,10 @@ int main(int argc, char** argv) {
             if (std::fabs(index.closest(p).distance2 - d[i]) > 1e-9 * (1 + d[i])) ++bad;
         }
         std::printf(
-            "simple bvh    build %.3f s | %zu near queries %.3f s, %zu far %.3f s (%d threads); "
-            "%zu disagreements\n",
-            b1 - b0, nq, b3 - b2, nfar, b2 - b1, threads, bad);
+            "simple bvh    build %.2f s (cpu %.2f) | %zu near: %.2f s (cpu %.2f us/query) | %zu far: %.2f s "
+            "(cpu %.1f us/query); %zu disagreements\n",
+            b1 - b0, c1 - c0, nq, b3 - b2, (c3 - c2) * 1e6 / double(nq), nfar, b2 - b1,
+            (c2 - c1) * 1e6 / double(nfar), bad);
     }
 
     // Improvement of a 10k-vertex irregular coarse torus against a 200k-triangle input.
@@ -213,13 +222,13 @@ int main(int argc, char** argv) {
         Mesh coarse = make_torus(20000, 0.35, 1.0, 9);
         for (int th : {1, threads}) {
             Mesh m = coarse;
-            double a = now();
+            double a = now(), ca = cpu();
             ImproveStats st = improve_mesh(m, index, ImproveOptions{}, th);
-            double b = now();
+            double b = now(), cb = cpu();
             std::printf(
-                "improve_mesh: %zu vertices, %zu triangles, %d thread(s): %.3f s, %llu flips, "
+                "improve_mesh: %zu vertices, %zu triangles, %d thread(s): %.3f s (cpu %.3f s), %llu flips, "
                 "%u steps\n",
-                m.num_vertices(), m.num_triangles(), th, b - a, (unsigned long long)st.flips,
+                m.num_vertices(), m.num_triangles(), th, b - a, cb - ca, (unsigned long long)st.flips,
                 st.smoothing_steps);
         }
     }

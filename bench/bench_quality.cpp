@@ -28,7 +28,8 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 double cpu_seconds() {
     rusage u;
     getrusage(RUSAGE_SELF, &u);
-    return double(u.ru_utime.tv_sec + u.ru_stime.tv_sec) + 1e-6 * double(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+    return double(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+           1e-6 * double(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
 }
 
 // Crude coarse mesh: snap vertices to a grid of cells, one vertex (the mean) per occupied cell, keep
@@ -61,9 +62,12 @@ Mesh cluster_grid(const Mesh& m, uint32_t target) {
             cell[order[i]] = n;
         }
         ++n;
-        if (n > target * 1.02) a = std::sqrt(a * b);
-        else if (n < target * 0.98) b = std::sqrt(a * b);
-        else break;
+        if (n > target * 1.02)
+            a = std::sqrt(a * b);
+        else if (n < target * 0.98)
+            b = std::sqrt(a * b);
+        else
+            break;
     }
     uint32_t n = 0;
     for (std::size_t v = 0; v < nv; ++v) n = std::max(n, cell[v] + 1);
@@ -77,7 +81,8 @@ Mesh cluster_grid(const Mesh& m, uint32_t target) {
     for (uint32_t c = 0; c < n; ++c)
         for (int k = 0; k < 3; ++k) out.positions[3 * c + k] = float(sum[3 * c + k] / count[c]);
     for (std::size_t t = 0; t < m.num_triangles(); ++t) {
-        uint32_t x = cell[m.triangles[3 * t]], y = cell[m.triangles[3 * t + 1]], z = cell[m.triangles[3 * t + 2]];
+        uint32_t x = cell[m.triangles[3 * t]], y = cell[m.triangles[3 * t + 1]],
+                 z = cell[m.triangles[3 * t + 2]];
         if (x == y || y == z || x == z) continue;
         out.triangles.insert(out.triangles.end(), {x, y, z});
     }
@@ -97,10 +102,11 @@ void run_distance(const char* label, const Mesh& a, const Mesh& b, int threads) 
         best = std::min(best, seconds_since(t0));
         best_cpu = std::min(best_cpu, cpu_seconds() - c0);
     }
-    std::printf("%-34s threads %d: %.3f s wall, %.3f s cpu (best of 3)  Hausdorff %.4f%% (a->b %.4f%%, b->a %.4f%%)  "
-                "mean %.4f%%  rms %.4f%% of diag %.4g\n",
-                label, threads, best, best_cpu, d.hausdorff_pct_diag, 100 * d.a_to_b_max / d.diagonal,
-                100 * d.b_to_a_max / d.diagonal, d.mean_pct_diag, d.rms_pct_diag, d.diagonal);
+    std::printf(
+        "%-34s threads %d: %.3f s wall, %.3f s cpu (best of 3)  Hausdorff %.4f%% (a->b %.4f%%, b->a %.4f%%)  "
+        "mean %.4f%%  rms %.4f%% of diag %.4g\n",
+        label, threads, best, best_cpu, d.hausdorff_pct_diag, 100 * d.a_to_b_max / d.diagonal,
+        100 * d.b_to_a_max / d.diagonal, d.mean_pct_diag, d.rms_pct_diag, d.diagonal);
 }
 
 void run_report(const char* label, const Mesh& m) {
@@ -119,11 +125,12 @@ void run_report(const char* label, const Mesh& m) {
         tq = std::min(tq, seconds_since(t0));
         cq = std::min(cq, cpu_seconds() - c0);
     }
-    std::printf("%-34s V %llu F %llu: check_topology %.3f s (cpu %.3f), measure_quality %.3f s (cpu %.3f)"
-                "  (genus %lld, loops %llu, min angle %.2f, mean min %.2f, Qavg %.3f)\n",
-                label, (unsigned long long)t.vertices, (unsigned long long)t.triangles, tt, ct, tq, cq,
-                (long long)t.genus, (unsigned long long)t.boundary_loops, q.min_angle_deg, q.avg_min_angle_deg,
-                q.q_avg);
+    std::printf(
+        "%-34s V %llu F %llu: check_topology %.3f s (cpu %.3f), measure_quality %.3f s (cpu %.3f)"
+        "  (genus %lld, loops %llu, min angle %.2f, mean min %.2f, Qavg %.3f)\n",
+        label, (unsigned long long)t.vertices, (unsigned long long)t.triangles, tt, ct, tq, cq,
+        (long long)t.genus, (unsigned long long)t.boundary_loops, q.min_angle_deg, q.avg_min_angle_deg,
+        q.q_avg);
 }
 
 }  // namespace

@@ -10,6 +10,7 @@
 #include <cerrno>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <memory>
 
 #include "io_detail.hpp"
@@ -180,17 +181,26 @@ private:
 /// since renaming over it would replace the device instead of writing to it.
 class OutputFile {
 public:
-    explicit OutputFile(const std::string& path) : path_(path) {
+    explicit OutputFile(const std::string& path) : path_(path), target_(path) {
+        // Through a symlink, the file it points to is replaced (in its own folder), not the link:
+        // "/dev/stdout" must never be renamed over.
+        struct stat ls {};
+        if (::lstat(path.c_str(), &ls) == 0 && S_ISLNK(ls.st_mode)) {
+            if (char* r = ::realpath(path.c_str(), nullptr)) {
+                target_ = r;
+                std::free(r);
+            }
+        }
         struct stat st {};
-        bool exists = ::stat(path.c_str(), &st) == 0;
+        bool exists = ::stat(target_.c_str(), &st) == 0;
         if (exists && S_ISDIR(st.st_mode)) throw OutputError(path, "is a directory");
         if (exists && !S_ISREG(st.st_mode)) {
-            fd_ = ::open(path.c_str(), O_WRONLY | O_CLOEXEC);
+            fd_ = ::open(target_.c_str(), O_WRONLY | O_CLOEXEC);
             if (fd_ < 0) throw OutputError(path, "cannot open for writing: " + reason(errno));
             direct_ = true;
             return;
         }
-        std::string dir = dir_name(path);
+        std::string dir = dir_name(target_);
         struct stat ds {};
         if (::stat(dir.c_str(), &ds) != 0) {
             int e = errno;
@@ -205,7 +215,7 @@ public:
             char suffix[96];
             std::snprintf(suffix, sizeof suffix, ".tmp-%ld-%u-%llx", static_cast<long>(::getpid()),
                           counter.fetch_add(1), static_cast<unsigned long long>(t) & 0xffffffULL);
-            std::string name = dir + "/." + base_name(path) + suffix;
+            std::string name = dir + "/." + base_name(target_) + suffix;
             // 0666 lets the umask decide the mode, as for any newly created file.
             fd_ = ::open(name.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
             if (fd_ >= 0) {
@@ -229,13 +239,13 @@ public:
         fd_ = -1;
         if (::close(fd) != 0) throw OutputError(path_, "write failed: " + reason(errno));
         if (direct_) return;
-        if (::rename(tmp_.c_str(), path_.c_str()) != 0)
+        if (::rename(tmp_.c_str(), target_.c_str()) != 0)
             throw OutputError(path_, "cannot rename the temporary file into place: " + reason(errno));
         tmp_.clear();
     }
 
 private:
-    std::string path_, tmp_;
+    std::string path_, target_, tmp_;
     int fd_ = -1;
     bool direct_ = false;
 };

@@ -108,19 +108,18 @@ uint32_t half_edge_of(const uint32_t* T, uint32_t x, uint32_t a, uint32_t b) {
     return 3 * x + ((ca + 1) % 3 == cb ? ca : cb);
 }
 
-struct Pairing {
-    uint32_t partner = kInvalid;
-    uint32_t group = 0;  // 0 for the first pair of the edge, else 1 + a half-edge id unique to the pair
-};
-
 // Pairs up the triangles L (ascending) on a non-manifold edge {a, b}: greedily in triangle order,
 // the first unpaired triangle takes the first unpaired one running the other way (so the kept pair
-// is consistently oriented), else the next unpaired one. Returns t's partner and pair group. O(|L|).
-Pairing pair_on_edge(const uint32_t* T, const std::vector<uint32_t>& L, uint32_t a, uint32_t b, uint32_t t,
-                     std::vector<uint8_t>& dir, std::vector<uint8_t>& used) {
+// is consistently oriented), else the next unpaired one. partner[i] is L[i]'s partner (kInvalid if
+// none); group[i] is 0 for the first pair, else 1 + a half-edge id unique to the pair. O(|L|).
+void pair_edge(const uint32_t* T, const std::vector<uint32_t>& L, uint32_t a, uint32_t b,
+               std::vector<uint8_t>& dir, std::vector<uint8_t>& used, std::vector<uint32_t>& partner,
+               std::vector<uint32_t>& group) {
     const std::size_t k = L.size();
     dir.resize(k);
     used.assign(k, 0);
+    partner.assign(k, kInvalid);
+    group.assign(k, 0);
     for (std::size_t i = 0; i < k; ++i) dir[i] = runs(T, L[i], a, b);
     std::size_t next = 0, cur[2] = {0, 0};  // cur[d]: next unpaired candidate running in direction d
     for (uint32_t pair = 0;; ++pair) {
@@ -137,23 +136,29 @@ Pairing pair_on_edge(const uint32_t* T, const std::vector<uint32_t>& L, uint32_t
                 break;
             }
         }
-        if (j < k) used[j] = 1;
-        if (L[i] == t || (j < k && L[j] == t)) {
-            Pairing p;
-            if (j < k) p.partner = L[i] == t ? L[j] : L[i];
-            if (pair > 0) p.group = 1 + half_edge_of(T, L[i], a, b);
-            return p;
+        const uint32_t g = pair == 0 ? 0 : 1 + half_edge_of(T, L[i], a, b);
+        group[i] = g;
+        if (j < k) {
+            used[j] = 1;
+            partner[i] = L[j];
+            partner[j] = L[i];
+            group[j] = g;
         }
     }
-    assert(false && "t is on the edge");
-    return {};
 }
 
+// A half-edge on an edge of more than two triangles.
+struct NonManifoldHalfEdge {
+    uint32_t h;
+    uint32_t group;  // as in pair_edge
+    bool first;      // of the lowest triangle on the edge (counts the edge once)
+};
+
 // Neighbour across every half-edge (kInvalid at boundaries and for the triangles cut off a
-// non-manifold edge), and the degree of every half-edge's edge (clipped to 255).
+// non-manifold edge), and the non-manifold half-edges, ascending.
 struct Neighbours {
     std::vector<uint32_t> off, vt, nb;
-    std::vector<uint8_t> deg;
+    std::vector<NonManifoldHalfEdge> nm;
 };
 
 void build_neighbours(uint32_t nv, const std::vector<uint32_t>& tris, const std::vector<uint8_t>& inert,
@@ -161,24 +166,55 @@ void build_neighbours(uint32_t nv, const std::vector<uint32_t>& tris, const std:
     const uint32_t nt = static_cast<uint32_t>(tris.size() / 3);
     if (!have_vt) detail::vertex_triangles(nv, tris, inert, n.off, n.vt);
     n.nb.assign(3ull * nt, kInvalid);
-    n.deg.assign(3ull * nt, 0);
+    n.nm.clear();
     const uint32_t* T = tris.data();
-    for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
-        std::vector<uint32_t> L;
+    std::vector<std::vector<NonManifoldHalfEdge>> nm(num_chunks(nt));
+    std::vector<std::vector<uint32_t>> heavy(num_chunks(nt));
+    for_chunks(nt, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+        std::vector<uint32_t> L, partner, group;
         std::vector<uint8_t> dir, used;
         for (uint32_t t = begin; t < end; ++t) {
             if (!inert.empty() && inert[t]) continue;
             for (uint32_t i = 0; i < 3; ++i) {
                 const uint32_t a = T[3 * t + i], b = T[3 * t + (i + 1) % 3];
+                if (detail::is_heavy(a, b, n.off.data())) {
+                    heavy[chunk].push_back(3 * t + i);
+                    continue;
+                }
                 detail::triangles_on_edge(a, b, T, n.off.data(), n.vt.data(), L);
-                n.deg[3 * t + i] = static_cast<uint8_t>(std::min<std::size_t>(L.size(), 255));
-                if (L.size() == 2)
+                if (L.size() == 2) {
                     n.nb[3 * t + i] = L[0] == t ? L[1] : L[0];
-                else if (L.size() > 2)
-                    n.nb[3 * t + i] = pair_on_edge(T, L, a, b, t, dir, used).partner;
+                } else if (L.size() > 2) {
+                    pair_edge(T, L, a, b, dir, used, partner, group);
+                    const std::size_t p = std::lower_bound(L.begin(), L.end(), t) - L.begin();
+                    n.nb[3 * t + i] = partner[p];
+                    nm[chunk].push_back({3 * t + i, group[p], p == 0});
+                }
             }
         }
     });
+    for (const auto& v : nm) n.nm.insert(n.nm.end(), v.begin(), v.end());
+    std::vector<uint32_t> hv;
+    for (const auto& v : heavy) hv.insert(hv.end(), v.begin(), v.end());
+    if (hv.empty()) return;
+    std::vector<uint32_t> L, partner, group;
+    std::vector<uint8_t> dir, used;
+    detail::group_half_edges(T, hv, [&](const std::vector<uint32_t>& g) {
+        L.clear();
+        for (uint32_t h : g) L.push_back(h / 3);
+        if (g.size() == 2) {
+            n.nb[g[0]] = L[1];
+            n.nb[g[1]] = L[0];
+        } else if (g.size() > 2) {
+            pair_edge(T, L, T[g[0]], T[g[0] - g[0] % 3 + (g[0] % 3 + 1) % 3], dir, used, partner, group);
+            for (std::size_t p = 0; p < g.size(); ++p) {
+                n.nb[g[p]] = partner[p];
+                n.nm.push_back({g[p], group[p], p == 0});
+            }
+        }
+    });
+    std::sort(n.nm.begin(), n.nm.end(),
+              [](const NonManifoldHalfEdge& x, const NonManifoldHalfEdge& y) { return x.h < y.h; });
 }
 
 // Triangles with the vertex set of an earlier triangle, ascending. Each triangle scans the shortest
@@ -368,19 +404,14 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
             uint64_t nm_edges = 0;
             std::vector<uint8_t> on_nm;
             if (round == 0) on_nm.assign(ncur, 0);
-            std::vector<uint32_t> L;
-            std::vector<uint8_t> dir, used;
-            for (uint32_t h = 0; h < 3 * nt; ++h) {
-                if (nbr.deg[h] <= 2) continue;
-                const uint32_t t = h / 3, a = T[h], b = T[3 * t + (h % 3 + 1) % 3];
-                detail::triangles_on_edge(a, b, T.data(), nbr.off.data(), nbr.vt.data(), L);
-                if (L[0] == t) ++nm_edges;
+            for (const NonManifoldHalfEdge& e : nbr.nm) {
+                const uint32_t h = e.h, t = h / 3, a = T[h], b = T[3 * t + (h % 3 + 1) % 3];
+                nm_edges += e.first;
                 if (round == 0) on_nm[a] = on_nm[b] = 1;
                 if (round > 0) {
                     if (iso.empty()) iso.assign(3ull * nt, 0);
-                    const Pairing p = pair_on_edge(T.data(), L, a, b, t, dir, used);
                     const uint32_t c = corner_of(T.data(), t, std::min(a, b));
-                    const uint32_t g = round < 3 ? p.group : (p.group != 0 ? 3 * t + c + 1 : 0);
+                    const uint32_t g = round < 3 ? e.group : (e.group != 0 ? 3 * t + c + 1 : 0);
                     iso[3 * t + c] = std::max(iso[3 * t + c], g);
                 }
             }

@@ -34,7 +34,9 @@ struct Rng {
         z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
         return z ^ (z >> 31);
     }
-    uint64_t below(uint64_t n) { return static_cast<uint64_t>((static_cast<unsigned __int128>(next()) * n) >> 64); }
+    uint64_t below(uint64_t n) {
+        return static_cast<uint64_t>((static_cast<unsigned __int128>(next()) * n) >> 64);
+    }
     double unit() { return double(next() >> 11) * (1.0 / 9007199254740992.0); }
 };
 
@@ -156,7 +158,8 @@ bool fan_in_cluster(const ItemGraph& g, const std::vector<uint32_t>& labels, uin
 // move that would in fact keep k connected, never the reverse.
 bool can_leave(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t i, uint32_t k) {
     uint32_t same = 0;
-    for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a) same += label_at(labels, g.nbrs[a]) == k;
+    for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a)
+        same += label_at(labels, g.nbrs[a]) == k;
     if (same <= 1) return true;  // a leaf (or isolated in k: then k holds other pieces anyway)
     if (g.kind == ItemKind::triangles) {
         // The k-neighbours (across t's edges) must stay linked through k around the shared corners:
@@ -213,7 +216,8 @@ namespace {
 double item_distance(const ItemGraph& g, uint32_t a, uint32_t b) {
     const double* p = &g.point[3ull * a];
     const double* q = &g.point[3ull * b];
-    return std::sqrt((p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]) + (p[2] - q[2]) * (p[2] - q[2]));
+    return std::sqrt((p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]) +
+                     (p[2] - q[2]) * (p[2] - q[2]));
 }
 
 // Gives every null item reachable from a cluster (and not frozen) to the nearest cluster along the item
@@ -270,7 +274,8 @@ uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint
                 const float nd = static_cast<float>(dx + std::min(item_distance(g, x, y), max_step));
                 if (!(nd < ny.dist)) continue;
                 if (ny.level == kNever) ++given;
-                const uint32_t lv = std::max(level, static_cast<uint32_t>(std::min(double(nd) * inv_width, 4e9)));
+                const uint32_t lv =
+                    std::max(level, static_cast<uint32_t>(std::min(double(nd) * inv_width, 4e9)));
                 ny = Node{nd, lv};
                 labels[y] = lx;
                 bucket[lv % kBuckets].push_back(y);
@@ -329,7 +334,8 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     double f = energy(g, labels, num_clusters);
     const uint32_t words = (n + 63) / 64;
     std::vector<uint8_t> part_table(num_clusters);
-    for (uint32_t k = 0; k < num_clusters; ++k) part_table[k] = static_cast<uint8_t>(uint64_t(k) * kParts / num_clusters);
+    for (uint32_t k = 0; k < num_clusters; ++k)
+        part_table[k] = static_cast<uint8_t>(uint64_t(k) * kParts / num_clusters);
     const uint8_t* part_tab = part_table.data();
     auto part_of = [part_tab](uint32_t k) { return uint32_t(part_tab[k]); };
     uint32_t* L = labels.data();
@@ -445,15 +451,17 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
             ps.iface.clear();
         }
         arena.execute([&] {
-            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, kParts, 1),
-                              [&](const tbb::blocked_range<uint32_t>& r) {
-                                  for (uint32_t p = r.begin(); p < r.end(); ++p) run_part(p);
-                              },
-                              tbb::simple_partitioner());
+            tbb::parallel_for(
+                tbb::blocked_range<uint32_t>(0, kParts, 1),
+                [&](const tbb::blocked_range<uint32_t>& r) {
+                    for (uint32_t p = r.begin(); p < r.end(); ++p) run_part(p);
+                },
+                tbb::simple_partitioner());
         });
         // Phase B: edges between parts, in ascending item order.
         std::vector<uint32_t>& iface = parts[kParts].iface;
-        for (uint32_t p = 0; p < kParts; ++p) iface.insert(iface.end(), parts[p].iface.begin(), parts[p].iface.end());
+        for (uint32_t p = 0; p < kParts; ++p)
+            iface.insert(iface.end(), parts[p].iface.begin(), parts[p].iface.end());
         std::sort(iface.begin(), iface.end());
         for (uint32_t i : iface) visit(kParts, i, i, true);
         uint64_t moves = 0;
@@ -545,8 +553,8 @@ namespace {
 
 struct Components {
     uint32_t count = 0;
-    std::vector<uint32_t> of_item;          // kInvalid for items that can carry no cluster
-    std::vector<uint32_t> offsets, items;   // component -> its items, ascending
+    std::vector<uint32_t> of_item;         // kInvalid for items that can carry no cluster
+    std::vector<uint32_t> offsets, items;  // component -> its items, ascending
     std::vector<double> weight;
 };
 
@@ -600,7 +608,8 @@ std::vector<uint32_t> allocate(const Components& c, uint32_t num_clusters) {
     std::iota(order.begin(), order.end(), 0u);
     auto size = [&](uint32_t k) { return c.offsets[k + 1] - c.offsets[k]; };
     if (num_clusters < nc) {
-        std::stable_sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return c.weight[a] > c.weight[b]; });
+        std::stable_sort(order.begin(), order.end(),
+                         [&](uint32_t a, uint32_t b) { return c.weight[a] > c.weight[b]; });
         for (uint32_t q = 0; q < num_clusters; ++q) alloc[order[q]] = 1;
         return alloc;
     }
@@ -610,8 +619,10 @@ std::vector<uint32_t> allocate(const Components& c, uint32_t num_clusters) {
         uint64_t left = num_clusters;
         double wfree = 0;
         for (uint32_t k = 0; k < nc; ++k) {
-            if (fixed[k]) left -= alloc[k];
-            else wfree += c.weight[k];
+            if (fixed[k])
+                left -= alloc[k];
+            else
+                wfree += c.weight[k];
         }
         uint64_t given = 0;
         std::vector<uint32_t> open;
@@ -625,7 +636,8 @@ std::vector<uint32_t> allocate(const Components& c, uint32_t num_clusters) {
         // Largest remainder; ties by component index.
         std::stable_sort(open.begin(), open.end(),
                          [&](uint32_t a, uint32_t b) { return quota[a] - alloc[a] > quota[b] - alloc[b]; });
-        for (size_t q = 0; given < left && !open.empty(); q = (q + 1) % open.size(), ++given) ++alloc[open[q]];
+        for (size_t q = 0; given < left && !open.empty(); q = (q + 1) % open.size(), ++given)
+            ++alloc[open[q]];
         // At least one per component: take from those furthest above their quota.
         std::vector<uint32_t> donors;
         uint64_t deficit = 0;
@@ -640,8 +652,9 @@ std::vector<uint32_t> allocate(const Components& c, uint32_t num_clusters) {
             for (uint32_t k : open)
                 if (alloc[k] > 1) donors.push_back(k);
             assert(!donors.empty());
-            std::stable_sort(donors.begin(), donors.end(),
-                             [&](uint32_t a, uint32_t b) { return alloc[a] - quota[a] > alloc[b] - quota[b]; });
+            std::stable_sort(donors.begin(), donors.end(), [&](uint32_t a, uint32_t b) {
+                return alloc[a] - quota[a] > alloc[b] - quota[b];
+            });
             for (size_t q = 0; q < donors.size() && deficit > 0; ++q, --deficit) --alloc[donors[q]];
         }
         // At most one cluster per item: cap, fix, and spread the rest again.
@@ -658,8 +671,9 @@ std::vector<uint32_t> allocate(const Components& c, uint32_t num_clusters) {
 }
 
 // Picks `count` distinct seed items among `items` (5.4), uniformly or with probability ~ weight.
-void pick_seeds(const ItemGraph& g, const uint32_t* items, uint32_t size, uint32_t count, bool weighted, Rng& rng,
-                std::vector<uint32_t>& labels, uint32_t& next_label, std::vector<uint32_t>& scratch) {
+void pick_seeds(const ItemGraph& g, const uint32_t* items, uint32_t size, uint32_t count, bool weighted,
+                Rng& rng, std::vector<uint32_t>& labels, uint32_t& next_label,
+                std::vector<uint32_t>& scratch) {
     if (count == 0) return;
     if (count >= size) {
         for (uint32_t q = 0; q < size; ++q) labels[items[q]] = next_label++;
@@ -756,6 +770,12 @@ void spread_seeds(const ItemGraph& g, const uint32_t* items, uint32_t size, uint
 // Gives each empty cluster one item of the heaviest cluster (the one farthest from its centroid), so N
 // stays exact; the following minimization lets it grow.
 uint32_t reseed_empty(const ItemGraph& g, std::vector<uint32_t>& labels, uint32_t num_clusters) {
+    {
+        std::vector<uint8_t> used(num_clusters, 0);
+        for (uint32_t l : labels)
+            if (l != kInvalid) used[l] = 1;
+        if (std::find(used.begin(), used.end(), 0) == used.end()) return 0;
+    }
     Sums sums;
     sums.init(g, labels, num_clusters);
     uint32_t reseeded = 0;
@@ -771,7 +791,8 @@ uint32_t reseed_empty(const ItemGraph& g, std::vector<uint32_t>& labels, uint32_
         for (uint32_t i = 0; i < g.num_items(); ++i) {
             if (labels[i] != big) continue;
             const double* p = &g.point[3ull * i];
-            const double d = (p[0] - cx) * (p[0] - cx) + (p[1] - cy) * (p[1] - cy) + (p[2] - cz) * (p[2] - cz);
+            const double d =
+                (p[0] - cx) * (p[0] - cx) + (p[1] - cy) * (p[1] - cy) + (p[2] - cz) * (p[2] - cz);
             if (d > best) {
                 best = d;
                 far = i;
@@ -811,7 +832,8 @@ Clustering cluster(const Mesh& mesh, const ClusterOptions& options) {
     const uint32_t eligible = static_cast<uint32_t>(comps.items.size());
     if (num_clusters > eligible)
         throw JobError("", "cannot make " + std::to_string(num_clusters) + " clusters from " +
-                               std::to_string(eligible) + (options.items == ItemKind::triangles ? " triangles" : " vertices") +
+                               std::to_string(eligible) +
+                               (options.items == ItemKind::triangles ? " triangles" : " vertices") +
                                " with nonzero area");
     const std::vector<uint32_t> alloc = allocate(comps, num_clusters);
     st.components = comps.count;
@@ -828,8 +850,9 @@ Clustering cluster(const Mesh& mesh, const ClusterOptions& options) {
                          alloc[c], rng, labels, next_label, keys, tmp);
             continue;
         }
-        pick_seeds(g, comps.items.data() + comps.offsets[c], comps.offsets[c + 1] - comps.offsets[c], alloc[c],
-                   options.init == ClusterOptions::Init::weighted_seeds, rng, labels, next_label, scratch);
+        pick_seeds(g, comps.items.data() + comps.offsets[c], comps.offsets[c + 1] - comps.offsets[c],
+                   alloc[c], options.init == ClusterOptions::Init::weighted_seeds, rng, labels, next_label,
+                   scratch);
     }
     assert(next_label == num_clusters);
     if (options.init != ClusterOptions::Init::spread_seeds) {
@@ -846,7 +869,8 @@ Clustering cluster(const Mesh& mesh, const ClusterOptions& options) {
         const double ext = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
         for (uint32_t i = 0; i < g.num_items(); ++i)
             if (labels[i] != kInvalid)
-                key.push_back((morton30(&g.point[3ull * i], lo, ext > 0 ? 1023.0 / ext : 0.0) << 32) | labels[i]);
+                key.push_back((morton30(&g.point[3ull * i], lo, ext > 0 ? 1023.0 / ext : 0.0) << 32) |
+                              labels[i]);
         std::sort(key.begin(), key.end());
         std::vector<uint32_t> relabel(num_clusters);
         for (uint32_t q = 0; q < num_clusters; ++q) relabel[static_cast<uint32_t>(key[q])] = q;

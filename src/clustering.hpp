@@ -18,9 +18,9 @@ namespace meshcvd {
 /// weight 0 and is never given a cluster (kInvalid).
 struct ItemGraph {
     ItemKind kind = ItemKind::triangles;
-    std::vector<double> weight;                  ///< rho_j, one per item
-    std::vector<double> point;                   ///< gamma_j, 3 per item
-    std::vector<uint32_t> nbr_offsets, nbrs;     ///< item -> neighbour items
+    std::vector<double> weight;               ///< rho_j, one per item
+    std::vector<double> point;                ///< gamma_j, 3 per item
+    std::vector<uint32_t> nbr_offsets, nbrs;  ///< item -> neighbour items
     /// For the local connectivity test (5.5), vertex items: the one-ring of each vertex in fan order
     /// (consecutive entries share a mesh edge), kInvalid separating fans / closing open fans.
     std::vector<uint32_t> ring_offsets, ring;
@@ -41,7 +41,8 @@ struct ItemGraph {
 
 /// gradation > 0: rho = area * (curvature + eps)^gradation (curvature from normal variation over the
 /// vertex ring, averaged onto triangles). threads: 0 = default, the result never depends on it.
-ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind, double gradation, int threads);
+ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind, double gradation,
+                           int threads);
 
 struct MinimizeOptions {
     uint32_t max_passes = 1000;
@@ -50,18 +51,26 @@ struct MinimizeOptions {
     int threads = 0;                               ///< 0 = default; the result never depends on it
 };
 struct MinimizeResult {
-    uint32_t passes = 0;
-    uint64_t moves = 0;
+    uint32_t passes = 0;  ///< energy passes run (growth of the null cluster is not a pass)
+    uint64_t moves = 0;   ///< items given out of the null cluster plus items moved between clusters
 };
 
-/// Minimizes eq. 7 from the labels given (labels[i] == kInvalid means null cluster: grows in, 5.4).
-/// Each pass visits boundary edges whose clusters changed in the previous pass; a pass never raises F.
-/// Stops when a pass moves nothing, or moves at most num_items/2000 items after the null cluster is
-/// empty (the tail of such passes changes F by far less than 1e-4 relative), or after max_passes.
+/// Minimizes eq. 7 from the labels given (labels[i] == kInvalid means null cluster, 5.4). First, every
+/// null item that is reachable and not frozen is given to the nearest cluster along the item graph
+/// (Dijkstra-like growth from all clusters at once; this never splits a cluster); with max_passes = 0
+/// that is all it does. Then passes over the boundary edges (eq. 10 test, 5.2/5.3); each move lowers F,
+/// so a pass never raises F. With keep_connected, a move is refused if it would empty its cluster or
+/// if the local test cannot prove the cluster stays connected (so connected clusters stay connected).
+/// Stops after a pass that moves at most num_items/1000 items or lowers F by less than 1e-4 of F, or
+/// after max_passes. Labels must be < num_clusters or kInvalid; items kInvalid that no cluster can
+/// reach (or frozen) stay kInvalid. Deterministic; identical for any opt.threads. Clusters are split
+/// into 8 parts by label range for the parallel phase: labels numbered along the surface (as
+/// cluster() does) make it efficient, any numbering gives the same kind of result, only slower.
 MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint32_t num_clusters,
                         const MinimizeOptions& opt);
 
-/// Largest piece (by weight) of each cluster stays, other pieces become kInvalid (5.5). Returns pieces removed.
+/// Largest piece (by weight) of each cluster stays, other pieces become kInvalid (5.5). Returns pieces
+/// removed.
 uint64_t split_disconnected(const ItemGraph& g, std::vector<uint32_t>& labels, uint32_t num_clusters);
 
 /// F of eq. 7 (items with kInvalid labels are ignored).

@@ -51,7 +51,9 @@ struct SplitMix64 {
     double uniform() { return double(next() >> 11) * (1.0 / 9007199254740992.0); }  // [0,1)
 };
 
-inline double dot3(const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+inline double dot3(const double* a, const double* b) {
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
 inline void sub3(const double* a, const double* b, double* r) {
     r[0] = a[0] - b[0];
     r[1] = a[1] - b[1];
@@ -78,7 +80,8 @@ void closest_on_triangle(const double* p, const double* a, const double* b, cons
     double ab[3], ac[3], ap[3];
     sub3(b, a, ab);
     sub3(c, a, ac);
-    double n[3] = {ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2], ab[0] * ac[1] - ab[1] * ac[0]};
+    double n[3] = {ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2],
+                   ab[0] * ac[1] - ab[1] * ac[0]};
     const double n2 = dot3(n, n), lab = dot3(ab, ab), lac = dot3(ac, ac);
     if (!(n2 > 1e-24 * lab * lac)) {
         double best = kInf, q[3];
@@ -137,7 +140,9 @@ struct Surface {
     uint32_t finite_triangles = 0;
 };
 
-bool finite3(const double* x) { return std::isfinite(x[0]) && std::isfinite(x[1]) && std::isfinite(x[2]); }
+bool finite3(const double* x) {
+    return std::isfinite(x[0]) && std::isfinite(x[1]) && std::isfinite(x[2]);
+}
 
 void prepare(const Mesh& m, const double* center, double scale, Surface& s) {
     const uint32_t nv = static_cast<uint32_t>(m.num_vertices());
@@ -249,7 +254,9 @@ struct Query {
 
 // Embree's culling works on float boxes of float vertices while our distances are exact in double:
 // keep the query radius a little larger than the best distance so the true minimum is never culled.
-float padded_radius(double d2) { return static_cast<float>(std::sqrt(d2) * (1 + 1e-5) + 1e-6); }
+float padded_radius(double d2) {
+    return static_cast<float>(std::sqrt(d2) * (1 + 1e-5) + 1e-6);
+}
 
 bool closest_callback(RTCPointQueryFunctionArguments* args) {
     Query* q = static_cast<Query*>(args->userPtr);
@@ -274,8 +281,8 @@ public:
         const std::size_t nv = s.X.size() / 3;
         float* v = static_cast<float*>(
             rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
-        unsigned* t = static_cast<unsigned*>(
-            rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), s.nf));
+        unsigned* t = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
+            g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), s.nf));
         if (!v || !t) {
             rtcReleaseGeometry(g);
             rtcReleaseScene(scene_);
@@ -376,8 +383,9 @@ void check_indices(const Mesh& m, const char* which) {
     const std::size_t nv = m.num_vertices();
     for (std::size_t i = 0; i < m.triangles.size(); ++i)
         if (m.triangles[i] >= nv)
-            throw InputError("", std::string("mesh ") + which + ": vertex index " +
-                                     std::to_string(m.triangles[i]) + " out of range",
+            throw InputError("",
+                             std::string("mesh ") + which + ": vertex index " +
+                                 std::to_string(m.triangles[i]) + " out of range",
                              "triangle " + std::to_string(i / 3));
 }
 

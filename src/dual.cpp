@@ -10,7 +10,6 @@
 #include <string>
 
 #include "adjacency.hpp"
-#include "clustering.hpp"
 #include "dual_check.hpp"
 #include "dual_internal.hpp"
 #include "manifold_repair.hpp"
@@ -62,32 +61,51 @@ std::vector<uint32_t> dual_of_vertex_clusters(const Mesh& mesh, const std::vecto
 std::vector<float> closest_vertex_positions(const Mesh& mesh, const Adjacency& adj, uint32_t n,
                                             const std::vector<uint32_t>* vertex_group,
                                             const std::vector<uint32_t>* tri_label,
-                                            const std::vector<double>& tri_area) {
+                                            const std::vector<double>& tri_area, bool has_boundary) {
     const uint32_t nv = adj.num_vertices, nt = adj.num_triangles;
     const auto& P = mesh.positions;
-    std::vector<uint8_t> on_boundary(nv, 0);
-    for (uint32_t e = 0; e < adj.num_edges; ++e)
-        if (adj.edge_degree(e) == 1) on_boundary[adj.edge_verts[2 * e]] = on_boundary[adj.edge_verts[2 * e + 1]] = 1;
-    std::vector<double> acc(4 * std::size_t(n), 0.0);
+    const auto& T = mesh.triangles;
+    std::vector<uint8_t> on_boundary;
     std::vector<uint8_t> touches_boundary(n, 0);
+    if (has_boundary) {
+        on_boundary.assign(nv, 0);
+        for (uint32_t e = 0; e < adj.num_edges; ++e)
+            if (adj.edge_degree(e) == 1)
+                on_boundary[adj.edge_verts[2 * e]] = on_boundary[adj.edge_verts[2 * e + 1]] = 1;
+    }
+    // Area-weighted centroid of each group (eq. 6 with uniform density).
+    std::vector<double> acc(4 * std::size_t(n), 0.0);
     for (uint32_t t = 0; t < nt; ++t) {
-        for (uint32_t i = 0; i < 3; ++i) {
-            const uint32_t v = mesh.triangles[3 * t + i];
-            const uint32_t g = tri_label ? (*tri_label)[t] : (*vertex_group)[v];
+        const uint32_t* c = &T[3 * t];
+        if (tri_label) {
+            const uint32_t g = (*tri_label)[t];
             if (g >= n) continue;
-            const double w = tri_area[t] / 3.0 + 1e-300;
-            for (int k = 0; k < 3; ++k) acc[4 * g + k] += w * P[3 * v + k];
+            const double w = tri_area[t] + 1e-300;
+            for (int k = 0; k < 3; ++k)
+                acc[4 * g + k] += w * (double(P[3 * c[0] + k]) + P[3 * c[1] + k] + P[3 * c[2] + k]) / 3.0;
             acc[4 * g + 3] += w;
-            if (on_boundary[v]) touches_boundary[g] = 1;
+            if (has_boundary && (on_boundary[c[0]] | on_boundary[c[1]] | on_boundary[c[2]]))
+                touches_boundary[g] = 1;
+        } else {
+            const double w = tri_area[t] / 3.0 + 1e-300;
+            for (uint32_t i = 0; i < 3; ++i) {
+                const uint32_t g = (*vertex_group)[c[i]];
+                if (g >= n) continue;
+                for (int k = 0; k < 3; ++k) acc[4 * g + k] += w * P[3 * c[i] + k];
+                acc[4 * g + 3] += w;
+                if (has_boundary && on_boundary[c[i]]) touches_boundary[g] = 1;
+            }
         }
     }
+    for (uint32_t g = 0; g < n; ++g)
+        for (int k = 0; k < 3; ++k) acc[4 * g + k] /= acc[4 * g + 3] > 0 ? acc[4 * g + 3] : 1.0;
     std::vector<double> best(n, 1e300);
     std::vector<uint32_t> best_v(n, kInvalid);
     auto offer = [&](uint32_t g, uint32_t v) {
-        if (g >= n || (touches_boundary[g] && !on_boundary[v])) return;
+        if (g >= n || (has_boundary && touches_boundary[g] && !on_boundary[v])) return;
         double d = 0;
         for (int k = 0; k < 3; ++k) {
-            double x = P[3 * v + k] - acc[4 * g + k] / acc[4 * g + 3];
+            const double x = P[3 * v + k] - acc[4 * g + k];
             d += x * x;
         }
         if (d < best[g] || (d == best[g] && v < best_v[g])) {
@@ -97,7 +115,7 @@ std::vector<float> closest_vertex_positions(const Mesh& mesh, const Adjacency& a
     };
     if (tri_label) {
         for (uint32_t t = 0; t < nt; ++t)
-            for (uint32_t i = 0; i < 3; ++i) offer((*tri_label)[t], mesh.triangles[3 * t + i]);
+            for (uint32_t i = 0; i < 3; ++i) offer((*tri_label)[t], T[3 * t + i]);
     } else {
         for (uint32_t v = 0; v < nv; ++v) offer((*vertex_group)[v], v);
     }
@@ -141,11 +159,13 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
     const std::size_t n_items = tri_items ? input.num_triangles() : input.num_vertices();
     if (n == 0) throw JobError("", "the clustering has no clusters");
     if (clustering.cluster_of_item.size() != n_items)
-        throw JobError("", "the clustering does not match the mesh (" + std::to_string(clustering.cluster_of_item.size()) +
-                               " labels for " + std::to_string(n_items) + " items)");
+        throw JobError("", "the clustering does not match the mesh (" +
+                               std::to_string(clustering.cluster_of_item.size()) + " labels for " +
+                               std::to_string(n_items) + " items)");
     for (std::size_t i = 0; i < n_items; ++i)
         if (clustering.cluster_of_item[i] >= n && clustering.cluster_of_item[i] != kInvalid)
-            throw JobError("", "cluster id out of range", (tri_items ? "triangle " : "vertex ") + std::to_string(i));
+            throw JobError("", "cluster id out of range",
+                           (tri_items ? "triangle " : "vertex ") + std::to_string(i));
 
     DualResult res;
     DualStats& st = res.stats;
@@ -159,15 +179,18 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
 
     std::vector<uint32_t> label = clustering.cluster_of_item;
     std::vector<uint32_t> dual_triangles, bad_vertices, unite;
-    std::vector<uint8_t> bad_cluster;
+    std::vector<uint8_t> bad_cluster, first_bad;
     if (tri_items) {
         // Step 2: make the clustering dual-friendly, a bounded number of local rounds. Each scan also
         // builds the paper's dual of the clustering scanned.
         const uint32_t max_rounds = options.manifold ? 10 : 0;
         for (uint32_t round = 0;; ++round) {
-            ViolationCounts vc = find_violations(input, adj, label, n, !options.preserve_topology, &bad_cluster,
-                                                 &bad_vertices, &dual_triangles, &unite);
-            if (round == 0) st.violations_found = vc.total();
+            ViolationCounts vc = find_violations(input, adj, label, n, !options.preserve_topology,
+                                                 &bad_cluster, &bad_vertices, &dual_triangles, &unite);
+            if (round == 0) {
+                st.violations_found = vc.total();
+                first_bad = bad_cluster;
+            }
             if (vc.total() == 0 || round == max_rounds) break;
             // Not re-minimized afterwards: minimizing eq. 7 again mostly rebuilds the configuration that
             // was just repaired (measured on the shared meshes: the rounds stop converging).
@@ -187,11 +210,16 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
     bool from_groups = false;
     std::vector<uint32_t> group;
     if (options.manifold && !meets_promise(chk, topo_in, n, options.preserve_topology)) {
-        // Step 3: the construction that is manifold by design (link-condition contraction), from vertex labels.
+        // Step 3: the construction that is manifold by design (link-condition contraction), from vertex
+        // labels.
         if (!is_oriented_manifold(input, adj))
-            throw InputError("", "the mesh is not an oriented manifold (clean it first): its coarse mesh cannot be "
-                                 "made manifold");
+            throw InputError(
+                "",
+                "the mesh is not an oriented manifold (clean it first): its coarse mesh cannot be "
+                "made manifold");
         const uint32_t nv = adj.num_vertices;
+        // From the clustering as given: the repair rounds that did not converge only moved cells around.
+        label = clustering.cluster_of_item;
         std::vector<uint32_t> vlabel(nv, kInvalid);
         std::vector<double> vweight(nv, 0.0);
         for (uint32_t v = 0; v < nv; ++v) {
@@ -205,14 +233,15 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
                 }
             }
             // A cluster that is not a disk would contract to a ring: its vertices merge agglomeratively.
-            if (tri_items && vlabel[v] < n && !bad_cluster.empty() && (bad_cluster[vlabel[v]] & 2)) vlabel[v] = kInvalid;
+            if (tri_items && vlabel[v] < n && !first_bad.empty() && (first_bad[vlabel[v]] & 2))
+                vlabel[v] = kInvalid;
             if (!tri_items) vlabel[v] = label[v];
         }
         ContractResult cr = contract_labels(input, adj, vlabel, n, vweight, n);
         if (cr.num_vertices != n) {
             if (cr.num_vertices < n)
-                throw JobError("", "N = " + std::to_string(n) + " exceeds the " + std::to_string(cr.num_vertices) +
-                                       " vertices of the input");
+                throw JobError("", "N = " + std::to_string(n) + " exceeds the " +
+                                       std::to_string(cr.num_vertices) + " vertices of the input");
             throw JobError("", smallest_n_message(cr.num_vertices, n));
         }
         ++st.fallback_fixes;
@@ -247,9 +276,11 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
             label = group;
         }
     }
-    out.positions = from_groups ? closest_vertex_positions(input, adj, n, &group, nullptr, tri_area)
-                                : closest_vertex_positions(input, adj, n, tri_items ? nullptr : &label,
-                                                           tri_items ? &label : nullptr, tri_area);
+    const bool has_boundary = topo_in.boundary_loops > 0;
+    out.positions = from_groups
+                        ? closest_vertex_positions(input, adj, n, &group, nullptr, tri_area, has_boundary)
+                        : closest_vertex_positions(input, adj, n, tri_items ? nullptr : &label,
+                                                   tri_items ? &label : nullptr, tri_area, has_boundary);
     st.genus_out = chk.genus;
     st.components_out = chk.components;
     if (st.genus_in >= 0 && st.genus_out >= 0 && st.genus_out < st.genus_in)

@@ -68,9 +68,8 @@ DualCheck check_dual_mesh(const Mesh& mesh) {
         if (a == b) continue;
         hs.push_back({(uint64_t(std::min(a, b)) << 32) | std::max(a, b), h});
     }
-    std::sort(hs.begin(), hs.end(), [](const Half& x, const Half& y) {
-        return x.key != y.key ? x.key < y.key : x.h < y.h;
-    });
+    std::sort(hs.begin(), hs.end(),
+              [](const Half& x, const Half& y) { return x.key != y.key ? x.key < y.key : x.h < y.h; });
     UnionFind corners(3 * static_cast<std::size_t>(nt));
     UnionFind verts(nv);
     UnionFind bverts(nv);
@@ -106,8 +105,10 @@ DualCheck check_dual_mesh(const Mesh& mesh) {
     std::vector<uint8_t> bad(nv, 0);
     for (uint32_t h = 0; h < 3 * nt; ++h) {
         uint32_t v = T[h], r = corners.find(h);
-        if (fan_root[v] == kInvalid) fan_root[v] = r;
-        else if (fan_root[v] != r) bad[v] = 1;
+        if (fan_root[v] == kInvalid)
+            fan_root[v] = r;
+        else if (fan_root[v] != r)
+            bad[v] = 1;
     }
     std::vector<uint32_t> bdeg(nv, 0);
     for (std::size_t i = 0; i < hs.size();) {

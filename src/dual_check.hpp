@@ -12,14 +12,14 @@ namespace meshcvd {
 struct DualCheck {
     uint64_t vertices = 0, triangles = 0, edges = 0;
     uint64_t unreferenced_vertices = 0;
-    uint64_t degenerate_triangles = 0;   ///< repeated index
-    uint64_t duplicate_triangles = 0;    ///< same vertex set as an earlier triangle
+    uint64_t degenerate_triangles = 0;  ///< repeated index
+    uint64_t duplicate_triangles = 0;   ///< same vertex set as an earlier triangle
     uint64_t boundary_edges = 0, boundary_loops = 0;
-    uint64_t nonmanifold_edges = 0;      ///< more than two triangles
-    uint64_t nonmanifold_vertices = 0;   ///< more than one fan (or a boundary pinch)
-    uint64_t inconsistent_edges = 0;     ///< two triangles traversing an edge the same way
+    uint64_t nonmanifold_edges = 0;     ///< more than two triangles
+    uint64_t nonmanifold_vertices = 0;  ///< more than one fan (or a boundary pinch)
+    uint64_t inconsistent_edges = 0;    ///< two triangles traversing an edge the same way
     uint64_t components = 0;
-    int64_t genus = -1;                  ///< when manifold and oriented
+    int64_t genus = -1;  ///< when manifold and oriented
     bool manifold = false, oriented = false;
 
     bool clean() const {

@@ -19,8 +19,9 @@ namespace meshcvd {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-// Triangles with a smaller angle (radians, 10 degrees) are slivers: their normals are not trusted.
-constexpr double kReliableAngle = 10.0 * kPi / 180.0;
+// Triangles whose smallest angle is below 10 degrees (this is its sine) are slivers: their normals are
+// not trusted.
+constexpr double kReliableAngle = 0.17364817766693033;
 
 struct V3 {
     double x, y, z;
@@ -61,7 +62,7 @@ void run_in_arena(int threads, F&& f) {
     }
 }
 
-// A valence-driven flip may lower the pair's smallest angle to this fraction of what it was.
+// A valence-driven flip may lower the sine of the pair's smallest angle to this fraction of what it was.
 constexpr double kValenceCost = 0.7;
 
 // Change of sum (valence - 6)^2 over the quad's vertices if edge a-b flips to c-d.
@@ -70,7 +71,9 @@ int valence_error(int va, int vb, int vc, int vd) {
     return e(va - 1) + e(vb - 1) + e(vc + 1) + e(vd + 1) - e(va) - e(vb) - e(vc) - e(vd);
 }
 
-// Smallest angle (radians) of triangle (a, b, c); 0 when degenerate.
+// Sine of the smallest angle of triangle (a, b, c); 0 when degenerate. The smallest angle is at most 60
+// degrees, where the sine is increasing, so sines compare as the angles do (and asin was a third of the
+// flip passes' time).
 double min_angle(V3 a, V3 b, V3 c) {
     double la = norm(b - c), lb = norm(c - a), lc = norm(a - b);
     double area2 = norm(cross(b - a, c - a));
@@ -83,7 +86,7 @@ double min_angle(V3 a, V3 b, V3 c) {
         s = area2 / (la * lc);
     else
         s = area2 / (la * lb);
-    return std::asin(std::min(1.0, s));
+    return std::min(1.0, s);
 }
 
 // Compact corner table: T[c] is the vertex of corner c = 3t + i; opp[c] is the corner across the edge
@@ -311,8 +314,13 @@ public:
             if (!(sa > 0)) return;
             Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
             es.computeDirect(C / sa, Eigen::EigenvaluesOnly);
-            // ascending: [1] is the middle one. The input must agree (see input_creases()).
-            if (es.eigenvalues()[1] > crease_lambda && input_crease_[v]) fixed[v] = 1;
+            // ascending: [1] is the middle one. The input must agree (see input_creases()). A crease
+            // vertex that is the tip of a sliver (two vertices of a crease placed almost together) is
+            // let go: holding it would keep the sliver for good.
+            bool sliver = false;
+            for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
+                sliver = sliver || tmin[vt[i]] < kReliableAngle;
+            if (es.eigenvalues()[1] > crease_lambda && input_crease_[v] && !sliver) fixed[v] = 1;
         });
 
         fixed_count_ = static_cast<uint32_t>(std::count(fixed.begin(), fixed.end(), uint8_t(1)));

@@ -17,15 +17,16 @@ namespace meshcvd {
 namespace {
 
 constexpr uint32_t kRingFlag = ItemGraph::kRingNeighbour;
-constexpr size_t kGrain = 8192;              // fixed chunks: per-item results never depend on scheduling
+constexpr size_t kGrain = 8192;  // fixed chunks: per-item results never depend on scheduling
 
 template <class F>
 void parallel_items(uint32_t n, F&& f) {
-    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, kGrain),
-                      [&](const tbb::blocked_range<uint32_t>& r) {
-                          for (uint32_t i = r.begin(); i < r.end(); ++i) f(i);
-                      },
-                      tbb::simple_partitioner());
+    tbb::parallel_for(
+        tbb::blocked_range<uint32_t>(0, n, kGrain),
+        [&](const tbb::blocked_range<uint32_t>& r) {
+            for (uint32_t i = r.begin(); i < r.end(); ++i) f(i);
+        },
+        tbb::simple_partitioner());
 }
 
 struct Tri {
@@ -121,7 +122,8 @@ bool vertex_ring(const Tri& m, const uint32_t* vt, uint32_t nvt, uint32_t v, uin
 
 }  // namespace
 
-ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind, double gradation, int threads) {
+ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind, double gradation,
+                           int threads) {
     ItemGraph g;
     g.kind = kind;
     const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
@@ -141,7 +143,8 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
             u[k] = double(b[k]) - a[k];
             w[k] = double(c[k]) - a[k];
         }
-        const double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
+        const double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2],
+                     z = u[0] * w[1] - u[1] * w[0];
         const double len = std::sqrt(x * x + y * y + z * z);
         if (nrm) {
             const double inv = len > 0 ? 1.0 / len : 0.0;
@@ -185,7 +188,8 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
         }
         auto density_tri = [&](uint32_t t) {
             if (curv.empty()) return 1.0;
-            return std::pow((curv[T[3 * t]] + curv[T[3 * t + 1]] + curv[T[3 * t + 2]]) / 3.0 + eps, gradation);
+            return std::pow((curv[T[3 * t]] + curv[T[3 * t + 1]] + curv[T[3 * t + 2]]) / 3.0 + eps,
+                            gradation);
         };
 
         huge_assign(g.weight, n, 0.0);
@@ -195,7 +199,8 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
                 g.weight[t] = 0.5 * cross(t, nullptr) * density_tri(t);
                 for (int k = 0; k < 3; ++k)
                     g.point[3ull * t + k] = (double(P[3ull * T[3 * t] + k]) + P[3ull * T[3 * t + 1] + k] +
-                                             P[3ull * T[3 * t + 2] + k]) / 3.0;
+                                             P[3ull * T[3 * t + 2] + k]) /
+                                            3.0;
             });
             // Neighbours across manifold edges only.
             huge_assign(g.nbr_offsets, size_t(nf) + 1, 0u);
@@ -244,23 +249,24 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
                 max_deg = std::max(max_deg, adj.vt_offsets[v + 1] - adj.vt_offsets[v]);
             huge_assign(g.ring_offsets, size_t(nv) + 1, 0u);
             auto ring_pass = [&](bool fill_ring) {
-                tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nv, kGrain),
-                                  [&](const tbb::blocked_range<uint32_t>& r) {
-                                      std::vector<uint32_t> scratch(max_deg + 1);
-                                      for (uint32_t v = r.begin(); v < r.end(); ++v) {
-                                          uint32_t* out = fill_ring ? g.ring.data() + g.ring_offsets[v] : nullptr;
-                                          uint32_t len = 0;
-                                          auto emit = [&](uint32_t x) {
-                                              if (out) out[len] = x;
-                                              ++len;
-                                          };
-                                          const uint32_t b = adj.vt_offsets[v], e = adj.vt_offsets[v + 1];
-                                          if (!vertex_ring(m, adj.vt_tris.data() + b, e - b, v, scratch.data(), emit))
-                                              len = 0;
-                                          if (!fill_ring) g.ring_offsets[v + 1] = len;
-                                      }
-                                  },
-                                  tbb::simple_partitioner());
+                tbb::parallel_for(
+                    tbb::blocked_range<uint32_t>(0, nv, kGrain),
+                    [&](const tbb::blocked_range<uint32_t>& r) {
+                        std::vector<uint32_t> scratch(max_deg + 1);
+                        for (uint32_t v = r.begin(); v < r.end(); ++v) {
+                            uint32_t* out = fill_ring ? g.ring.data() + g.ring_offsets[v] : nullptr;
+                            uint32_t len = 0;
+                            auto emit = [&](uint32_t x) {
+                                if (out) out[len] = x;
+                                ++len;
+                            };
+                            const uint32_t b = adj.vt_offsets[v], e = adj.vt_offsets[v + 1];
+                            if (!vertex_ring(m, adj.vt_tris.data() + b, e - b, v, scratch.data(), emit))
+                                len = 0;
+                            if (!fill_ring) g.ring_offsets[v + 1] = len;
+                        }
+                    },
+                    tbb::simple_partitioner());
             };
             ring_pass(false);
             for (uint32_t v = 0; v < nv; ++v) g.ring_offsets[v + 1] += g.ring_offsets[v];

@@ -13,9 +13,7 @@ bool ordered_fan(const Mesh& mesh, const Adjacency& adj, uint32_t v, std::vector
     const uint32_t b = adj.vt_offsets[v], e = adj.vt_offsets[v + 1];
     if (b == e) return false;
     const auto& T = mesh.triangles;
-    auto corner_of = [&](uint32_t t) {
-        return T[3 * t] == v ? 0u : (T[3 * t + 1] == v ? 1u : 2u);
-    };
+    auto corner_of = [&](uint32_t t) { return T[3 * t] == v ? 0u : (T[3 * t + 1] == v ? 1u : 2u); };
     // Clockwise neighbour: across the edge from v to the next corner; counter-clockwise: across the edge
     // from the previous corner to v.
     const uint32_t deg = e - b;
@@ -90,7 +88,9 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
     // cluster of every vertex's first triangle.
     std::vector<int64_t> chi(num_clusters, 0);
     std::vector<uint32_t> tri_count(num_clusters, 0);
-    auto chi_area_rank = [&](uint32_t c) { return c < num_clusters ? uint64_t(tri_count[c]) << 32 | c : ~uint64_t(0); };
+    auto chi_area_rank = [&](uint32_t c) {
+        return c < num_clusters ? uint64_t(tri_count[c]) << 32 | c : ~uint64_t(0);
+    };
     std::vector<uint32_t> first_label(nv, kInvalid);
     std::vector<uint8_t> on_cut(nv, 0);
     for (uint32_t t = 0; t < nt; ++t) {
@@ -283,8 +283,8 @@ uint64_t repair_clustering(const Mesh& mesh, const Adjacency& adj, std::vector<u
 }
 
 uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::vector<double>& tri_area,
-                           std::vector<uint32_t>& label, uint32_t num_clusters, const std::vector<uint8_t>& bad_cluster,
-                           const std::vector<uint32_t>& unite) {
+                           std::vector<uint32_t>& label, uint32_t num_clusters,
+                           const std::vector<uint8_t>& bad_cluster, const std::vector<uint32_t>& unite) {
     if (unite.empty()) return 0;
     const uint32_t nt = adj.num_triangles;
     const auto& P = mesh.positions;
@@ -293,8 +293,10 @@ uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::ve
     std::vector<uint8_t> to_split(num_clusters, 0), to_dissolve(num_clusters, 0);
     for (std::size_t i = 0; i + 1 < unite.size(); i += 2) {
         if (unite[i] >= num_clusters) continue;
-        if (unite[i + 1] == unite[i]) to_split[unite[i]] = 1;
-        else to_dissolve[unite[i]] = 1;
+        if (unite[i + 1] == unite[i])
+            to_split[unite[i]] = 1;
+        else
+            to_dissolve[unite[i]] = 1;
     }
     std::vector<uint32_t> tri_count(num_clusters, 0);
     for (uint32_t t = 0; t < nt; ++t)
@@ -361,7 +363,8 @@ uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::ve
         for (uint32_t t = 0; t < nt; ++t) {
             for (uint32_t i = 0; i < 3; ++i) {
                 const uint32_t u = adj.tri_neighbors[3 * t + i];
-                if (u == kInvalid || label[u] == label[t] || label[t] >= num_clusters || label[u] >= num_clusters)
+                if (u == kInvalid || label[u] == label[t] || label[t] >= num_clusters ||
+                    label[u] >= num_clusters)
                     continue;
                 pairs.push_back((uint64_t(label[t]) << 32) | label[u]);
             }
@@ -370,9 +373,8 @@ uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::ve
         pairs.erase(std::unique(pairs.begin(), pairs.end()), pairs.end());
         std::vector<uint32_t> order(num_clusters);
         std::iota(order.begin(), order.end(), 0u);
-        std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
-            return area[a] != area[b] ? area[a] < area[b] : a < b;
-        });
+        std::sort(order.begin(), order.end(),
+                  [&](uint32_t a, uint32_t b) { return area[a] != area[b] ? area[a] < area[b] : a < b; });
         std::vector<uint8_t> used(num_clusters, 0);
         std::vector<uint32_t> freed;
         for (uint32_t a : order) {
@@ -401,9 +403,10 @@ uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::ve
     for (std::size_t g = 0; g < nreg; ++g) {
         const double* m = &mom[10 * g];
         double mu[3] = {m[1] / m[0], m[2] / m[0], m[3] / m[0]};
-        double C[3][3] = {{m[4] / m[0] - mu[0] * mu[0], m[5] / m[0] - mu[0] * mu[1], m[6] / m[0] - mu[0] * mu[2]},
-                          {0, m[7] / m[0] - mu[1] * mu[1], m[8] / m[0] - mu[1] * mu[2]},
-                          {0, 0, m[9] / m[0] - mu[2] * mu[2]}};
+        double C[3][3] = {
+            {m[4] / m[0] - mu[0] * mu[0], m[5] / m[0] - mu[0] * mu[1], m[6] / m[0] - mu[0] * mu[2]},
+            {0, m[7] / m[0] - mu[1] * mu[1], m[8] / m[0] - mu[1] * mu[2]},
+            {0, 0, m[9] / m[0] - mu[2] * mu[2]}};
         C[1][0] = C[0][1], C[2][0] = C[0][2], C[2][1] = C[1][2];
         double axes[2][3] = {{1.0, 0.7, 0.3}, {-0.3, 1.0, 0.5}};
         for (int a = 0; a < 2; ++a) {
@@ -454,7 +457,8 @@ uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::ve
         region_area[g] += tri_area[t];
     }
     std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {
-        return a.region != b.region ? a.region < b.region : (a.angle != b.angle ? a.angle < b.angle : a.t < b.t);
+        return a.region != b.region ? a.region < b.region
+                                    : (a.angle != b.angle ? a.angle < b.angle : a.t < b.t);
     });
     double acc = 0;
     for (std::size_t i = 0; i < items.size(); ++i) {
@@ -473,8 +477,8 @@ uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::ve
     return moved;
 }
 
-void restore_connected(const Adjacency& adj, const std::vector<double>& tri_area, std::vector<uint32_t>& label,
-                       uint32_t num_clusters) {
+void restore_connected(const Adjacency& adj, const std::vector<double>& tri_area,
+                       std::vector<uint32_t>& label, uint32_t num_clusters) {
     const uint32_t nt = adj.num_triangles;
     // Pieces of each cluster over triangle neighbours; the heaviest piece keeps the label.
     std::vector<uint32_t> piece(nt, kInvalid), stack;
@@ -531,8 +535,12 @@ void restore_connected(const Adjacency& adj, const std::vector<double>& tri_area
 
 namespace {
 
-inline uint32_t nxt(uint32_t h) { return h - h % 3 + (h % 3 == 2 ? 0 : h % 3 + 1); }
-inline uint32_t prv(uint32_t h) { return h - h % 3 + (h % 3 == 0 ? 2 : h % 3 - 1); }
+inline uint32_t nxt(uint32_t h) {
+    return h - h % 3 + (h % 3 == 2 ? 0 : h % 3 + 1);
+}
+inline uint32_t prv(uint32_t h) {
+    return h - h % 3 + (h % 3 == 0 ? 2 : h % 3 - 1);
+}
 
 class Contractor {
 public:
@@ -693,10 +701,10 @@ public:
             opp_[e] = f;
             if (f != kInvalid) opp_[f] = e;
         };
-        link(p, c);          // u -> y
-        link(p + 2, b);      // x -> u
-        link(q, d);          // y -> v
-        link(q + 1, a);      // v -> x
+        link(p, c);           // u -> y
+        link(p + 2, b);       // x -> u
+        link(q, d);           // y -> v
+        link(q + 1, a);       // v -> x
         opp_[p + 1] = q + 2;  // y -> x and x -> y
         opp_[q + 2] = p + 1;
         set_vh(u, p);
@@ -738,8 +746,9 @@ private:
 
 }  // namespace
 
-ContractResult contract_labels(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& vertex_label,
-                               uint32_t num_labels, const std::vector<double>& vertex_weight, uint32_t target) {
+ContractResult contract_labels(const Mesh& mesh, const Adjacency& adj,
+                               const std::vector<uint32_t>& vertex_label, uint32_t num_labels,
+                               const std::vector<double>& vertex_weight, uint32_t target) {
     Contractor k(mesh, adj);
     ContractResult res;
     const uint32_t nv = adj.num_vertices, nt = adj.num_triangles;
@@ -779,13 +788,13 @@ ContractResult contract_labels(const Mesh& mesh, const Adjacency& adj, const std
         for (uint32_t h = 0; h < 3 * nt; ++h) {
             if (!k.tri_alive(h / 3)) continue;
             uint32_t u = k.corner(h), v = k.corner(nxt(h));
-            if (u < v) cands.push_back({weight[u] + weight[v], h});
+            if (u < v)
+                cands.push_back({weight[u] + weight[v], h});
             else if (u > v && (label[u] != label[v] || label[u] == kInvalid))
                 cands.push_back({weight[u] + weight[v], h});
         }
-        std::sort(cands.begin(), cands.end(), [](const Cand& a, const Cand& b) {
-            return a.w != b.w ? a.w < b.w : a.h < b.h;
-        });
+        std::sort(cands.begin(), cands.end(),
+                  [](const Cand& a, const Cand& b) { return a.w != b.w ? a.w < b.w : a.h < b.h; });
         bool progress = false;
         for (const Cand& c : cands) {
             if (k.count() <= target) break;

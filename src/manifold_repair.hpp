@@ -36,19 +36,20 @@ struct ViolationCounts {
 
 /// Counts closed-ball violations of a triangle clustering and flags the clusters involved
 /// (bad_cluster[c] bit 1; bit 2: the cluster is not a disk, Euler characteristic != 1 or pinched; bit 4:
-/// not a disk and not accepted, to be split) and the input vertices where they show (pinches, ends of extra arcs, repeated
-/// corners; sorted, unique). With allow_handles, a cluster of negative Euler characteristic is accepted
-/// (most often a disk with handles inside: its dual closes them, the paper's filtering; if it is not, the
-/// output check catches it). Boundary loops count as one more cluster (their cap). The same pass gives the
-/// paper's dual (6.2) in dual_triangles: at each interior vertex where n >= 3 clusters meet, the n - 2
-/// triangles fanned from its smallest cluster id in the fan's counter-clockwise order (oriented like the
+/// not a disk and not accepted, to be split) and the input vertices where they show (pinches, ends of extra
+/// arcs, repeated corners; sorted, unique). With allow_handles, a cluster of negative Euler characteristic is
+/// accepted (most often a disk with handles inside: its dual closes them, the paper's filtering; if it is
+/// not, the output check catches it). Boundary loops count as one more cluster (their cap). The same pass
+/// gives the paper's dual (6.2) in dual_triangles: at each interior vertex where n >= 3 clusters meet, the n
+/// - 2 triangles fanned from its smallest cluster id in the fan's counter-clockwise order (oriented like the
 /// input); boundary vertices give none (the cap of the loop would be the apex of their fan, and the output
 /// boundary is the link of that cap). One sequential pass over the triangles, then fan walks only at
 /// vertices on a cluster boundary. `unite` receives pairs of clusters to repair together (see
 /// split_bad_regions). Every output may be null.
 ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& label,
                                 uint32_t num_clusters, bool allow_handles, std::vector<uint8_t>* bad_cluster,
-                                std::vector<uint32_t>* bad_vertices, std::vector<uint32_t>* dual_triangles = nullptr,
+                                std::vector<uint32_t>* bad_vertices,
+                                std::vector<uint32_t>* dual_triangles = nullptr,
                                 std::vector<uint32_t>* unite = nullptr);
 
 /// One round of local repair of a triangle clustering at the vertices find_violations reported: the runs
@@ -66,29 +67,30 @@ uint64_t repair_clustering(const Mesh& mesh, const Adjacency& adj, std::vector<u
 /// its lightest sound neighbour, so N stays. Returns the triangles relabelled; the caller restores
 /// connectivity.
 uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::vector<double>& tri_area,
-                           std::vector<uint32_t>& label, uint32_t num_clusters, const std::vector<uint8_t>& bad_cluster,
-                           const std::vector<uint32_t>& unite);
+                           std::vector<uint32_t>& label, uint32_t num_clusters,
+                           const std::vector<uint8_t>& bad_cluster, const std::vector<uint32_t>& unite);
 
 /// Relabels pieces of disconnected clusters (over triangle neighbours) with the label of an adjacent
 /// cluster and re-seeds clusters left empty so that there are exactly N connected non-empty clusters.
-void restore_connected(const Adjacency& adj, const std::vector<double>& tri_area, std::vector<uint32_t>& label,
-                       uint32_t num_clusters);
+void restore_connected(const Adjacency& adj, const std::vector<double>& tri_area,
+                       std::vector<uint32_t>& label, uint32_t num_clusters);
 
 struct ContractResult {
-    Mesh mesh;                         ///< triangles only (positions empty); vertex i = group i
-    std::vector<uint32_t> group;       ///< input vertex -> output vertex
-    uint32_t num_vertices = 0;         ///< output vertices (== target unless stalled)
-    bool stalled = false;              ///< the link condition blocked every edge above `target`
-    uint64_t merges = 0;               ///< collapses between groups of different labels
-    uint32_t rounds = 0;               ///< rounds of the second stage
-    uint32_t flips = 0;                ///< edge flips that unblocked a collapse
+    Mesh mesh;                    ///< triangles only (positions empty); vertex i = group i
+    std::vector<uint32_t> group;  ///< input vertex -> output vertex
+    uint32_t num_vertices = 0;    ///< output vertices (== target unless stalled)
+    bool stalled = false;         ///< the link condition blocked every edge above `target`
+    uint64_t merges = 0;          ///< collapses between groups of different labels
+    uint32_t rounds = 0;          ///< rounds of the second stage
+    uint32_t flips = 0;           ///< edge flips that unblocked a collapse
 };
 
 /// Contracts the input (a clean oriented manifold, open or closed) towards one vertex per label. Output
 /// vertex l is label l whenever label l ends as one group. vertex_weight orders the merges between
 /// groups (lightest first). Vertices labelled kInvalid (e.g. those of clusters that are not disks, which
 /// would shrink to rings) are only merged in the second stage, agglomeratively.
-ContractResult contract_labels(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& vertex_label,
-                               uint32_t num_labels, const std::vector<double>& vertex_weight, uint32_t target);
+ContractResult contract_labels(const Mesh& mesh, const Adjacency& adj,
+                               const std::vector<uint32_t>& vertex_label, uint32_t num_labels,
+                               const std::vector<double>& vertex_weight, uint32_t target);
 
 }  // namespace meshcvd

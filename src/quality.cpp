@@ -6,6 +6,8 @@
 // a non-finite corner) count as smallest angle 0, largest angle 180 and Q 0.
 // Everything is computed in double on positions mapped to (p - center) / extent, so coordinates near
 // 1e30 or 1e-30 neither overflow nor underflow; the area is scaled back at the end.
+#include "meshcvd/quality.hpp"
+
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/partitioner.h>
@@ -18,7 +20,6 @@
 
 #include "adjacency.hpp"
 #include "meshcvd/error.hpp"
-#include "meshcvd/quality.hpp"
 
 namespace meshcvd {
 namespace {

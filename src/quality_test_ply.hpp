@@ -27,15 +27,19 @@ inline bool read_simple_ply(const std::string& path, Mesh& mesh) {
         std::istringstream ss(line);
         std::string w;
         ss >> w;
-        if (w == "format") ss >> format;
+        if (w == "format")
+            ss >> format;
         else if (w == "element") {
             std::string what;
             uint64_t n = 0;
             ss >> what >> n;
             in_vertex = what == "vertex";
-            if (in_vertex) nv = n;
-            else if (what == "face") nf = n;
-            else return false;
+            if (in_vertex)
+                nv = n;
+            else if (what == "face")
+                nf = n;
+            else
+                return false;
         } else if (w == "property") {
             std::string type;
             ss >> type;

@@ -55,13 +55,27 @@ std::string json_string(const std::string& s) {
     std::string r = "\"";
     for (unsigned char c : s) {
         switch (c) {
-            case '"': r += "\\\""; break;
-            case '\\': r += "\\\\"; break;
-            case '\n': r += "\\n"; break;
-            case '\r': r += "\\r"; break;
-            case '\t': r += "\\t"; break;
-            case '\b': r += "\\b"; break;
-            case '\f': r += "\\f"; break;
+            case '"':
+                r += "\\\"";
+                break;
+            case '\\':
+                r += "\\\\";
+                break;
+            case '\n':
+                r += "\\n";
+                break;
+            case '\r':
+                r += "\\r";
+                break;
+            case '\t':
+                r += "\\t";
+                break;
+            case '\b':
+                r += "\\b";
+                break;
+            case '\f':
+                r += "\\f";
+                break;
             default:
                 if (c < 0x20 || c == 0x7f) {
                     char buf[8];
@@ -151,16 +165,16 @@ std::string report_text(const Topology* in, const Quality* qin, const Topology& 
     std::string s;
     auto row = [&](const std::string& label, const std::string& a, const std::string& b) {
         char buf[160];
-        if (two) std::snprintf(buf, sizeof buf, "  %-26s %16s %16s\n", label.c_str(), a.c_str(), b.c_str());
-        else std::snprintf(buf, sizeof buf, "  %-26s %16s\n", label.c_str(), b.c_str());
+        if (two)
+            std::snprintf(buf, sizeof buf, "  %-26s %16s %16s\n", label.c_str(), a.c_str(), b.c_str());
+        else
+            std::snprintf(buf, sizeof buf, "  %-26s %16s\n", label.c_str(), b.c_str());
         s += buf;
     };
     auto yes = [](bool b) { return std::string(b ? "yes" : "no"); };
     auto u = [](uint64_t x) { return std::to_string(x); };
     row("", two ? "input" : "", "output");
-    auto trow = [&](const char* label, auto get) {
-        row(label, in ? get(*in) : std::string("-"), get(out));
-    };
+    auto trow = [&](const char* label, auto get) { row(label, in ? get(*in) : std::string("-"), get(out)); };
     trow("vertices", [&](const Topology& t) { return u(t.vertices); });
     trow("triangles", [&](const Topology& t) { return u(t.triangles); });
     trow("edges", [&](const Topology& t) { return u(t.edges); });
@@ -174,7 +188,8 @@ std::string report_text(const Topology* in, const Quality* qin, const Topology& 
          [&](const Topology& t) { return u(t.degenerate_triangles) + " / " + u(t.duplicate_triangles); });
     trow("inconsistent edges", [&](const Topology& t) { return u(t.inconsistent_edges); });
     trow("euler characteristic", [&](const Topology& t) { return std::to_string(t.euler); });
-    trow("genus", [&](const Topology& t) { return t.genus < 0 ? std::string("-") : std::to_string(t.genus); });
+    trow("genus",
+         [&](const Topology& t) { return t.genus < 0 ? std::string("-") : std::to_string(t.genus); });
     trow("closed / manifold", [&](const Topology& t) { return yes(t.closed) + " / " + yes(t.manifold); });
     trow("oriented", [&](const Topology& t) { return yes(t.oriented); });
     auto qrow = [&](const char* label, auto get) {

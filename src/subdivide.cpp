@@ -42,17 +42,30 @@ Edges number_edges(uint32_t nv, const std::vector<uint32_t>& tris) {
     detail::vertex_triangles(nv, tris, {}, off, vt);
     Edges e;
     e.tri_edge.resize(3ull * nt);
-    // First pass: the first half-edge of each half-edge's edge.
-    for_chunks(nt, [&](uint32_t begin, uint32_t end) {
+    // First pass: the first half-edge of each half-edge's edge. Edges between two vertices of many
+    // triangles are grouped by sorting instead (see detail::kHeavy).
+    const uint32_t chunks = static_cast<uint32_t>((uint64_t(nt) + kGrain - 1) / kGrain);
+    std::vector<std::vector<uint32_t>> heavy(chunks);
+    tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t chunk) {
         std::vector<uint32_t> L;
+        const uint32_t begin = chunk * kGrain, end = static_cast<uint32_t>(std::min<uint64_t>(nt, (uint64_t(chunk) + 1) * kGrain));
         for (uint32_t t = begin; t < end; ++t)
             for (uint32_t i = 0; i < 3; ++i) {
                 const uint32_t a = T[3 * t + i], b = T[3 * t + (i + 1) % 3];
+                if (detail::is_heavy(a, b, off.data())) {
+                    heavy[chunk].push_back(3 * t + i);
+                    continue;
+                }
                 detail::triangles_on_edge(a, b, T, off.data(), vt.data(), L);
                 assert(!L.empty() && L[0] <= t);
                 const uint32_t x = L[0], ca = detail::corner_of(T, x, a), cb = detail::corner_of(T, x, b);
                 e.tri_edge[3 * t + i] = 3 * x + ((ca + 1) % 3 == cb ? ca : cb);
             }
+    });
+    std::vector<uint32_t> hv;
+    for (const auto& v : heavy) hv.insert(hv.end(), v.begin(), v.end());
+    detail::group_half_edges(T, hv, [&](const std::vector<uint32_t>& g) {
+        for (uint32_t h : g) e.tri_edge[h] = g[0];
     });
     // Second pass, ascending: a first half-edge precedes the others of its edge, so theirs is
     // already renumbered when they are reached.

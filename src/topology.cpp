@@ -17,17 +17,17 @@
 //   orientation (flipped triangles do not break loops) and matches the independent checker that
 //   produced MANIFEST.md (ogre 12, truck 144); pairing boundary edges per fan gave 13 and 153.
 // - An empty mesh (no triangles) is neither closed, manifold nor oriented; its genus is -1.
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
+#include <tbb/partitioner.h>
+
 #include <algorithm>
 #include <array>
 #include <cassert>
 #include <cmath>
 #include <numeric>
 #include <string>
-
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_for.h>
-#include <tbb/parallel_sort.h>
-#include <tbb/partitioner.h>
 
 #include "adjacency.hpp"
 #include "meshcvd/error.hpp"
@@ -48,8 +48,10 @@ struct DisjointSets {
         a = find(a);
         b = find(b);
         if (a == b) return;
-        if (a < b) parent[b] = a;
-        else parent[a] = b;
+        if (a < b)
+            parent[b] = a;
+        else
+            parent[a] = b;
     }
 };
 
@@ -58,9 +60,7 @@ struct DisjointSets {
 struct ParitySets {
     std::vector<uint32_t> parent;
     std::vector<uint8_t> parity;  // orientation of x relative to parent[x]
-    explicit ParitySets(uint32_t n) : parent(n), parity(n, 0) {
-        std::iota(parent.begin(), parent.end(), 0u);
-    }
+    explicit ParitySets(uint32_t n) : parent(n), parity(n, 0) { std::iota(parent.begin(), parent.end(), 0u); }
     std::pair<uint32_t, uint8_t> find(uint32_t x) {
         uint8_t p = 0;
         uint32_t r = x;
@@ -96,7 +96,9 @@ struct ParitySets {
     }
 };
 
-bool has_repeated_index(const uint32_t* t) { return t[0] == t[1] || t[1] == t[2] || t[0] == t[2]; }
+bool has_repeated_index(const uint32_t* t) {
+    return t[0] == t[1] || t[1] == t[2] || t[0] == t[2];
+}
 
 }  // namespace
 
@@ -183,8 +185,8 @@ Topology check_topology(const Mesh& mesh) {
     build_vertex_triangles(mesh, vt_off, vt_tris);
     struct VertexChunk {
         uint64_t edges = 0, boundary = 0, nonmanifold_edges = 0, nonmanifold_vertices = 0, inconsistent = 0;
-        std::vector<uint32_t> boundary_edges;          // pairs (v, w)
-        std::vector<uint32_t> relations;  // pairs (t0, t1 | kSameWay if both run the edge the same way)
+        std::vector<uint32_t> boundary_edges;  // pairs (v, w)
+        std::vector<uint32_t> relations;       // pairs (t0, t1 | kSameWay if both run the edge the same way)
     };
     struct Spoke {
         uint32_t w, local;

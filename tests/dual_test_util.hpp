@@ -21,7 +21,8 @@ using namespace meshcvd;
 
 /// Graph Voronoi of n seeds spread by a fixed LCG over the items (triangles or vertices): connected,
 /// non-empty clusters, deliberately rougher than ACVD's so the repair has work to do.
-inline Clustering bfs_clustering(const Mesh& m, uint32_t n, uint64_t seed, ItemKind kind = ItemKind::triangles) {
+inline Clustering bfs_clustering(const Mesh& m, uint32_t n, uint64_t seed,
+                                 ItemKind kind = ItemKind::triangles) {
     Adjacency adj = build_adjacency(m);
     const uint32_t items = kind == ItemKind::triangles ? adj.num_triangles : adj.num_vertices;
     std::vector<std::vector<uint32_t>> nbr(items);
@@ -66,7 +67,8 @@ inline double signed_volume(const Mesh& m) {
         const float* c = &P[3 * m.triangles[3 * t + 2]];
         vol += (double(a[0]) * (double(b[1]) * c[2] - double(b[2]) * c[1]) -
                 double(a[1]) * (double(b[0]) * c[2] - double(b[2]) * c[0]) +
-                double(a[2]) * (double(b[0]) * c[1] - double(b[1]) * c[0])) / 6.0;
+                double(a[2]) * (double(b[0]) * c[1] - double(b[1]) * c[0])) /
+               6.0;
     }
     return vol;
 }
@@ -105,8 +107,12 @@ inline void expect_promise(const Mesh& out, uint32_t n, const std::string& what,
         ASSERT_TRUE(a != b && b != c && a != c) << "triangle " << i << " repeats a vertex";
     }
     EXPECT_GT(signed_volume(out), 0.0) << "not oriented outward";
-    if (genus >= 0) EXPECT_EQ(t.genus, genus);
-    if (components > 0) EXPECT_EQ(t.components, components);
+    if (genus >= 0) {
+        EXPECT_EQ(t.genus, genus);
+    }
+    if (components > 0) {
+        EXPECT_EQ(t.components, components);
+    }
 }
 
 }  // namespace dualtest

@@ -335,6 +335,32 @@ TEST(Clean, CutsFourTrianglesOnOneEdgeIntoTwoPairs) {
     EXPECT_EQ(c.inconsistent_edges, 0u);
 }
 
+TEST(Clean, CutsBookOfManyPages) {
+    // 200 pages on one spine: more triangles than the vertex-list scan handles (sorted path).
+    Mesh m;
+    add_vertex(m, 0, 0, 0);
+    add_vertex(m, 0, 0, 1);
+    const uint32_t pages = 200;
+    for (uint32_t i = 0; i < pages; ++i) {
+        const double a = 6.283185307 * i / pages;
+        add_triangle(m, 0, 1, add_vertex(m, std::cos(a), std::sin(a), 0.5));
+    }
+    const CleanResult r = clean(m);
+    EXPECT_EQ(r.report.nonmanifold_edges_cut, 1u);
+    EXPECT_EQ(r.report.vertex_copies, 2u * (pages / 2 - 1));  // pages pair up; each extra pair its own spine
+    const Check c = check(r.mesh);
+    EXPECT_TRUE(c.ok());
+    EXPECT_EQ(c.inconsistent_edges, 0u);
+    EXPECT_EQ(r.report.components, pages / 2);
+    // Refining the raw book splits every page on the shared spine.
+    RefineOptions o;
+    o.min_triangles = 4 * pages;
+    const RefineResult f = refine(m, o);
+    EXPECT_EQ(f.mesh.num_triangles(), 4u * pages);
+    EXPECT_EQ(f.mesh.num_vertices(), m.num_vertices() + 1 + 2 * pages);  // one spine midpoint
+    EXPECT_TRUE(check(f.mesh).bad_indices == 0);
+}
+
 TEST(Clean, CutsFinOnClosedTetrahedron) {
     // The fin pairs with one tetrahedron face on their edge; the cut-off face still reaches the kept
     // pair around both ends of the edge (through the tetrahedron), so splitting fans once is not

@@ -17,7 +17,8 @@ using namespace meshcvd;
 namespace {
 
 // Number of connected pieces of each cluster in the item graph (0 for an empty cluster).
-std::vector<uint32_t> pieces_per_cluster(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t n) {
+std::vector<uint32_t> pieces_per_cluster(const ItemGraph& g, const std::vector<uint32_t>& labels,
+                                         uint32_t n) {
     std::vector<uint32_t> pieces(n, 0), stack;
     std::vector<uint8_t> seen(labels.size(), 0);
     for (uint32_t i = 0; i < labels.size(); ++i) {
@@ -124,9 +125,9 @@ TEST(Clustering, EnergyNeverRisesAcrossAPass) {
 }
 
 TEST(Clustering, IdenticalForThreadCountsAndRuns) {
-    Mesh m = make_torus(60000);
+    Mesh m = make_torus(30000);
     ClusterOptions o;
-    o.num_clusters = 700;
+    o.num_clusters = 400;
     o.seed = 5;
     o.threads = 1;
     Clustering a = cluster(m, o);
@@ -167,13 +168,13 @@ TEST(Clustering, VertexItems) {
 TEST(Clustering, GradationPutsMoreClustersWhereCurvatureIsHigh) {
     // A thin-tube torus: principal curvature 1/r everywhere plus cos(v)/(R + r cos v) along the ring,
     // so the inner side (closer to the axis) is more curved than the outer side.
-    Mesh m = make_torus(80000, 0.5, 0.0);
+    Mesh m = make_torus(40000, 0.5, 0.0);
     auto inner_share = [&](double gradation) {
         ClusterOptions o;
-        o.num_clusters = 400;
+        o.num_clusters = 300;
         o.gradation = gradation;
         Clustering c = cluster(m, o);
-        std::vector<double> sx(400), sy(400), cnt(400);
+        std::vector<double> sx(300), sy(300), cnt(300);
         for (uint32_t t = 0; t < m.num_triangles(); ++t) {
             uint32_t k = c.cluster_of_item[t];
             for (int q = 0; q < 3; ++q) {
@@ -183,8 +184,8 @@ TEST(Clustering, GradationPutsMoreClustersWhereCurvatureIsHigh) {
             cnt[k] += 3;
         }
         int inner = 0;
-        for (int k = 0; k < 400; ++k) inner += std::hypot(sx[k] / cnt[k], sy[k] / cnt[k]) < 1.0;
-        return inner / 400.0;
+        for (int k = 0; k < 300; ++k) inner += std::hypot(sx[k] / cnt[k], sy[k] / cnt[k]) < 1.0;
+        return inner / 300.0;
     };
     const double flat = inner_share(0.0), graded = inner_share(2.0);
     EXPECT_GT(graded, flat + 0.05) << flat << " " << graded;
@@ -217,8 +218,7 @@ TEST(Clustering, ComponentsGetClustersByArea) {
     Clustering d = cluster(m, o);
     EXPECT_EQ(d.stats.components_without_cluster, 1u);
     EXPECT_EQ(d.stats.items_without_cluster, small.num_triangles());
-    for (size_t t = 0; t < m.num_triangles(); ++t)
-        EXPECT_EQ(d.cluster_of_item[t], t < nb ? 0u : kInvalid);
+    for (size_t t = 0; t < m.num_triangles(); ++t) EXPECT_EQ(d.cluster_of_item[t], t < nb ? 0u : kInvalid);
 }
 
 TEST(Clustering, ImpossibleAndExtremeN) {

@@ -49,7 +49,8 @@ TEST(PaperDual, ThreeClustersAtAVertexGiveOneTriangle) {
     opt.manifold = false;
     DualResult r = build_dual(m, c, opt);
     ASSERT_EQ(r.mesh.num_triangles(), 1u);
-    EXPECT_EQ(rotated_triangles(r.mesh), (std::set<std::array<uint32_t, 3>>{{0, 1, 2}}));  // CCW like the input
+    EXPECT_EQ(rotated_triangles(r.mesh),
+              (std::set<std::array<uint32_t, 3>>{{0, 1, 2}}));  // CCW like the input
     EXPECT_EQ(r.mesh.num_vertices(), 3u);
 }
 
@@ -75,12 +76,14 @@ TEST(PaperDual, FiveClustersGiveThreeTrianglesAndClusterVerticesAreInputVertices
     opt.manifold = false;
     DualResult r = build_dual(m, c, opt);
     ASSERT_EQ(r.mesh.num_triangles(), 3u);
-    EXPECT_EQ(rotated_triangles(r.mesh), (std::set<std::array<uint32_t, 3>>{{0, 1, 2}, {0, 2, 3}, {0, 3, 4}}));
+    EXPECT_EQ(rotated_triangles(r.mesh),
+              (std::set<std::array<uint32_t, 3>>{{0, 1, 2}, {0, 2, 3}, {0, 3, 4}}));
     // 6.1: every output vertex is one of the input's (here boundary clusters take rim vertices).
     for (uint32_t v = 0; v < 5; ++v) {
         bool found = false;
         for (uint32_t w = 1; w < 7; ++w)
-            found |= r.mesh.positions[3 * v] == m.positions[3 * w] && r.mesh.positions[3 * v + 1] == m.positions[3 * w + 1];
+            found |= r.mesh.positions[3 * v] == m.positions[3 * w] &&
+                     r.mesh.positions[3 * v + 1] == m.positions[3 * w + 1];
         EXPECT_TRUE(found) << "vertex " << v;
     }
 }
@@ -129,7 +132,8 @@ TEST(CoarseMesh, SpheresAtSeveralNAndSeeds) {
         for (uint32_t n : {8u, 30u, 100u, 500u, 2000u}) {
             Clustering c = bfs_clustering(m, n, seed + n);
             DualResult r = build_dual(m, c);
-            expect_promise(r.mesh, n, "sphere seed " + std::to_string(seed) + " N " + std::to_string(n), 0, 1);
+            expect_promise(r.mesh, n, "sphere seed " + std::to_string(seed) + " N " + std::to_string(n), 0,
+                           1);
             EXPECT_EQ(r.cluster_of_item.size(), m.num_triangles());
         }
     }
@@ -186,7 +190,8 @@ TEST(CoarseMesh, OpenGridKeepsOneBoundaryLoopOnTheInputBoundary) {
             if (j - i == 1) {
                 for (uint32_t v : {es[i].first, es[i].second}) {
                     float x = r.mesh.positions[3 * v], y = r.mesh.positions[3 * v + 1];
-                    EXPECT_TRUE(x == 0.0f || y == 0.0f || std::abs(x - 1.0f) < 1e-6f || std::abs(y - 1.0f) < 1e-6f)
+                    EXPECT_TRUE(x == 0.0f || y == 0.0f || std::abs(x - 1.0f) < 1e-6f ||
+                                std::abs(y - 1.0f) < 1e-6f)
                         << "boundary vertex " << v << " at " << x << ", " << y;
                 }
             }

@@ -645,6 +645,17 @@ TEST_F(IoTest, UnwritableOutputThrowsAndLeavesNothing) {
     EXPECT_EQ(list_dir(), std::vector<std::string>{"plain_file"});
 }
 
+TEST_F(IoTest, WritingThroughSymlinkReplacesTheTarget) {
+    write_mesh(path("real.obj"), make_torus(300));
+    ASSERT_EQ(::symlink(path("real.obj").c_str(), path("link.obj").c_str()), 0);
+    write_mesh(path("link.obj"), small_quad());
+    struct stat st {};
+    ASSERT_EQ(::lstat(path("link.obj").c_str(), &st), 0);
+    EXPECT_TRUE(S_ISLNK(st.st_mode));
+    expect_same(small_quad(), read_mesh(path("real.obj")), "through the link");
+    EXPECT_EQ(list_dir().size(), 2u);
+}
+
 TEST_F(IoTest, DiskFullIsReported) {
     // Symlink "x.ply" -> /dev/full: the target is a device, written in place, and every write fails.
     if (!std::ifstream("/dev/full").good()) GTEST_SKIP() << "/dev/full is absent";

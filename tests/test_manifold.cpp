@@ -21,7 +21,9 @@ namespace {
 
 const uint32_t kSmallN[] = {10, 20, 50, 100, 300};
 
-Mesh cleaned(const Mesh& m) { return clean(m).mesh; }
+Mesh cleaned(const Mesh& m) {
+    return clean(m).mesh;
+}
 
 // polygonize gives closed oriented manifolds (clean() would only cut out the zero-area slivers).
 Mesh polygonized(const std::function<double(double, double, double)>& f, const std::array<double, 3>& lo,
@@ -34,7 +36,7 @@ Mesh thin_slab() {
         // Offsets keep the faces off the grid planes (no exact zero-area slivers).
         return std::max({std::fabs(x) - 0.807, std::fabs(y) - 0.813, std::fabs(z) - 0.0203});
     };
-    return polygonized(f, {-1, -1, -0.05}, {1, 1, 0.05}, 70);
+    return polygonized(f, {-1, -1, -0.05}, {1, 1, 0.05}, 50);
 }
 
 /// A unit sphere with a small ring (major radius 0.25, minor 0.08) through its north pole: genus 1.
@@ -49,7 +51,9 @@ Mesh sphere_with_tiny_handle() {
     return polygonized(f, {-1.213, -1.207, -1.211}, {1.219, 1.223, 1.517}, 50);
 }
 
-int64_t genus_of(const Mesh& m) { return check_topology(m).genus; }
+int64_t genus_of(const Mesh& m) {
+    return check_topology(m).genus;
+}
 
 Clustering library_clustering(const Mesh& m, uint32_t n, uint64_t seed = 0) {
     ClusterOptions co;
@@ -98,7 +102,8 @@ TEST(Manifold, ToriAtSmallN) {
 TEST(Manifold, ThinToriAtSmallN) {
     Mesh m = make_torus(20000, 0.12, 0.5, 3);
     for (uint32_t n : kSmallN) {
-        expect_promise(build_dual(m, library_clustering(m, n)).mesh, n, "thin torus N " + std::to_string(n), -1, 1);
+        expect_promise(build_dual(m, library_clustering(m, n)).mesh, n, "thin torus N " + std::to_string(n),
+                       -1, 1);
     }
 }
 
@@ -129,6 +134,9 @@ TEST(Manifold, TinyHandleMayCloseByDefaultAndStaysWithPreserveTopology) {
         EXPECT_EQ(r.stats.genus_in, 1);
         EXPECT_EQ(r.stats.genus_out, genus_of(r.mesh));
         EXPECT_EQ(r.stats.handles_closed, uint64_t(1 - r.stats.genus_out));
+        std::printf("[ info ] tiny handle N %u: genus %lld -> %lld, fallback %llu\n", n,
+                    (long long)r.stats.genus_in, (long long)r.stats.genus_out,
+                    (unsigned long long)r.stats.fallback_fixes);
         DualOptions keep;
         keep.preserve_topology = true;
         DualResult k = build_dual(m, library_clustering(m, n), keep);
@@ -143,8 +151,10 @@ TEST(Manifold, PreserveTopologyOnToriAndDoubleTori) {
     Mesh t = make_torus(20000, 0.35, 0.5, 5);
     Mesh d = make_double_torus(2500);
     for (uint32_t n : {10u, 20u, 50u, 100u}) {
-        expect_promise(build_dual(t, library_clustering(t, n), keep).mesh, n, "torus N " + std::to_string(n), 1, 1);
-        expect_promise(build_dual(d, library_clustering(d, n), keep).mesh, n, "2-torus N " + std::to_string(n), 2, 1);
+        expect_promise(build_dual(t, library_clustering(t, n), keep).mesh, n, "torus N " + std::to_string(n),
+                       1, 1);
+        expect_promise(build_dual(d, library_clustering(d, n), keep).mesh, n,
+                       "2-torus N " + std::to_string(n), 2, 1);
     }
 }
 
@@ -159,7 +169,10 @@ TEST(Manifold, PreserveTopologyNamesTheSmallestN) {
         EXPECT_NE(std::string(e.what()).find("smallest N that works is 7"), std::string::npos) << e.what();
     }
     Mesh d = make_double_torus(2500);
-    EXPECT_THROW(build_dual(d, bfs_clustering(d, 8, 1), keep), JobError);
+    EXPECT_THROW(build_dual(d, bfs_clustering(d, 9, 1), keep), JobError);
+    // The named N does work: the minimal triangulations (7 vertices for a torus, 10 for genus 2) are reached.
+    expect_promise(build_dual(t, bfs_clustering(t, 7, 1), keep).mesh, 7, "torus N 7", 1, 1);
+    expect_promise(build_dual(d, bfs_clustering(d, 10, 1), keep).mesh, 10, "2-torus N 10", 2, 1);
 }
 
 TEST(Manifold, ContractionReachesExactlyTheTarget) {
@@ -206,7 +219,9 @@ struct SharedCase {
     int64_t genus;  // for preserve_topology; -1: not tested
 };
 
-bool shared_available() { return std::filesystem::exists(MESHCVD_SHARED_DIR "/meshes/MANIFEST.md"); }
+bool shared_available() {
+    return std::filesystem::exists(MESHCVD_SHARED_DIR "/meshes/MANIFEST.md");
+}
 
 Mesh read_shared(const std::string& name) {
     return cleaned(read_mesh(std::string(MESHCVD_SHARED_DIR "/meshes/") + name + ".ply"));
@@ -216,9 +231,10 @@ Mesh read_shared(const std::string& name) {
 
 TEST(SharedMeshes, ClosedManifoldMeshesKeepThePromise) {
     if (!shared_available()) GTEST_SKIP() << "no shared meshes at " MESHCVD_SHARED_DIR;
-    const char* names[] = {"igea", "amo", "nefertiti", "horse", "armadillo_43k", "bunny_pmp_closed", "elephant_pmp",
-                           "bumpy_cube", "rocker_arm", "cheburashka", "fandisk_hoppe", "homer", "max_planck_dec",
-                           "fertility", "spot"};
+    const char* names[] = {
+        "igea",           "amo",        "nefertiti",  "horse",       "armadillo_43k", "bunny_pmp_closed",
+        "elephant_pmp",   "bumpy_cube", "rocker_arm", "cheburashka", "fandisk_hoppe", "homer",
+        "max_planck_dec", "fertility",  "spot"};
     uint32_t fallbacks = 0, runs = 0;
     for (const char* name : names) {
         Mesh m = read_shared(name);

@@ -3,12 +3,19 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <fstream>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "closest_point.hpp"
+#include "improve.hpp"
+#include "meshcvd/cluster.hpp"
+#include "meshcvd/dual.hpp"
 #include "meshcvd/error.hpp"
 #include "meshcvd/generate.hpp"
+#include "meshcvd/io.hpp"
+#include "meshcvd/quality.hpp"
 #include "placement.hpp"
 
 using namespace meshcvd;
@@ -167,7 +174,9 @@ void check_index_against_brute_force(const Mesh& m, uint64_t seed) {
         // Within a radius: the same answer when the radius covers it, nothing when it does not.
         ClosestPointIndex::HitD w = index.closest_within(p, std::sqrt(best) * 1.01 + 1e-9);
         EXPECT_EQ(w.triangle, h.triangle);
-        if (best > 1e-6) EXPECT_EQ(index.closest_within(p, std::sqrt(best) * 0.99).triangle, kInvalid);
+        if (best > 1e-6) {
+            EXPECT_EQ(index.closest_within(p, std::sqrt(best) * 0.99).triangle, kInvalid);
+        }
     }
 }
 }  // namespace
@@ -312,4 +321,31 @@ TEST(Placement, RejectsBadInput) {
     EXPECT_THROW(place_vertices(cube, ItemKind::triangles, cl, 2, Placement::closest, nullptr, 1), JobError);
     cl.pop_back();
     EXPECT_THROW(place_vertices(cube, ItemKind::triangles, cl, 8, Placement::closest, nullptr, 1), JobError);
+}
+
+TEST(Placement, FandiskCreasesSurviveQemAndImprove) {
+    const std::string path = MESHCVD_SHARED_DIR "/meshes/fandisk_hoppe.ply";
+    if (!std::ifstream(path).good()) GTEST_SKIP() << "shared meshes not found: " << path;
+    Mesh in = read_mesh(path);
+    ClusterOptions co;
+    co.num_clusters = 1500;
+    Clustering cl = cluster(in, co);
+    DualResult dual = build_dual(in, cl, DualOptions{});
+    ClosestPointIndex index(in);
+    DistanceOptions dop;
+    dop.samples = 50000;
+    auto mean_distance = [&](Placement pl, bool improve) {
+        Mesh m = dual.mesh;
+        m.positions =
+            place_vertices(in, ItemKind::triangles, dual.cluster_of_item, co.num_clusters, pl, &index, 2);
+        if (improve) improve_mesh(m, index, ImproveOptions{}, 2);
+        return measure_distance(in, m, dop).mean;
+    };
+    const double closest = mean_distance(Placement::closest, false);
+    const double qem = mean_distance(Placement::qem, false);
+    const double qem_improved = mean_distance(Placement::qem, true);
+    // Vertices on the creases (qem) cut the corners far less than vertices at input vertices near the
+    // centroid (measured: about half), and the clean-up must not undo that.
+    EXPECT_LT(qem, 0.75 * closest);
+    EXPECT_LT(qem_improved, 1.15 * qem);
 }

@@ -48,7 +48,8 @@ Mesh subdivide(const Mesh& m) {
         for (auto& x : mids)
             if (x[0] == lo && x[1] == hi) return x[2];
         uint32_t id = static_cast<uint32_t>(r.positions.size() / 3);
-        for (int k = 0; k < 3; ++k) r.positions.push_back(0.5f * (m.positions[3 * a + k] + m.positions[3 * b + k]));
+        for (int k = 0; k < 3; ++k)
+            r.positions.push_back(0.5f * (m.positions[3 * a + k] + m.positions[3 * b + k]));
         mids.push_back({lo, hi, id});
         return id;
     };
@@ -75,8 +76,8 @@ Mesh square(float z, float x0 = 0, float y0 = 0, float s = 1) {
 
 void expect_all_finite(const Quality& q) {
     for (double x : {q.min_angle_deg, q.max_angle_deg, q.avg_min_angle_deg, q.pct_min_angle_below_30, q.q_min,
-                     q.q_avg, q.area, q.bbox_diagonal, q.bbox_min[0], q.bbox_min[1], q.bbox_min[2], q.bbox_max[0],
-                     q.bbox_max[1], q.bbox_max[2]})
+                     q.q_avg, q.area, q.bbox_diagonal, q.bbox_min[0], q.bbox_min[1], q.bbox_min[2],
+                     q.bbox_max[0], q.bbox_max[1], q.bbox_max[2]})
         EXPECT_TRUE(std::isfinite(x));
 }
 
@@ -141,7 +142,8 @@ TEST(Quality, MixedTrianglesAverages) {
 
 TEST(Quality, DegenerateTrianglesNeverNaN) {
     // Collinear corners, a repeated index and three equal points: all angle 0, Q 0.
-    Mesh m = make({0, 0, 0, 1, 0, 0, 2, 0, 0, 3, 0, 0, 5, 5, 5, 5, 5, 5}, {0, 1, 2, 1, 2, 3, 0, 0, 1, 4, 5, 4});
+    Mesh m =
+        make({0, 0, 0, 1, 0, 0, 2, 0, 0, 3, 0, 0, 5, 5, 5, 5, 5, 5}, {0, 1, 2, 1, 2, 3, 0, 0, 1, 4, 5, 4});
     Quality q = measure_quality(m);
     expect_all_finite(q);
     EXPECT_EQ(q.min_angle_deg, 0);
@@ -224,6 +226,52 @@ TEST(Quality, DeterministicAndSensibleOnTorus) {
     EXPECT_LE(a.avg_min_angle_deg, 60);
     EXPECT_LE(a.q_min, a.q_avg);
     EXPECT_LE(a.q_avg, 1);
+}
+
+TEST(Quality, MatchesIndependentFormulasOnSharedMeshes) {
+    // Another way to the same figures: side lengths, law of cosines for the angles, Heron for the area.
+    const std::string dir = MESHCVD_SHARED_DIR "/meshes/";
+    if (!std::ifstream(dir + "MANIFEST.md")) GTEST_SKIP() << "no shared meshes at " << dir;
+    for (const char* name : {"spot", "homer", "camelhead"}) {
+        SCOPED_TRACE(name);
+        Mesh m;
+        ASSERT_TRUE(quality_test::read_simple_ply(dir + name + ".ply", m));
+        double min_angle = 180, sum_min = 0, q_min = 1, q_sum = 0, area = 0;
+        uint64_t below = 0;
+        for (std::size_t t = 0; t < m.num_triangles(); ++t) {
+            long double len[3];
+            for (int i = 0; i < 3; ++i) {
+                const float* p = &m.positions[3 * m.triangles[3 * t + (i + 1) % 3]];
+                const float* r = &m.positions[3 * m.triangles[3 * t + (i + 2) % 3]];
+                long double sq = 0;
+                for (int k = 0; k < 3; ++k) sq += ((long double)p[k] - r[k]) * ((long double)p[k] - r[k]);
+                len[i] = std::sqrt(sq);
+            }
+            double amin = 180;
+            for (int i = 0; i < 3; ++i) {  // angle opposite side i
+                long double b = len[(i + 1) % 3], c = len[(i + 2) % 3];
+                long double cosv = (b * b + c * c - len[i] * len[i]) / (2 * b * c);
+                amin = std::min(amin, double(std::acos(std::clamp(cosv, -1.0L, 1.0L)) * 180 / M_PI));
+            }
+            long double s = (len[0] + len[1] + len[2]) / 2;
+            long double a = std::sqrt(std::max(0.0L, s * (s - len[0]) * (s - len[1]) * (s - len[2])));
+            double qt = double(6 / std::sqrt(3.0L) * a / (s * std::max({len[0], len[1], len[2]})));
+            min_angle = std::min(min_angle, amin);
+            sum_min += amin;
+            below += amin < 30;
+            q_min = std::min(q_min, qt);
+            q_sum += qt;
+            area += double(a);
+        }
+        const double nf = double(m.num_triangles());
+        Quality q = measure_quality(m);
+        EXPECT_NEAR(q.min_angle_deg, min_angle, 0.01);
+        EXPECT_NEAR(q.avg_min_angle_deg, sum_min / nf, 0.01);
+        EXPECT_NEAR(q.pct_min_angle_below_30, 100.0 * double(below) / nf, 1e-9);
+        EXPECT_NEAR(q.q_min, q_min, 0.001);
+        EXPECT_NEAR(q.q_avg, q_sum / nf, 0.001);
+        EXPECT_NEAR(q.area, area, 1e-6 * area);
+    }
 }
 
 // ---------------------------------------------------------------------------------------------------
@@ -429,7 +477,7 @@ TEST(Topology, DuplicateAndDegenerateTriangles) {
     m.triangles.insert(m.triangles.end(), {m.triangles[16], m.triangles[17], m.triangles[15]});
     m.triangles.insert(m.triangles.end(), {m.triangles[21], m.triangles[23], m.triangles[22]});
     m.triangles.insert(m.triangles.end(), {m.triangles[21], m.triangles[22], m.triangles[23]});  // third copy
-    m.triangles.insert(m.triangles.end(), {0, 0, 6});                                            // repeated index
+    m.triangles.insert(m.triangles.end(), {0, 0, 6});  // repeated index
     m.triangles.insert(m.triangles.end(), {0, 1, 2});  // collinear (grid row y = 0)
     Topology t = check_topology(m);
     EXPECT_EQ(t.triangles, nt + 5u);
@@ -452,12 +500,13 @@ TEST(Topology, GridWithHoles) {
     for (uint32_t t = 0; t < g.num_triangles(); ++t) {
         uint32_t q = t & ~1u;
         if (std::find(drop.begin(), drop.end(), q) != drop.end()) continue;
-        m.triangles.insert(m.triangles.end(), {g.triangles[3 * t], g.triangles[3 * t + 1], g.triangles[3 * t + 2]});
+        m.triangles.insert(m.triangles.end(),
+                           {g.triangles[3 * t], g.triangles[3 * t + 1], g.triangles[3 * t + 2]});
     }
     Topology t = check_topology(m);
-    EXPECT_EQ(t.boundary_loops, 4u);                   // outer rim + 3 holes
-    EXPECT_EQ(t.boundary_edges, 4 * n + 4 + 4 + 6);    // rim, two unit squares, one 2x1 rectangle
-    EXPECT_EQ(t.euler, 2 - 4);                         // sphere minus 4 discs
+    EXPECT_EQ(t.boundary_loops, 4u);                 // outer rim + 3 holes
+    EXPECT_EQ(t.boundary_edges, 4 * n + 4 + 4 + 6);  // rim, two unit squares, one 2x1 rectangle
+    EXPECT_EQ(t.euler, 2 - 4);                       // sphere minus 4 discs
     EXPECT_EQ(t.components, 1u);
     EXPECT_TRUE(t.manifold);
     EXPECT_TRUE(t.oriented);

@@ -19,17 +19,20 @@ enum class Placement {
 
 struct DualOptions {
     bool manifold = true;            ///< repair the clustering so the dual is a manifold (N unchanged)
-    bool preserve_topology = false;  ///< keep genus and components (JobError naming the smallest N if impossible)
+    /// keep genus and components (JobError naming the smallest N that works if impossible)
+    bool preserve_topology = false;
+    /// build_dual itself always places at the closest input vertex (6.1); the coarsening pipeline applies
+    /// the other placements afterwards (src/placement.cpp).
     Placement placement = Placement::closest;
-    double gradation = 0.0;  ///< the clustering's, for re-minimizing after the repair splits clusters
-    int threads = 0;         ///< for that re-minimization (0 = default; the result never depends on it)
 };
 
 struct DualStats {
     uint64_t cells_moved = 0;        ///< items moved between clusters by the dual-friendly repair
     uint32_t repair_rounds = 0;
     uint64_t violations_found = 0;   ///< closed-ball violations found before repair
-    uint64_t fallback_fixes = 0;     ///< local fixes done on the output when the repair did not converge
+    /// 1 when the repaired clustering's dual still failed its check and the coarse mesh was built by the
+    /// link-condition contraction instead (manifold, same topology as the input, by construction)
+    uint64_t fallback_fixes = 0;
     int64_t genus_in = -1, genus_out = -1;
     uint64_t components_in = 0, components_out = 0;
     uint64_t handles_closed = 0;     ///< genus_in - genus_out when both are known

@@ -13,7 +13,7 @@ namespace meshcvd {
 struct Topology {
     uint64_t vertices = 0, triangles = 0, edges = 0;
     uint64_t unreferenced_vertices = 0;
-    uint64_t components = 0;        ///< connected through shared vertices
+    uint64_t components = 0;  ///< connected through shared vertices
     uint64_t boundary_edges = 0, boundary_loops = 0;
     uint64_t nonmanifold_edges = 0;     ///< edges with more than two triangles
     uint64_t nonmanifold_vertices = 0;  ///< vertices whose triangles form more than one fan
