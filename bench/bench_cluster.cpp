@@ -3,6 +3,7 @@
 
 #include <chrono>
 #include <ctime>
+#include <malloc.h>
 #include <cstdio>
 #include <cstring>
 #include <string>
@@ -92,6 +93,12 @@ int main(int argc, char** argv) {
     int threads = 0;
     bool quick = false, sweep = false, sphere_only = false;
     for (int a = 1; a < argc; ++a) {
+        if (!std::strcmp(argv[a], "--heap")) {
+            // Keep freed memory in the process (no munmap / re-zeroing between stages): what a
+            // program running several stages can choose; the library does not.
+            mallopt(M_MMAP_THRESHOLD, 1 << 30);
+            mallopt(M_TRIM_THRESHOLD, 1 << 30);
+        }
         if (!std::strcmp(argv[a], "--threads") && a + 1 < argc) threads = std::atoi(argv[++a]);
         if (!std::strcmp(argv[a], "--quick")) quick = true;
         if (!std::strcmp(argv[a], "--sweep")) sweep = true;

@@ -73,11 +73,17 @@ Mesh read_mesh(const std::string& path) {
     detail::ByteBuffer bytes = detail::read_file_bytes(path);
     if (bytes.size() == 0) throw InputError(path, "empty file");
     // Content decides: a ".gz" name without the gzip magic is an error, and a gzip stream under a
-    // plain name is decompressed anyway (no mesh format starts with 0x1f 0x8b).
+    // plain name is decompressed anyway. Only a binary STL header could begin with the two magic
+    // bytes by chance, so under a plain name a failed decompression falls back to the raw bytes.
+    const bool gz_name = detail::has_gz_extension(path);
     if (detail::has_gzip_magic(bytes.data(), bytes.size())) {
-        bytes = detail::gunzip(bytes.data(), bytes.size(), path);
+        try {
+            bytes = detail::gunzip(bytes.data(), bytes.size(), path);
+        } catch (const InputError&) {
+            if (gz_name) throw;
+        }
         if (bytes.size() == 0) throw InputError(path, "empty file (after gzip decompression)");
-    } else if (detail::has_gz_extension(path)) {
+    } else if (gz_name) {
         throw InputError(path, "not a gzip file (bad magic), although the name ends in .gz", "byte 0");
     }
     return parse_mesh(bytes.data(), bytes.size(), format, path);

@@ -184,6 +184,11 @@ ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality)
     m.device = rtcNewDevice(nullptr);
     if (!m.device) throw JobError("", "cannot create the Embree device for closest-point queries");
     m.scene = rtcNewScene(m.device);
+    // Embree rather than a hand-written BVH, measured (bench_improve, make_torus(1M), 1M queries within
+    // 0.5% of the diagonal of the surface, 2 threads on a loaded 2-core machine, CPU time per query):
+    // Embree medium 5.6 us, high 5.4 us, low 5.7 us; a median-split binary BVH with nearest-child-first
+    // traversal 8.2 us (and 62 vs 51 us for far points). Medium is the default: its build took 0.36 s
+    // of CPU against 1.2 s for high, for the same queries within noise.
     const RTCBuildQuality bq = quality == IndexQuality::low    ? RTC_BUILD_QUALITY_LOW
                                : quality == IndexQuality::high ? RTC_BUILD_QUALITY_HIGH
                                                                : RTC_BUILD_QUALITY_MEDIUM;

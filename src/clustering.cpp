@@ -8,6 +8,7 @@
 #include <cassert>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <numeric>
 #include <string>
@@ -221,69 +222,84 @@ double item_distance(const ItemGraph& g, uint32_t a, uint32_t b) {
 }
 
 // Gives every null item reachable from a cluster (and not frozen) to the nearest cluster along the item
-// graph. Returns the number of items given.
-uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint8_t* frozen) {
+// graph (shortest path over centroid-to-centroid distances, ties to the lower label). Returns the number
+// of items given. Frontier-based Bellman-Ford with an atomic minimum on (distance, label) packed in 64
+// bits: the fixpoint is unique, so the result depends on neither the order nor the thread count, and
+// each item's label is that of a closer neighbour on its path, so every cluster stays connected.
+uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint8_t* frozen, int threads) {
     const uint32_t n = g.num_items();
-    // Bucket width: half the mean neighbour distance; a step counts at most 8 widths, so 16 circular
-    // buckets always hold every pending distance.
-    double sum = 0;
-    uint64_t cnt = 0;
-    for (uint32_t i = 0; i < n; i += 16)
-        if (g.nbr_offsets[i] < g.nbr_offsets[i + 1]) {
-            sum += item_distance(g, i, g.nbrs[g.nbr_offsets[i]]);
-            ++cnt;
-        }
-    const double width = cnt && sum > 0 ? 0.5 * sum / cnt : 1.0;
-    const double inv_width = 1.0 / width, max_step = 8 * width;
-    constexpr uint32_t kBuckets = 16;
-    std::vector<std::vector<uint32_t>> bucket(kBuckets);
-    // Per item, in one cache line fetch: distance so far and the bucket it was last queued in
-    // (older queue entries are stale); kNever: not queued yet, kDone: final.
-    struct Node {
-        float dist;
-        uint32_t level;
-    };
-    constexpr uint32_t kNever = kInvalid, kDone = kInvalid - 1;
-    std::vector<Node> node;
-    huge_assign(node, n, Node{std::numeric_limits<float>::infinity(), kNever});
-    uint64_t pending = 0, given = 0;
+    constexpr uint64_t kNone = ~0ull;
+    std::vector<uint64_t> key;  // float distance bits (non-negative: they order as integers), label
+    huge_assign(key, n, kNone);
+    std::vector<uint8_t> queued;
+    huge_assign(queued, n, uint8_t(0));
+    std::vector<uint32_t> frontier;
     for (uint32_t i = 0; i < n; ++i) {
         if (labels[i] == kInvalid) continue;
-        node[i] = Node{0.0f, kDone};  // inside its cluster: nothing to give
+        key[i] = labels[i];  // distance 0
         for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a)
             if (labels[g.nbrs[a]] == kInvalid) {
-                node[i].level = 0;
-                bucket[0].push_back(i);
-                ++pending;
+                frontier.push_back(i);
                 break;
             }
     }
-    for (uint32_t level = 0; pending > 0; ++level) {
-        std::vector<uint32_t>& q = bucket[level % kBuckets];
-        for (size_t idx = 0; idx < q.size(); ++idx) {  // may grow while we walk it
-            const uint32_t x = q[idx];
-            --pending;
-            if (node[x].level != level) continue;
-            node[x].level = kDone;
-            const double dx = node[x].dist;
-            const uint32_t lx = labels[x];
-            for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
-                const uint32_t y = g.nbrs[a];
-                Node& ny = node[y];
-                if (ny.level == kDone || (frozen && frozen[y])) continue;
-                const float nd = static_cast<float>(dx + std::min(item_distance(g, x, y), max_step));
-                if (!(nd < ny.dist)) continue;
-                if (ny.level == kNever) ++given;
-                const uint32_t lv =
-                    std::max(level, static_cast<uint32_t>(std::min(double(nd) * inv_width, 4e9)));
-                ny = Node{nd, lv};
-                labels[y] = lx;
-                bucket[lv % kBuckets].push_back(y);
-                ++pending;
+    auto relax = [&](uint32_t x, std::vector<uint32_t>& out) {
+        __atomic_store_n(&queued[x], uint8_t(0), __ATOMIC_RELAXED);
+        const uint64_t kx = __atomic_load_n(&key[x], __ATOMIC_RELAXED);
+        float dx;
+        const uint32_t bits = static_cast<uint32_t>(kx >> 32);
+        std::memcpy(&dx, &bits, 4);
+        for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
+            const uint32_t y = g.nbrs[a];
+            if (labels[y] != kInvalid || (frozen && frozen[y])) continue;  // labels: only seeds so far
+            const float d = static_cast<float>(double(dx) + item_distance(g, x, y));
+            uint32_t db;
+            std::memcpy(&db, &d, 4);
+            const uint64_t cand = (uint64_t(db) << 32) | (kx & 0xffffffffu);
+            uint64_t cur = __atomic_load_n(&key[y], __ATOMIC_RELAXED);
+            bool improved = false;
+            while (cand < cur) {
+                if (__atomic_compare_exchange_n(&key[y], &cur, cand, true, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
+                    improved = true;
+                    break;
+                }
             }
+            if (improved && !__atomic_exchange_n(&queued[y], uint8_t(1), __ATOMIC_RELAXED)) out.push_back(y);
         }
-        q.clear();
+    };
+    constexpr uint32_t kChunk = 4096;
+    std::vector<std::vector<uint32_t>> outs;
+    std::vector<uint32_t> next;
+    tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+    while (!frontier.empty()) {
+        next.clear();
+        if (frontier.size() <= kChunk) {
+            for (uint32_t x : frontier) relax(x, next);
+        } else {
+            const size_t chunks = (frontier.size() + kChunk - 1) / kChunk;
+            outs.resize(chunks);
+            arena.execute([&] {
+                tbb::parallel_for(
+                    tbb::blocked_range<size_t>(0, chunks, 1),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                        for (size_t c = r.begin(); c < r.end(); ++c) {
+                            outs[c].clear();
+                            const size_t e = std::min(frontier.size(), (c + 1) * kChunk);
+                            for (size_t q = c * kChunk; q < e; ++q) relax(frontier[q], outs[c]);
+                        }
+                    },
+                    tbb::simple_partitioner());
+            });
+            for (size_t c = 0; c < chunks; ++c) next.insert(next.end(), outs[c].begin(), outs[c].end());
+        }
+        frontier.swap(next);
     }
+    uint64_t given = 0;
+    for (uint32_t i = 0; i < n; ++i)
+        if (labels[i] == kInvalid && key[i] != kNone) {
+            labels[i] = static_cast<uint32_t>(key[i]);
+            ++given;
+        }
     return given;
 }
 
@@ -298,14 +314,13 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     auto movable = [&](uint32_t i) { return !frozen || !frozen[i]; };
 
     // 5.4: items of the null cluster are given to a neighbour's cluster without an energy test. Done
-    // first, from all clusters at once in order of distance travelled over the surface (Dijkstra
-    // with distances rounded to buckets of half an edge: Dial's algorithm, O(n)), so every cluster
-    // grows at the same geometric pace whatever the local triangle size: the start is about a
+    // first, from all clusters at once by distance travelled over the surface (shortest paths), so
+    // every cluster grows at the same geometric pace whatever the local triangle size: the start is a
     // geodesic Voronoi diagram of the seeds, not a flood in item order or in hops.
     {
         uint32_t nulls = 0;
         for (uint32_t i = 0; i < n; ++i) nulls += labels[i] == kInvalid;
-        if (nulls > 0) res.moves += grow_null(g, labels, frozen);
+        if (nulls > 0) res.moves += grow_null(g, labels, frozen, opt.threads);
     }
 
     Sums sums;
@@ -343,6 +358,9 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     // cur: to visit this pass; own: flagged by the part itself; foreign: flagged by other parts.
     std::vector<uint64_t> cur(size_t(kParts) * words, 0), own(size_t(kParts) * words, 0),
         foreign(size_t(kParts) * words, 0);
+    // seen: visited by the part in this pass. An edge to an item the part has visited already was
+    // tested from there; it is not tested twice (once per end) in the same pass.
+    std::vector<uint64_t> seen(size_t(kParts) * words, 0);
     for (uint32_t i = 0; i < n; ++i)
         if (L[i] != kInvalid) cur[size_t(part_of(L[i])) * words + (i >> 6)] |= 1ull << (i & 63);
     std::vector<uint8_t> changed_prev(num_clusters, 1), changed_now(num_clusters, 0);
@@ -388,6 +406,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 iface = true;
                 continue;
             }
+            if (!phase_b && j < i && (seen[size_t(p) * words + (j >> 6)] >> (j & 63) & 1)) continue;
             if (!(changed_prev[li] | changed_prev[lj] | changed_now[li] | changed_now[lj])) continue;
             // 5.2: F_init vs F_1 (j joins li) vs F_2 (i joins lj), compared as changes of F.
             double d1 = 0, d2 = 0, s1 = 0, s2 = 0;
@@ -438,6 +457,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 const uint32_t li = load(i);
                 // Moved to another part by phase B since it was flagged: that part has it too.
                 if (li == kInvalid || part_of(li) != p) continue;
+                seen[size_t(p) * words + w] |= 1ull << (i & 63);
                 visit(p, i, i, false);
             }
         }
@@ -488,7 +508,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         // Next pass: own | foreign flags; `cur` is all zero now (every flag was cleared when visited).
         for (size_t w = 0; w < cur.size(); ++w) {
             cur[w] = own[w] | foreign[w];
-            own[w] = foreign[w] = 0;
+            own[w] = foreign[w] = seen[w] = 0;
         }
         if (moves <= tolerance || gain < rel_tolerance * f) break;
     }

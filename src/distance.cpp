@@ -10,8 +10,11 @@
 // leaves, outward-rounded float boxes, nearest-child-first traversal, same warm start) was written and
 // compared on the Dragon (871k triangles) against a 20k-vertex mesh, 300k samples a side: bitwise the
 // same figures, but its queries took ~1.5x longer and its serial build saved only ~20% of Embree's
-// parallel build, so it lost overall (1.63 vs 1.54 s CPU on a loaded machine). Embree's total there is
-// ~0.5 s wall on 2 idle cores (bench/bench_quality), within the one-second target.
+// parallel build, so it lost overall (1.63 vs 1.54 s CPU on a loaded machine, before the box test in
+// the callback, which took Embree to ~1.2 s CPU on the same loaded machine). Embree's total there is
+// ~0.5 s wall on 2 idle cores (bench/bench_quality), within the one-second target. Surfaces far apart
+// (no pruning) cost more: the Dragon against an unrelated 40k-triangle mesh took ~4.5 s CPU.
+//
 // Determinism: the sample set depends only on the mesh, `samples` and `seed` (one splitmix64 stream per
 // sample index, no std:: distributions); each sample's distance is an exact minimum over triangles, so
 // it does not depend on traversal order or on the warm start; sums are taken per fixed chunk of samples
@@ -262,8 +265,18 @@ bool closest_callback(RTCPointQueryFunctionArguments* args) {
     Query* q = static_cast<Query*>(args->userPtr);
     const Surface& s = *q->target;
     const uint32_t* c = s.T + 3ull * args->primID;
+    const double *a = &s.X[3ull * c[0]], *b = &s.X[3ull * c[1]], *d = &s.X[3ull * c[2]];
+    // Embree hands over every triangle of a visited leaf; most lie outside the current sphere, and
+    // their box says so for a fraction of the full closest-point cost.
+    double box_d2 = 0;
+    for (int k = 0; k < 3; ++k) {
+        const double lo = std::min({a[k], b[k], d[k]}), hi = std::max({a[k], b[k], d[k]});
+        const double gap = q->p[k] < lo ? lo - q->p[k] : (q->p[k] > hi ? q->p[k] - hi : 0.0);
+        box_d2 += gap * gap;
+    }
+    if (!(box_d2 < q->best_d2)) return false;
     double x[3];
-    closest_on_triangle(q->p, &s.X[3 * c[0]], &s.X[3 * c[1]], &s.X[3 * c[2]], x);
+    closest_on_triangle(q->p, a, b, d, x);
     const double d2 = dist2(q->p, x);
     if (!(d2 < q->best_d2)) return false;
     q->best_d2 = d2;

@@ -18,10 +18,13 @@ namespace meshcvd {
 namespace {
 
 // Eigenvalues of the cluster quadric below this fraction of the largest are treated as zero, so a
-// direction along which the planes do not vary (flat cluster, along a crease) keeps the centroid.
-// 1e-2 keeps creases of ~30 degrees (eigenvalue ~ 0.04 of the largest even with unbalanced sides) while
-// normal noise of a scanned flat patch (5 degrees: ~0.008) is ignored.
-constexpr double kQemCutoff = 1e-2;
+// direction along which the planes hardly vary (flat or gently curved cluster, along a crease) keeps the
+// centroid. A crease of dihedral theta split evenly gives a ratio of about (1 - cos theta) / 2: 0.07 at
+// 30 degrees, 1 at 90; a smooth cap of half-angle alpha about sin^2(alpha) / 4: 0.045 at 25 degrees.
+// Measured (cluster + dual + qem + improve): 1e-2 let curved clusters of coarse outputs drift sideways
+// (bunny_zipper -> 300: mean min angle 47.6 against 48.7 with 5e-2; max_planck -> 1500: 48.5 / 48.8) while
+// fandisk's mean distance is the same (0.0156% / 0.0157% of the diagonal).
+constexpr double kQemCutoff = 5e-2;
 
 template <class F>
 void run_in_arena(int threads, F&& f) {

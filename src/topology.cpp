@@ -16,7 +16,14 @@
 //   chains of boundary edges ending at non-manifold edges count as one loop each. This needs no
 //   orientation (flipped triangles do not break loops) and matches the independent checker that
 //   produced MANIFEST.md (ogre 12, truck 144); pairing boundary edges per fan gave 13 and 153.
+// - Inconsistent edge: a manifold edge (two distinct triangles, neither with a repeated index) both of
+//   whose triangles run it the same way. Orientability: a parity union-find over the triangles (equal
+//   orientation across a consistent edge, opposite across an inconsistent one) finds no contradiction.
+// - genus = sum over components of (2 - chi_c) / 2 when closed, manifold and orientable (so a torus with
+//   one flipped triangle still has genus 1, though it is not oriented); otherwise -1.
 // - An empty mesh (no triangles) is neither closed, manifold nor oriented; its genus is -1.
+// Edges and fans come from one parallel pass over the vertices (fixed chunks, results merged in chunk
+// order), without building the full edge adjacency: the Dragon (871k triangles) takes ~0.26 s CPU.
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_sort.h>

@@ -87,9 +87,11 @@ inline uint64_t duplicates_by_index(const Mesh& m) {
 }
 
 /// The promise for a closed manifold input: closed, manifold, oriented outward, no degenerate or duplicate
-/// triangles, exactly n vertices all used; with genus >= 0 also that genus.
+/// triangles, exactly n vertices all used; with genus >= 0 also that genus. `outward` checks the signed
+/// volume, a geometric proxy of the orientation (off for minimal triangulations, which closest-vertex
+/// placement cannot embed).
 inline void expect_promise(const Mesh& out, uint32_t n, const std::string& what, int64_t genus = -1,
-                           uint64_t components = 0) {
+                           uint64_t components = 0, bool outward = true) {
     SCOPED_TRACE(what);
     Topology t = check_topology(out);
     EXPECT_EQ(out.num_vertices(), n);
@@ -106,7 +108,9 @@ inline void expect_promise(const Mesh& out, uint32_t n, const std::string& what,
         uint32_t a = out.triangles[3 * i], b = out.triangles[3 * i + 1], c = out.triangles[3 * i + 2];
         ASSERT_TRUE(a != b && b != c && a != c) << "triangle " << i << " repeats a vertex";
     }
-    EXPECT_GT(signed_volume(out), 0.0) << "not oriented outward";
+    if (outward) {
+        EXPECT_GT(signed_volume(out), 0.0) << "not oriented outward";
+    }
     if (genus >= 0) {
         EXPECT_EQ(t.genus, genus);
     }

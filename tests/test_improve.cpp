@@ -237,3 +237,45 @@ TEST(Improve, CreaseIsKept) {
     EXPECT_TRUE(check(m).manifold_oriented);
     (void)st;
 }
+
+TEST(Improve, OpenGridKeepsBoundary) {
+    // A flat grid with its interior vertices jittered in the plane: boundary vertices must not move,
+    // boundary edges never flip, everything stays in the plane, and quality rises.
+    Mesh flat = make_grid(12, 12);
+    Mesh m = flat;
+    std::mt19937_64 rng(4);
+    std::uniform_real_distribution<double> U(-0.035, 0.035);
+    auto on_boundary = [&](size_t v) {
+        float x = flat.positions[3 * v], y = flat.positions[3 * v + 1];
+        return x == 0.f || y == 0.f || x == 1.f || y == 1.f;
+    };
+    for (size_t v = 0; v < m.num_vertices(); ++v)
+        if (!on_boundary(v)) {
+            m.positions[3 * v] += float(U(rng));
+            m.positions[3 * v + 1] += float(U(rng));
+        }
+    auto boundary_edges = [](const Mesh& mm) {
+        std::vector<std::pair<uint32_t, uint32_t>> he, b;
+        for (size_t t = 0; t < mm.num_triangles(); ++t)
+            for (int i = 0; i < 3; ++i)
+                he.emplace_back(mm.triangles[3 * t + i], mm.triangles[3 * t + (i + 1) % 3]);
+        std::sort(he.begin(), he.end());
+        for (auto& e : he)
+            if (!std::binary_search(he.begin(), he.end(), std::make_pair(e.second, e.first))) b.push_back(e);
+        return b;
+    };
+    const double before = check(m).mean_min_angle_deg;
+    const auto bnd = boundary_edges(m);
+    ClosestPointIndex index(flat);
+    Mesh out = m;
+    improve_mesh(out, index, ImproveOptions{}, 2);
+    EXPECT_EQ(boundary_edges(out), bnd);
+    for (size_t v = 0; v < out.num_vertices(); ++v) {
+        EXPECT_NEAR(out.positions[3 * v + 2], 0.f, 1e-6);
+        if (on_boundary(v)) {
+            EXPECT_EQ(out.positions[3 * v], m.positions[3 * v]);
+            EXPECT_EQ(out.positions[3 * v + 1], m.positions[3 * v + 1]);
+        }
+    }
+    EXPECT_GT(check(out).mean_min_angle_deg, before + 3) << before;
+}

@@ -460,6 +460,12 @@ TEST_F(IoTest, GzipMultiMemberAndPlainNames) {
     expect_same(t, read_mesh(write_file("multi.obj.gz", two)), "two-member gzip");
     // gzip content under a plain name is recognised by its magic
     expect_same(t, read_mesh(write_file("sneaky.obj", gzip(text))), "gzip without .gz");
+    // a binary STL whose header happens to begin with the gzip magic is still read as STL
+    write_mesh(path("magic.stl"), small_quad());
+    std::string stl = read_file(path("magic.stl"));
+    stl[0] = '\x1f';
+    stl[1] = '\x8b';
+    expect_same(small_quad(), read_mesh(write_file("magic.stl", stl)), "STL with gzip-like header");
     // a tiny file that expands a lot (ISIZE well above the compressed size)
     std::string big(3 << 20, ' ');
     std::string zeros_obj = "v 0 0 0\nv 1 0 0\nv 0 1 0\n" + big + "f 1 2 3\n";

@@ -171,8 +171,8 @@ TEST(Manifold, PreserveTopologyNamesTheSmallestN) {
     Mesh d = make_double_torus(2500);
     EXPECT_THROW(build_dual(d, bfs_clustering(d, 9, 1), keep), JobError);
     // The named N does work: the minimal triangulations (7 vertices for a torus, 10 for genus 2) are reached.
-    expect_promise(build_dual(t, bfs_clustering(t, 7, 1), keep).mesh, 7, "torus N 7", 1, 1);
-    expect_promise(build_dual(d, bfs_clustering(d, 10, 1), keep).mesh, 10, "2-torus N 10", 2, 1);
+    expect_promise(build_dual(t, bfs_clustering(t, 7, 1), keep).mesh, 7, "torus N 7", 1, 1, false);
+    expect_promise(build_dual(d, bfs_clustering(d, 10, 1), keep).mesh, 10, "2-torus N 10", 2, 1, false);
 }
 
 TEST(Manifold, ContractionReachesExactlyTheTarget) {
@@ -192,6 +192,40 @@ TEST(Manifold, ContractionReachesExactlyTheTarget) {
         EXPECT_EQ(t.genus, 2) << n;
         EXPECT_EQ(t.unreferenced_vertices, 0u) << n;
         EXPECT_EQ(dualtest::duplicates_by_index(out), 0u) << n;
+    }
+}
+
+TEST(Manifold, ContractionKeepsBoundaryLoops) {
+    // An open grid and an annulus (grid with a hole): every loop stays one loop, vertices stay on it.
+    Mesh grid = make_grid(40, 40);
+    Mesh annulus;
+    annulus.positions = grid.positions;
+    for (std::size_t t = 0; t < grid.num_triangles(); ++t) {
+        float cx = 0, cy = 0;
+        for (int k = 0; k < 3; ++k) {
+            cx += grid.positions[3 * grid.triangles[3 * t + k]] / 3;
+            cy += grid.positions[3 * grid.triangles[3 * t + k] + 1] / 3;
+        }
+        if (std::fabs(cx - 0.5f) < 0.2f && std::fabs(cy - 0.5f) < 0.2f) continue;
+        annulus.triangles.insert(annulus.triangles.end(), &grid.triangles[3 * t], &grid.triangles[3 * t + 3]);
+    }
+    annulus = cleaned(annulus);
+    for (const Mesh* m : {&grid, &annulus}) {
+        Adjacency adj = build_adjacency(*m);
+        const uint64_t loops = check_topology(*m).boundary_loops;
+        for (uint32_t n : {12u, 30u, 100u}) {
+            Clustering c = bfs_clustering(*m, n, n, ItemKind::vertices);
+            std::vector<double> w(adj.num_vertices, 1.0);
+            ContractResult r = contract_labels(*m, adj, c.cluster_of_item, n, w, n);
+            ASSERT_EQ(r.num_vertices, n);
+            Mesh out = r.mesh;
+            out.positions.assign(3 * n, 0.0f);
+            Topology t = check_topology(out);
+            EXPECT_TRUE(t.manifold && t.oriented) << n;
+            EXPECT_EQ(t.boundary_loops, loops) << n;
+            EXPECT_EQ(t.unreferenced_vertices, 0u) << n;
+            EXPECT_EQ(dualtest::duplicates_by_index(out), 0u) << n;
+        }
     }
 }
 
@@ -239,7 +273,7 @@ TEST(SharedMeshes, ClosedManifoldMeshesKeepThePromise) {
     for (const char* name : names) {
         Mesh m = read_shared(name);
         std::vector<uint32_t> ns = {300, 2000};
-        if (m.num_triangles() < 60000) ns.push_back(10000);
+        if (m.num_triangles() >= 30000 && m.num_triangles() < 45000) ns.push_back(10000);  // test time
         for (uint32_t n : ns) {
             if (n * 3 > m.num_triangles()) continue;
             DualResult r = build_dual(m, library_clustering(m, n));

@@ -8,6 +8,8 @@
 #include <cstdlib>
 #include <fstream>
 #include <limits>
+#include <numeric>
+#include <set>
 #include <string>
 
 #include "meshcvd/error.hpp"
@@ -529,6 +531,126 @@ TEST(Topology, GridWithHoles) {
 TEST(Topology, IndexOutOfRangeThrows) {
     EXPECT_THROW(check_topology(make({0, 0, 0, 1, 0, 0, 0, 1, 0}, {0, 1, 3})), InputError);
     EXPECT_THROW(measure_quality(make({0, 0, 0, 1, 0, 0, 0, 1, 0}, {0, 1, 3})), InputError);
+}
+
+// Brute-force reference for the counts, straight from the definitions (sets and quadratic loops), on
+// many small random triangle soups over few vertices: repeated indices, duplicates, non-manifold edges
+// and pinched vertices all occur often.
+TEST(Topology, MatchesBruteForceOnRandomSoups) {
+    uint64_t state = 12345;
+    auto next = [&state](uint32_t n) {
+        state = state * 6364136223846793005ull + 1442695040888963407ull;
+        return static_cast<uint32_t>((state >> 33) % n);
+    };
+    for (int iter = 0; iter < 3000; ++iter) {
+        const uint32_t nv = 3 + next(9), nf = 1 + next(14);
+        Mesh m;
+        for (uint32_t v = 0; v < nv; ++v)
+            for (int k = 0; k < 3; ++k) m.positions.push_back(float(next(1000)) / 7.0f + float(k * v));
+        for (uint32_t t = 0; t < nf; ++t) {
+            uint32_t a = next(nv), b = next(nv), c = next(nv);
+            if (next(4) != 0)  // mostly proper triangles
+                while (b == a || c == a || c == b) {
+                    b = next(nv);
+                    c = next(nv);
+                }
+            m.triangles.insert(m.triangles.end(), {a, b, c});
+        }
+        const uint32_t* T = m.triangles.data();
+        auto repeated = [&](uint32_t t) {
+            return T[3 * t] == T[3 * t + 1] || T[3 * t + 1] == T[3 * t + 2] || T[3 * t] == T[3 * t + 2];
+        };
+        auto has = [&](uint32_t t, uint32_t v) {
+            return T[3 * t] == v || T[3 * t + 1] == v || T[3 * t + 2] == v;
+        };
+        // t runs u -> w (as consecutive corners)?
+        auto runs = [&](uint32_t t, uint32_t u, uint32_t w) {
+            for (int i = 0; i < 3; ++i)
+                if (T[3 * t + i] == u && T[3 * t + (i + 1) % 3] == w) return true;
+            return false;
+        };
+        std::set<std::pair<uint32_t, uint32_t>> edges;
+        std::set<uint32_t> refs;
+        for (uint32_t t = 0; t < nf; ++t)
+            for (int i = 0; i < 3; ++i) {
+                uint32_t u = T[3 * t + i], w = T[3 * t + (i + 1) % 3];
+                refs.insert(u);
+                if (u != w) edges.insert({std::min(u, w), std::max(u, w)});
+            }
+        uint64_t boundary = 0, nm_edges = 0, inconsistent = 0, rep = 0, dup = 0;
+        std::vector<uint32_t> comp(nv), bcomp(nv);
+        std::iota(comp.begin(), comp.end(), 0u);
+        std::iota(bcomp.begin(), bcomp.end(), 0u);
+        auto relabel = [](std::vector<uint32_t>& c, uint32_t a, uint32_t b) {
+            const uint32_t from = std::max(c[a], c[b]), to = std::min(c[a], c[b]);
+            for (uint32_t& x : c)
+                if (x == from) x = to;
+        };
+        std::set<uint32_t> on_boundary;
+        for (auto [u, w] : edges) {
+            std::vector<uint32_t> ts;
+            for (uint32_t t = 0; t < nf; ++t)
+                if (has(t, u) && has(t, w)) ts.push_back(t);
+            if (ts.size() == 1) {
+                ++boundary;
+                on_boundary.insert(u);
+                on_boundary.insert(w);
+                relabel(bcomp, u, w);
+            }
+            if (ts.size() > 2) ++nm_edges;
+            if (ts.size() == 2 && !repeated(ts[0]) && !repeated(ts[1]))
+                inconsistent += runs(ts[0], u, w) == runs(ts[1], u, w);
+        }
+        for (uint32_t t = 0; t < nf; ++t) {
+            rep += repeated(t);
+            relabel(comp, T[3 * t], T[3 * t + 1]);
+            relabel(comp, T[3 * t], T[3 * t + 2]);
+            std::array<uint32_t, 3> k{T[3 * t], T[3 * t + 1], T[3 * t + 2]};
+            std::sort(k.begin(), k.end());
+            for (uint32_t u = 0; u < t; ++u) {
+                std::array<uint32_t, 3> l{T[3 * u], T[3 * u + 1], T[3 * u + 2]};
+                std::sort(l.begin(), l.end());
+                if (k == l) {
+                    ++dup;
+                    break;
+                }
+            }
+        }
+        uint64_t components = 0, loops = 0, nm_vertices = 0;
+        for (uint32_t v : refs) components += comp[v] == v;
+        for (uint32_t v : on_boundary) loops += bcomp[v] == v;
+        for (uint32_t v = 0; v < nv; ++v) {
+            std::vector<uint32_t> around;
+            for (uint32_t t = 0; t < nf; ++t)
+                if (has(t, v) && !repeated(t)) around.push_back(t);
+            std::vector<uint32_t> fan(around.size());
+            std::iota(fan.begin(), fan.end(), 0u);
+            for (std::size_t i = 0; i < around.size(); ++i)
+                for (std::size_t j = 0; j < i; ++j)
+                    for (int c = 0; c < 3; ++c) {
+                        const uint32_t w = T[3 * around[i] + c];
+                        if (w != v && has(around[j], w)) relabel(fan, uint32_t(i), uint32_t(j));
+                    }
+            std::set<uint32_t> fans(fan.begin(), fan.end());
+            nm_vertices += fans.size() > 1;
+        }
+        SCOPED_TRACE(iter);
+        Topology t = check_topology(m);
+        ASSERT_EQ(t.edges, edges.size());
+        ASSERT_EQ(t.unreferenced_vertices, nv - refs.size());
+        ASSERT_EQ(t.boundary_edges, boundary);
+        ASSERT_EQ(t.nonmanifold_edges, nm_edges);
+        ASSERT_EQ(t.inconsistent_edges, inconsistent);
+        ASSERT_EQ(t.duplicate_triangles, dup);
+        ASSERT_EQ(t.degenerate_triangles, rep);  // random corners are never collinear
+        ASSERT_EQ(t.components, components);
+        ASSERT_EQ(t.boundary_loops, loops);
+        ASSERT_EQ(t.nonmanifold_vertices, nm_vertices);
+        ASSERT_EQ(t.euler, int64_t(refs.size()) - int64_t(edges.size()) + int64_t(nf));
+        ASSERT_EQ(t.manifold, nm_edges == 0 && nm_vertices == 0 && rep == 0);
+        ASSERT_EQ(t.closed, boundary == 0);
+        ASSERT_EQ(t.oriented, t.manifold && inconsistent == 0);
+    }
 }
 
 // Expected figures from MANIFEST.md (computed there by an independent checker).
