@@ -30,6 +30,11 @@ if(MESHCVD_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+if(MESHCVD_BUILD_FUZZ)
+  # Coverage instrumentation of the library too, or the fuzzers are nearly blind.
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+
 # One file per stage (src/) and per format (io/); globbed so a new stage needs no CMake edit.
 file(GLOB MESHCVD_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/*.cpp ${PROJECT_SOURCE_DIR}/io/*.cpp)
 add_library(meshcvd ${MESHCVD_SOURCES})

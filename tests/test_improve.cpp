@@ -279,3 +279,32 @@ TEST(Improve, OpenGridKeepsBoundary) {
     }
     EXPECT_GT(check(out).mean_min_angle_deg, before + 3) << before;
 }
+
+TEST(Improve, NonManifoldAndUnreferencedLeftAlone) {
+    // A closed bad sphere plus a fin on one of its edges (3 triangles there) and an unused vertex: the
+    // fin's vertices are locked, the rest is improved, nothing crashes, the fin survives.
+    Mesh input = make_sphere(8000, 0.0, 1);
+    ClosestPointIndex index(input);
+    Mesh m = make_bad_sphere(8, 10, 2, 0.5);
+    const uint32_t a = m.triangles[0], b = m.triangles[1];
+    const uint32_t fin = uint32_t(m.num_vertices());
+    m.positions.insert(m.positions.end(), {0.f, 0.f, 1.5f, 5.f, 5.f, 5.f});  // fin apex, unused vertex
+    m.triangles.insert(m.triangles.end(), {a, b, fin});
+    Mesh out = m;
+    improve_mesh(out, index, ImproveOptions{}, 2);
+    ASSERT_EQ(out.num_vertices(), m.num_vertices());
+    for (int k = 0; k < 3; ++k) {
+        EXPECT_EQ(out.positions[3 * fin + k], m.positions[3 * fin + k]);
+        EXPECT_EQ(out.positions[3 * (fin + 1) + k], m.positions[3 * (fin + 1) + k]);
+        EXPECT_EQ(out.positions[3 * a + k], m.positions[3 * a + k]);
+    }
+    size_t fins = 0;
+    for (size_t t = 0; t < out.num_triangles(); ++t) {
+        std::vector<uint32_t> v(out.triangles.begin() + 3 * t, out.triangles.begin() + 3 * t + 3);
+        std::sort(v.begin(), v.end());
+        std::vector<uint32_t> want = {a, b, fin};
+        std::sort(want.begin(), want.end());
+        fins += v == want;
+    }
+    EXPECT_EQ(fins, 1u);
+}
