@@ -30,17 +30,28 @@ void require(bool ok) {
 float coordinate(uint8_t b, bool allow_non_finite) {
     if (b < 224) return 0.25f * float(b % 12);  // a coarse grid: coincident and collinear points
     switch (b % 16) {
-        case 0: return FLT_MAX;
-        case 1: return -FLT_MAX;
-        case 2: return FLT_MIN;
-        case 3: return 1e-45f;  // denormal
-        case 4: return -0.0f;
-        case 5: return 1e30f;
-        case 6: return -1e30f;
-        case 7: return 3.0f + 1e-7f;
-        case 8: return allow_non_finite ? NAN : 1.0f;
-        case 9: return allow_non_finite ? INFINITY : 2.0f;
-        default: return 0.1f * float(b);
+        case 0:
+            return FLT_MAX;
+        case 1:
+            return -FLT_MAX;
+        case 2:
+            return FLT_MIN;
+        case 3:
+            return 1e-45f;  // denormal
+        case 4:
+            return -0.0f;
+        case 5:
+            return 1e30f;
+        case 6:
+            return -1e30f;
+        case 7:
+            return 3.0f + 1e-7f;
+        case 8:
+            return allow_non_finite ? NAN : 1.0f;
+        case 9:
+            return allow_non_finite ? INFINITY : 2.0f;
+        default:
+            return 0.1f * float(b);
     }
 }
 
@@ -59,7 +70,8 @@ bool manifold(const Mesh& m, uint64_t& inconsistent) {
             if (a == b) return false;
             hs.push_back({uint64_t(std::min(a, b)) << 32 | std::max(a, b), t, a < b});
         }
-    std::sort(hs.begin(), hs.end(), [](const H& x, const H& y) { return x.key < y.key || (x.key == y.key && x.t < y.t); });
+    std::sort(hs.begin(), hs.end(),
+              [](const H& x, const H& y) { return x.key < y.key || (x.key == y.key && x.t < y.t); });
     std::vector<uint32_t> parent(3ull * nt);
     std::iota(parent.begin(), parent.end(), 0u);
     auto find = [&](uint32_t x) {
@@ -120,8 +132,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
     for (uint32_t r = 0; r < repeats && nt > 0; ++r) {
         const uint32_t t = in.next() % nt;
         const uint32_t a = m.triangles[3 * t], b = m.triangles[3 * t + 1], c = m.triangles[3 * t + 2];
-        if (r % 2) m.triangles.insert(m.triangles.end(), {a, c, b});
-        else m.triangles.insert(m.triangles.end(), {b, c, a});
+        if (r % 2)
+            m.triangles.insert(m.triangles.end(), {a, c, b});
+        else
+            m.triangles.insert(m.triangles.end(), {b, c, a});
     }
 
     CleanOptions o;
@@ -184,9 +198,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
             CleanOptions again = o;
             again.min_component_share = 0;
             const CleanResult r2 = clean(r.mesh, again);
-            require(r2.mesh.triangles == r.mesh.triangles && r2.mesh.positions.size() == r.mesh.positions.size());
-            require(r.mesh.positions.empty() ||
-                    std::memcmp(r2.mesh.positions.data(), r.mesh.positions.data(), 4 * r.mesh.positions.size()) == 0);
+            require(r2.mesh.triangles == r.mesh.triangles &&
+                    r2.mesh.positions.size() == r.mesh.positions.size());
+            require(r.mesh.positions.empty() || std::memcmp(r2.mesh.positions.data(), r.mesh.positions.data(),
+                                                            4 * r.mesh.positions.size()) == 0);
         }
     }
 

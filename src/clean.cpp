@@ -36,7 +36,9 @@ void for_chunks(uint32_t n, const F& f) {
     });
 }
 
-uint32_t num_chunks(uint32_t n) { return static_cast<uint32_t>((uint64_t(n) + kGrain - 1) / kGrain); }
+uint32_t num_chunks(uint32_t n) {
+    return static_cast<uint32_t>((uint64_t(n) + kGrain - 1) / kGrain);
+}
 
 uint64_t mix64(uint64_t z) {
     z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
@@ -298,7 +300,9 @@ uint32_t vertex_fans(uint32_t v, const uint32_t* T, const Neighbours& n, const s
     return fans;
 }
 
-uint32_t src_or(const std::vector<uint32_t>& src, uint32_t v) { return src.empty() ? v : src[v]; }
+uint32_t src_or(const std::vector<uint32_t>& src, uint32_t v) {
+    return src.empty() ? v : src[v];
+}
 
 [[noreturn]] void input_error(const std::string& what, const std::string& where) {
     throw InputError("", what, where);
@@ -474,7 +478,7 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
     // Orientation and components by breadth-first search through the kept neighbours.
     std::vector<uint32_t> comp(nt, kInvalid), queue;
     std::vector<uint8_t> flip(nt, 0), comp_state;  // per component: bit 0 conflict, bit 1 open
-    std::vector<uint32_t> comp_origin;              // a vertex of each component, origin for its volume
+    std::vector<uint32_t> comp_origin;             // a vertex of each component, origin for its volume
     queue.reserve(nt);
     for (uint32_t s = 0; s < nt; ++s) {
         if (comp[s] != kInvalid || (!inert.empty() && inert[s])) continue;
@@ -492,7 +496,8 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
                     continue;
                 }
                 // A consistently oriented neighbour runs the shared edge the other way.
-                const uint8_t want = flip[t] ^ uint8_t(runs(T.data(), m, T[3 * t + i], T[3 * t + (i + 1) % 3]));
+                const uint8_t want =
+                    flip[t] ^ uint8_t(runs(T.data(), m, T[3 * t + i], T[3 * t + (i + 1) % 3]));
                 if (comp[m] == kInvalid) {
                     comp[m] = id;
                     flip[m] = want;

@@ -358,9 +358,6 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     // cur: to visit this pass; own: flagged by the part itself; foreign: flagged by other parts.
     std::vector<uint64_t> cur(size_t(kParts) * words, 0), own(size_t(kParts) * words, 0),
         foreign(size_t(kParts) * words, 0);
-    // seen: visited by the part in this pass. An edge to an item the part has visited already was
-    // tested from there; it is not tested twice (once per end) in the same pass.
-    std::vector<uint64_t> seen(size_t(kParts) * words, 0);
     for (uint32_t i = 0; i < n; ++i)
         if (L[i] != kInvalid) cur[size_t(part_of(L[i])) * words + (i >> 6)] |= 1ull << (i & 63);
     std::vector<uint8_t> changed_prev(num_clusters, 1), changed_now(num_clusters, 0);
@@ -406,7 +403,6 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 iface = true;
                 continue;
             }
-            if (!phase_b && j < i && (seen[size_t(p) * words + (j >> 6)] >> (j & 63) & 1)) continue;
             if (!(changed_prev[li] | changed_prev[lj] | changed_now[li] | changed_now[lj])) continue;
             // 5.2: F_init vs F_1 (j joins li) vs F_2 (i joins lj), compared as changes of F.
             double d1 = 0, d2 = 0, s1 = 0, s2 = 0;
@@ -457,7 +453,6 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 const uint32_t li = load(i);
                 // Moved to another part by phase B since it was flagged: that part has it too.
                 if (li == kInvalid || part_of(li) != p) continue;
-                seen[size_t(p) * words + w] |= 1ull << (i & 63);
                 visit(p, i, i, false);
             }
         }
@@ -508,7 +503,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         // Next pass: own | foreign flags; `cur` is all zero now (every flag was cleared when visited).
         for (size_t w = 0; w < cur.size(); ++w) {
             cur[w] = own[w] | foreign[w];
-            own[w] = foreign[w] = seen[w] = 0;
+            own[w] = foreign[w] = 0;
         }
         if (moves <= tolerance || gain < rel_tolerance * f) break;
     }
@@ -608,14 +603,10 @@ Components find_components(const ItemGraph& g) {
         c.offsets.push_back(tail);
     }
     c.items.resize(tail);
-    if (c.count == 1) {  // the common case: ascending order is simply all eligible items
-        uint32_t q = 0;
-        for (uint32_t i = 0; i < n; ++i)
-            if (c.of_item[i] != kInvalid) c.items[q++] = i;
-    } else {
-        for (uint32_t k = 0; k < c.count; ++k)
-            std::sort(c.items.begin() + c.offsets[k], c.items.begin() + c.offsets[k + 1]);
-    }
+    // Rewrite each component's list in ascending item order (a counting sort by component).
+    std::vector<uint32_t> fill(c.offsets.begin(), c.offsets.end() - 1);
+    for (uint32_t i = 0; i < n; ++i)
+        if (c.of_item[i] != kInvalid) c.items[fill[c.of_item[i]]++] = i;
     return c;
 }
 

@@ -139,6 +139,10 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
             if (sorted[i] < num_clusters) ++chi[sorted[i]];
         }
         const std::size_t n = seq.size();
+        for (uint32_t c : seq) {
+            // A triangle left without a cluster: not a clustering this stage can dualize as it is.
+            if (c > num_clusters) ++vc.unlabelled;
+        }
         if (n < 3) continue;
         if (n >= 4) ++vc.wide_corners;
         for (std::size_t i = 0; i < n; ++i) {
@@ -150,7 +154,9 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
         std::size_t r = std::min_element(seq.begin(), seq.end()) - seq.begin();
         for (std::size_t i = 1; i + 1 < n; ++i) {
             std::array<uint32_t, 3> k{seq[r], seq[(r + i) % n], seq[(r + i + 1) % n]};
-            if (dual_triangles && closed) dual_triangles->insert(dual_triangles->end(), k.begin(), k.end());
+            const bool labelled = k[0] < num_clusters && k[1] < num_clusters && k[2] < num_clusters;
+            if (dual_triangles && closed && labelled)
+                dual_triangles->insert(dual_triangles->end(), k.begin(), k.end());
             std::sort(k.begin(), k.end());
             triples.push_back({k, v});
             if (i + 2 < n) {

@@ -29,8 +29,10 @@ struct ViolationCounts {
     uint64_t repeated_triples = 0;   ///< three clusters meeting at more than one corner
     uint64_t wide_corners = 0;       ///< corners where 4+ clusters meet (fanned, ambiguous)
     uint64_t few_neighbours = 0;     ///< interior cluster with fewer than 3 neighbours
+    uint64_t unlabelled = 0;         ///< cluster-boundary vertices next to a triangle without a cluster
     uint64_t total() const {
-        return pinched_vertices + non_disk_clusters + multi_arc_pairs + repeated_triples + few_neighbours;
+        return pinched_vertices + non_disk_clusters + multi_arc_pairs + repeated_triples + few_neighbours +
+               unlabelled;
     }
 };
 

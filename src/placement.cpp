@@ -11,6 +11,7 @@
 #include <eigen3/Eigen/Dense>
 #include <memory>
 
+#include "adjacency.hpp"
 #include "meshcvd/error.hpp"
 
 namespace meshcvd {
@@ -116,6 +117,15 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
             if (cluster_of_item[v] != kInvalid) vlist[fill[cluster_of_item[v]]++] = v;
     }
 
+    // Triangle items, closest placement: is every triangle at v in cluster c?
+    std::vector<uint32_t> vt_off, vt;
+    if (tri_items && placement == Placement::closest) build_vertex_triangles(input, vt_off, vt);
+    auto inside_only = [&](uint32_t v, uint32_t c) {
+        for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
+            if (cluster_of_item[vt[i]] != c) return false;
+        return true;
+    };
+
     std::unique_ptr<ClosestPointIndex> own_index;
     if (placement != Placement::closest && !index) {
         own_index = std::make_unique<ClosestPointIndex>(input);
@@ -177,12 +187,17 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
         double pos[3] = {cen[0], cen[1], cen[2]};
         if (placement == Placement::closest) {
             // Paper 6.1: the input vertex nearest the centroid (ties: lowest index).
+            // Triangle items: a vertex on the cluster's border is shared with a neighbour, which may pick
+            // it too (two coarse vertices at one point: zero-area triangles); vertices inside the cluster
+            // come first, the border only for a cluster without any.
             uint32_t best = kInvalid;
             double bd = HUGE_VAL;
-            for_each_point([&](uint32_t v) {
-                double d = d2_to(v, cen);
-                if (d < bd || (d == bd && v < best)) bd = d, best = v;
-            });
+            for (int pass = tri_items ? 0 : 1; pass < 2 && best == kInvalid; ++pass)
+                for_each_point([&](uint32_t v) {
+                    if (pass == 0 && !inside_only(v, c)) return;
+                    double d = d2_to(v, cen);
+                    if (d < bd || (d == bd && v < best)) bd = d, best = v;
+                });
             if (best != kInvalid)
                 for (int k = 0; k < 3; ++k) pos[k] = P[3 * std::size_t(best) + k];
         } else {

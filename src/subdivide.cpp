@@ -48,7 +48,8 @@ Edges number_edges(uint32_t nv, const std::vector<uint32_t>& tris) {
     std::vector<std::vector<uint32_t>> heavy(chunks);
     tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t chunk) {
         std::vector<uint32_t> L;
-        const uint32_t begin = chunk * kGrain, end = static_cast<uint32_t>(std::min<uint64_t>(nt, (uint64_t(chunk) + 1) * kGrain));
+        const uint32_t begin = chunk * kGrain,
+                       end = static_cast<uint32_t>(std::min<uint64_t>(nt, (uint64_t(chunk) + 1) * kGrain));
         for (uint32_t t = begin; t < end; ++t)
             for (uint32_t i = 0; i < 3; ++i) {
                 const uint32_t a = T[3 * t + i], b = T[3 * t + (i + 1) % 3];
@@ -97,15 +98,18 @@ void add_midpoints(std::vector<float>& P, uint32_t nv, const Edges& e, const std
         for (uint32_t k = begin; k < end; ++k) {
             const uint32_t a = e.ev[2ull * which[k]], b = e.ev[2ull * which[k] + 1];
             for (int c = 0; c < 3; ++c)
-                P[3ull * (nv + k) + c] = static_cast<float>(0.5 * (double(P[3ull * a + c]) + P[3ull * b + c]));
+                P[3ull * (nv + k) + c] =
+                    static_cast<float>(0.5 * (double(P[3ull * a + c]) + P[3ull * b + c]));
         }
     });
 }
 
 // One pass of long-edge splitting; returns the number of edges split (0: nothing to do or limit).
-uint32_t split_long_edges(Mesh& m, std::vector<uint32_t>& origin, double limit2, uint64_t max_triangles) {
-    const uint32_t nv = static_cast<uint32_t>(m.num_vertices()), nt = static_cast<uint32_t>(m.num_triangles());
-    const Edges e = number_edges(nv, m.triangles);
+// `e` are the edges of `m`.
+uint32_t split_long_edges(Mesh& m, std::vector<uint32_t>& origin, const Edges& e, double limit2,
+                          uint64_t max_triangles) {
+    const uint32_t nv = static_cast<uint32_t>(m.num_vertices()),
+                   nt = static_cast<uint32_t>(m.num_triangles());
     std::vector<uint32_t> mid(e.count, kInvalid), which;
     for (uint32_t k = 0; k < e.count; ++k)
         if (dist2(m.positions, e.ev[2ull * k], e.ev[2ull * k + 1]) > limit2) {
@@ -135,7 +139,8 @@ uint32_t split_long_edges(Mesh& m, std::vector<uint32_t>& origin, double limit2,
                 o += 3;
             };
             const uint32_t v[3] = {T[3 * t], T[3 * t + 1], T[3 * t + 2]};
-            const uint32_t s[3] = {mid[e.tri_edge[3 * t]], mid[e.tri_edge[3 * t + 1]], mid[e.tri_edge[3 * t + 2]]};
+            const uint32_t s[3] = {mid[e.tri_edge[3 * t]], mid[e.tri_edge[3 * t + 1]],
+                                   mid[e.tri_edge[3 * t + 2]]};
             const int k = (s[0] != kInvalid) + (s[1] != kInvalid) + (s[2] != kInvalid);
             // Rotations keep the corner order, hence the orientation.
             if (k == 0) {
@@ -148,7 +153,8 @@ uint32_t split_long_edges(Mesh& m, std::vector<uint32_t>& origin, double limit2,
             } else if (k == 2) {
                 const int j = s[0] == kInvalid ? 0 : s[1] == kInvalid ? 1 : 2;  // the unsplit edge
                 const int r = (j + 1) % 3;  // rotate so that the unsplit edge runs from c to a
-                const uint32_t a = v[r], b = v[(r + 1) % 3], c = v[(r + 2) % 3], m0 = s[r], m1 = s[(r + 1) % 3];
+                const uint32_t a = v[r], b = v[(r + 1) % 3], c = v[(r + 2) % 3], m0 = s[r],
+                               m1 = s[(r + 1) % 3];
                 emit(m0, b, m1);
                 // The quad a m0 m1 c is cut along its shorter diagonal.
                 if (dist2(P, a, m1) <= dist2(P, m0, c)) {
@@ -177,7 +183,8 @@ uint32_t split_long_edges(Mesh& m, std::vector<uint32_t>& origin, double limit2,
 // without a search: parent edge k gives edges 2k (from ev[2k] to the midpoint) and 2k+1, and
 // triangle t adds the inner edges 2E + 3t + {0, 1, 2} = (m0 m1), (m1 m2), (m2 m0).
 void subdivide_once(Mesh& m, std::vector<uint32_t>& origin, const Edges& e, Edges* next) {
-    const uint32_t nv = static_cast<uint32_t>(m.num_vertices()), nt = static_cast<uint32_t>(m.num_triangles());
+    const uint32_t nv = static_cast<uint32_t>(m.num_vertices()),
+                   nt = static_cast<uint32_t>(m.num_triangles());
     {
         std::vector<uint32_t> all(e.count);
         for (uint32_t k = 0; k < e.count; ++k) all[k] = k;
@@ -211,8 +218,9 @@ void subdivide_once(Mesh& m, std::vector<uint32_t>& origin, const Edges& e, Edge
                 // Half of parent edge k at vertex x.
                 auto half = [&](uint32_t k, uint32_t x) { return 2 * k + (e.ev[2ull * k] == x ? 0 : 1); };
                 const uint32_t in = 2 * E + 3 * t;  // (m0 m1), (m1 m2), (m2 m0)
-                const uint32_t ce[12] = {half(e0, a), in + 2, half(e2, a), half(e0, b), half(e1, b), in,
-                                         in + 1, half(e1, c), half(e2, c), in, in + 1, in + 2};
+                const uint32_t ce[12] = {half(e0, a), in + 2, half(e2, a), half(e0, b),
+                                         half(e1, b), in,     in + 1,      half(e1, c),
+                                         half(e2, c), in,     in + 1,      in + 2};
                 std::copy(ce, ce + 12, &next->tri_edge[12ull * t]);
                 next->ev[2ull * (in)] = m0, next->ev[2ull * in + 1] = m1;
                 next->ev[2ull * (in + 1)] = m1, next->ev[2ull * (in + 1) + 1] = m2;
@@ -237,7 +245,8 @@ RefineResult refine(const Mesh& mesh, const RefineOptions& o) {
         if (a >= nv0 || b >= nv0 || c >= nv0)
             throw InputError("", "vertex index out of range", "triangle " + std::to_string(i / 3));
         if (a == b || b == c || a == c)
-            throw InputError("", "repeated vertex index (clean the mesh first)", "triangle " + std::to_string(i / 3));
+            throw InputError("", "repeated vertex index (clean the mesh first)",
+                             "triangle " + std::to_string(i / 3));
     }
     RefineResult r;
     r.mesh = mesh;
@@ -245,15 +254,20 @@ RefineResult refine(const Mesh& mesh, const RefineOptions& o) {
     for (uint32_t t = 0; t < r.triangle_origin.size(); ++t) r.triangle_origin[t] = t;
     const uint64_t limit = std::min<uint64_t>(o.max_triangles, kMaxTriangles);
 
+    Edges e;  // of r.mesh whenever `have_edges`
+    bool have_edges = false;
     if (o.max_edge_ratio > 0 && std::isfinite(o.max_edge_ratio) && mesh.num_triangles() > 0) {
-        const Edges e = number_edges(nv0, mesh.triangles);
+        e = number_edges(nv0, mesh.triangles);
+        have_edges = true;
         double sum = 0;
-        for (uint32_t k = 0; k < e.count; ++k) sum += std::sqrt(dist2(mesh.positions, e.ev[2ull * k], e.ev[2ull * k + 1]));
+        for (uint32_t k = 0; k < e.count; ++k)
+            sum += std::sqrt(dist2(mesh.positions, e.ev[2ull * k], e.ev[2ull * k + 1]));
         const double limit_len = o.max_edge_ratio * sum / e.count;
         for (int pass = 0; pass < kMaxLongEdgePasses; ++pass) {
-            const uint32_t n = split_long_edges(r.mesh, r.triangle_origin, limit_len * limit_len, limit);
+            const uint32_t n = split_long_edges(r.mesh, r.triangle_origin, e, limit_len * limit_len, limit);
             if (n == 0) break;
             r.long_edge_splits += n;
+            e = number_edges(static_cast<uint32_t>(r.mesh.num_vertices()), r.mesh.triangles);
         }
     }
 
@@ -265,10 +279,11 @@ RefineResult refine(const Mesh& mesh, const RefineOptions& o) {
             if (n > limit / 4)
                 throw JobError("", "N too large: would need " + std::to_string(4 * n) + " triangles, limit " +
                                        std::to_string(limit));
-        Edges e = number_edges(static_cast<uint32_t>(r.mesh.num_vertices()), r.mesh.triangles);
+        if (!have_edges) e = number_edges(static_cast<uint32_t>(r.mesh.num_vertices()), r.mesh.triangles);
         for (uint32_t l = 0; l < levels; ++l) {
             // Vertices grow by the edge count, at most 1.5 triangles: bounded by the triangle limit.
-            if (r.mesh.num_vertices() + uint64_t(e.count) >= kInvalid) throw JobError("", "too many vertices");
+            if (r.mesh.num_vertices() + uint64_t(e.count) >= kInvalid)
+                throw JobError("", "too many vertices");
             Edges next;
             subdivide_once(r.mesh, r.triangle_origin, e, l + 1 < levels ? &next : nullptr);
             e = std::move(next);

@@ -35,7 +35,8 @@ struct Check {
 // through edges of exactly two triangles.
 Check check(const Mesh& m) {
     Check c;
-    const uint32_t nv = static_cast<uint32_t>(m.num_vertices()), nt = static_cast<uint32_t>(m.num_triangles());
+    const uint32_t nv = static_cast<uint32_t>(m.num_vertices()),
+                   nt = static_cast<uint32_t>(m.num_triangles());
     for (float x : m.positions) c.non_finite += !std::isfinite(x);
     for (uint32_t t = 0; t < nt; ++t) {
         const uint32_t* v = &m.triangles[3 * t];
@@ -54,7 +55,8 @@ Check check(const Mesh& m) {
             uint32_t a = m.triangles[3 * t + i], b = m.triangles[3 * t + (i + 1) % 3];
             hs.push_back({uint64_t(std::min(a, b)) << 32 | std::max(a, b), t, a < b});
         }
-    std::sort(hs.begin(), hs.end(), [](const H& x, const H& y) { return x.key < y.key || (x.key == y.key && x.t < y.t); });
+    std::sort(hs.begin(), hs.end(),
+              [](const H& x, const H& y) { return x.key < y.key || (x.key == y.key && x.t < y.t); });
     std::vector<uint32_t> parent(3ull * nt);
     std::iota(parent.begin(), parent.end(), 0u);
     auto find = [&](uint32_t x) {
@@ -102,7 +104,8 @@ double signed_volume(const Mesh& m) {
         const float* a = &m.positions[3 * m.triangles[3 * t]];
         const float* b = &m.positions[3 * m.triangles[3 * t + 1]];
         const float* c = &m.positions[3 * m.triangles[3 * t + 2]];
-        vol += (a[0] * (double(b[1]) * c[2] - double(b[2]) * c[1]) - a[1] * (double(b[0]) * c[2] - double(b[2]) * c[0]) +
+        vol += (a[0] * (double(b[1]) * c[2] - double(b[2]) * c[1]) -
+                a[1] * (double(b[0]) * c[2] - double(b[2]) * c[0]) +
                 a[2] * (double(b[0]) * c[1] - double(b[1]) * c[0])) /
                6.0;
     }
@@ -168,7 +171,8 @@ bool read_shared_ply(const std::string& path, Mesh& m) {
         f.read(reinterpret_cast<char*>(&n), 1);
         std::vector<int32_t> idx(n);
         f.read(reinterpret_cast<char*>(idx.data()), std::streamsize(4 * n));
-        for (int k = 1; k + 1 < n; ++k) add_triangle(m, uint32_t(idx[0]), uint32_t(idx[k]), uint32_t(idx[k + 1]));
+        for (int k = 1; k + 1 < n; ++k)
+            add_triangle(m, uint32_t(idx[0]), uint32_t(idx[k]), uint32_t(idx[k + 1]));
     }
     return bool(f);
 }
@@ -182,8 +186,8 @@ TEST(Clean, CleanMeshPassesUnchanged) {
     EXPECT_EQ(r.mesh.positions, m.positions);
     const CleanReport& p = r.report;
     EXPECT_EQ(p.welded_vertices + p.unreferenced_vertices + p.degenerate_triangles + p.duplicate_triangles +
-                  p.nonmanifold_edges_cut + p.nonmanifold_vertices_cut + p.vertex_copies + p.flipped_triangles +
-                  p.non_orientable_components,
+                  p.nonmanifold_edges_cut + p.nonmanifold_vertices_cut + p.vertex_copies +
+                  p.flipped_triangles + p.non_orientable_components,
               0u);
     EXPECT_EQ(p.components, 1u);
     for (uint32_t t = 0; t < r.triangle_origin.size(); ++t) ASSERT_EQ(r.triangle_origin[t], t);
@@ -254,8 +258,8 @@ TEST(Clean, DropsZeroAreaAndRepeatedIndex) {
     Mesh m = make_grid(2, 2);
     const uint32_t nt = static_cast<uint32_t>(m.num_triangles());
     const uint32_t p = add_vertex(m, 0.25, 0, 0);  // on the edge y = 0, between grid vertices 0 and 1
-    add_triangle(m, 0, p, 1);  // zero area, three distinct indices
-    add_triangle(m, 3, 3, 4);  // repeated index
+    add_triangle(m, 0, p, 1);                      // zero area, three distinct indices
+    add_triangle(m, 3, 3, 4);                      // repeated index
     const CleanResult r = clean(m);
     EXPECT_EQ(r.report.degenerate_triangles, 2u);
     EXPECT_EQ(r.mesh.num_triangles(), nt);
@@ -416,8 +420,7 @@ TEST(Clean, TwoConesTouchingAtTheirApex) {
     const uint32_t apex = add_vertex(m, 0, 0, 0);
     for (int side = -1; side <= 1; side += 2) {
         const uint32_t first = static_cast<uint32_t>(m.num_vertices());
-        for (int k = 0; k < 6; ++k)
-            add_vertex(m, std::cos(k * 1.0471976), std::sin(k * 1.0471976), side);
+        for (int k = 0; k < 6; ++k) add_vertex(m, std::cos(k * 1.0471976), std::sin(k * 1.0471976), side);
         for (uint32_t k = 0; k < 6; ++k) add_triangle(m, apex, first + k, first + (k + 1) % 6);
     }
     const CleanResult r = clean(m);
@@ -442,14 +445,16 @@ TEST(Clean, FixesOneFlippedTriangle) {
 TEST(Clean, TurnsInsideOutSphereOutward) {
     Mesh m = make_sphere(3000, 0.5);
     ASSERT_GT(signed_volume(m), 0);
-    for (std::size_t t = 0; t < m.num_triangles(); ++t) std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
+    for (std::size_t t = 0; t < m.num_triangles(); ++t)
+        std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
     const CleanResult r = clean(m);
     EXPECT_EQ(r.report.flipped_triangles, m.num_triangles());
     EXPECT_GT(signed_volume(r.mesh), 0);
     EXPECT_EQ(check(r.mesh).inconsistent_edges, 0u);
     // Half of it flipped: the closed sphere still comes out outward, whichever half was wrong.
     Mesh h = make_sphere(3000, 0.5);
-    for (std::size_t t = 0; t < h.num_triangles(); t += 2) std::swap(h.triangles[3 * t + 1], h.triangles[3 * t + 2]);
+    for (std::size_t t = 0; t < h.num_triangles(); t += 2)
+        std::swap(h.triangles[3 * t + 1], h.triangles[3 * t + 2]);
     const CleanResult rh = clean(h);
     EXPECT_GT(signed_volume(rh.mesh), 0);
     EXPECT_EQ(check(rh.mesh).inconsistent_edges, 0u);
@@ -458,7 +463,8 @@ TEST(Clean, TurnsInsideOutSphereOutward) {
 TEST(Clean, OpenComponentKeepsMajorityOrientation) {
     Mesh m = make_grid(4, 4);
     // Flip all but a few: the few get flipped back.
-    for (std::size_t t = 3; t < m.num_triangles(); ++t) std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
+    for (std::size_t t = 3; t < m.num_triangles(); ++t)
+        std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
     const CleanResult r = clean(m);
     EXPECT_EQ(r.report.flipped_triangles, 3u);
     EXPECT_EQ(check(r.mesh).inconsistent_edges, 0u);
@@ -493,7 +499,8 @@ TEST(Clean, DropsSmallComponents) {
     Mesh m = make_sphere(2000, 0);
     Mesh speck = make_sphere(100, 0);
     const uint32_t base = static_cast<uint32_t>(m.num_vertices());
-    for (std::size_t i = 0; i < speck.positions.size(); ++i) m.positions.push_back(speck.positions[i] * 0.05f + 3);
+    for (std::size_t i = 0; i < speck.positions.size(); ++i)
+        m.positions.push_back(speck.positions[i] * 0.05f + 3);
     for (uint32_t x : speck.triangles) m.triangles.push_back(base + x);
     CleanOptions o;
     o.min_component_share = 0.01;
@@ -541,8 +548,10 @@ TEST(Clean, RejectsBadInput) {
 TEST(Clean, SameResultAtAnyThreadCount) {
     // A dirty mesh: soup of a torus with flipped, duplicated and fused parts.
     Mesh m = soup(make_torus(20000, 0.35, 0.8));
-    for (std::size_t t = 0; t < m.num_triangles(); t += 7) std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
-    for (std::size_t t = 0; t < 3000; t += 3) m.triangles.insert(m.triangles.end(), &m.triangles[3 * t], &m.triangles[3 * t] + 3);
+    for (std::size_t t = 0; t < m.num_triangles(); t += 7)
+        std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
+    for (std::size_t t = 0; t < 3000; t += 3)
+        m.triangles.insert(m.triangles.end(), &m.triangles[3 * t], &m.triangles[3 * t] + 3);
     // A fin on many edges: triangles hanging off existing edges.
     const std::size_t nt = m.num_triangles();
     for (std::size_t t = 0; t < nt; t += 101) {
@@ -628,7 +637,8 @@ TEST(Refine, SplitsLongEdges) {
             for (int i = 0; i < 3; ++i) {
                 const float* p = &x.positions[3 * x.triangles[3 * t + i]];
                 const float* q = &x.positions[3 * x.triangles[3 * t + (i + 1) % 3]];
-                best = std::max(best, std::hypot(double(p[0]) - q[0], double(p[1]) - q[1], double(p[2]) - q[2]));
+                best =
+                    std::max(best, std::hypot(double(p[0]) - q[0], double(p[1]) - q[1], double(p[2]) - q[2]));
             }
         return best;
     };
@@ -706,17 +716,17 @@ TEST(Clean, SharedNastyMeshes) {
         const Check cf = check(f.mesh);
         EXPECT_TRUE(cf.ok());
         EXPECT_EQ(cf.inconsistent_edges, c.inconsistent_edges * 2);
-        std::printf("%-18s in %zu tris: welded %llu unref %llu degen %llu dup %llu nm-edges %llu nm-verts %llu "
-                    "copies %llu flipped %llu non-orientable %llu components %llu\n",
-                    k.name, m.num_triangles(), (unsigned long long)r.report.welded_vertices,
-                    (unsigned long long)r.report.unreferenced_vertices,
-                    (unsigned long long)r.report.degenerate_triangles,
-                    (unsigned long long)r.report.duplicate_triangles,
-                    (unsigned long long)r.report.nonmanifold_edges_cut,
-                    (unsigned long long)r.report.nonmanifold_vertices_cut,
-                    (unsigned long long)r.report.vertex_copies, (unsigned long long)r.report.flipped_triangles,
-                    (unsigned long long)r.report.non_orientable_components,
-                    (unsigned long long)r.report.components);
+        std::printf(
+            "%-18s in %zu tris: welded %llu unref %llu degen %llu dup %llu nm-edges %llu nm-verts %llu "
+            "copies %llu flipped %llu non-orientable %llu components %llu\n",
+            k.name, m.num_triangles(), (unsigned long long)r.report.welded_vertices,
+            (unsigned long long)r.report.unreferenced_vertices,
+            (unsigned long long)r.report.degenerate_triangles,
+            (unsigned long long)r.report.duplicate_triangles,
+            (unsigned long long)r.report.nonmanifold_edges_cut,
+            (unsigned long long)r.report.nonmanifold_vertices_cut, (unsigned long long)r.report.vertex_copies,
+            (unsigned long long)r.report.flipped_triangles,
+            (unsigned long long)r.report.non_orientable_components, (unsigned long long)r.report.components);
     }
     if (found == 0) GTEST_SKIP() << "shared meshes not found in " << dir;
 }
