@@ -13,6 +13,12 @@ jobs=$(nproc)
 echo "== 1/3 optimized build and tests"
 scripts/build.sh
 ctest --test-dir build --output-on-failure -j "$jobs"
+echo "-- install + find_package(meshcvd) from the prefix"
+rm -rf build/prefix build/consumer
+cmake --install build --prefix build/prefix >/dev/null
+cmake -S tests/consumer -B build/consumer -G Ninja -DCMAKE_PREFIX_PATH="$PWD/build/prefix" >/dev/null
+cmake --build build/consumer >/dev/null
+build/consumer/consumer
 [ "${1:-}" = "--quick" ] && exit 0
 
 echo "== 2/3 AddressSanitizer + UndefinedBehaviorSanitizer build and tests"

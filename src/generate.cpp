@@ -256,8 +256,8 @@ Mesh make_double_torus(uint32_t num_triangles, uint64_t /*seed*/) {
         double h = std::max(k - std::fabs(a - b), 0.0) / k;
         return std::min(a, b) - h * h * k * 0.25;
     };
-    // A marching-tetrahedra surface has roughly 2.6 * res^2 triangles per unit of area at this box.
-    uint32_t res = std::max<uint32_t>(16, static_cast<uint32_t>(std::sqrt(num_triangles / 4.0)));
+    // Measured: this box gives about 37 * res^2 triangles.
+    uint32_t res = std::max<uint32_t>(16, static_cast<uint32_t>(std::sqrt(num_triangles / 37.0)));
     return detail::polygonize(f, {-2.5, -1.5, -0.5}, {2.5, 1.5, 0.5}, res);
 }
 

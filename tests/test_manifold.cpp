@@ -67,7 +67,7 @@ Clustering library_clustering(const Mesh& m, uint32_t n, uint64_t seed = 0) {
 
 TEST(Manifold, FixturesAreWhatTheySayTheyAre) {
     EXPECT_EQ(genus_of(make_torus(20000)), 1);
-    EXPECT_EQ(genus_of(make_double_torus(2500)), 2);
+    EXPECT_EQ(genus_of(make_double_torus(20000)), 2);
     for (const Mesh& m : {thin_slab(), sphere_with_tiny_handle()}) {
         Topology t = check_topology(m);
         EXPECT_TRUE(t.closed && t.manifold && t.oriented);
@@ -108,7 +108,7 @@ TEST(Manifold, ThinToriAtSmallN) {
 }
 
 TEST(Manifold, DoubleToriAtSmallN) {
-    Mesh m = make_double_torus(2500);
+    Mesh m = make_double_torus(20000);
     for (uint32_t n : kSmallN) {
         std::string what = "double torus N " + std::to_string(n);
         expect_promise(build_dual(m, bfs_clustering(m, n, n)).mesh, n, what + " bfs", -1, 1);
@@ -149,7 +149,7 @@ TEST(Manifold, PreserveTopologyOnToriAndDoubleTori) {
     DualOptions keep;
     keep.preserve_topology = true;
     Mesh t = make_torus(20000, 0.35, 0.5, 5);
-    Mesh d = make_double_torus(2500);
+    Mesh d = make_double_torus(20000);
     for (uint32_t n : {10u, 20u, 50u, 100u}) {
         expect_promise(build_dual(t, library_clustering(t, n), keep).mesh, n, "torus N " + std::to_string(n),
                        1, 1);
@@ -168,7 +168,7 @@ TEST(Manifold, PreserveTopologyNamesTheSmallestN) {
     } catch (const JobError& e) {
         EXPECT_NE(std::string(e.what()).find("smallest N that works is 7"), std::string::npos) << e.what();
     }
-    Mesh d = make_double_torus(2500);
+    Mesh d = make_double_torus(20000);
     EXPECT_THROW(build_dual(d, bfs_clustering(d, 9, 1), keep), JobError);
     // The named N does work: the minimal triangulations (7 vertices for a torus, 10 for genus 2) are reached.
     expect_promise(build_dual(t, bfs_clustering(t, 7, 1), keep).mesh, 7, "torus N 7", 1, 1, false);
@@ -177,7 +177,7 @@ TEST(Manifold, PreserveTopologyNamesTheSmallestN) {
 
 TEST(Manifold, ContractionReachesExactlyTheTarget) {
     // The construction behind the fallback, alone: every label reached and the topology kept.
-    Mesh m = make_double_torus(2500);
+    Mesh m = make_double_torus(20000);
     Adjacency adj = build_adjacency(m);
     for (uint32_t n : {12u, 40u, 200u}) {
         Clustering c = bfs_clustering(m, n, n, ItemKind::vertices);
