@@ -17,6 +17,7 @@
 #include "meshcvd/clean.hpp"
 #include "meshcvd/error.hpp"
 #include "meshcvd/generate.hpp"
+#include "meshcvd/quality.hpp"
 
 using namespace meshcvd;
 
@@ -688,6 +689,13 @@ TEST(Clean, SharedNastyMeshes) {
         EXPECT_TRUE(c.ok());
         EXPECT_EQ(c.nonmanifold_edges, 0u);
         EXPECT_EQ(c.nonmanifold_vertices, 0u);
+        // The project's own checker agrees.
+        const Topology tp = check_topology(r.mesh);
+        EXPECT_EQ(tp.nonmanifold_edges, 0u);
+        EXPECT_EQ(tp.nonmanifold_vertices, 0u);
+        EXPECT_EQ(tp.degenerate_triangles, 0u);
+        EXPECT_EQ(tp.duplicate_triangles, 0u);
+        EXPECT_EQ(tp.unreferenced_vertices, 0u);
         // Inconsistent edges can only remain inside non-orientable components.
         if (r.report.non_orientable_components == 0) {
             EXPECT_EQ(c.inconsistent_edges, 0u);

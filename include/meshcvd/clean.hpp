@@ -11,7 +11,8 @@
 
 namespace meshcvd {
 
-/// Every step can be switched off; all are on by default. Steps run in the order listed.
+/// Every step can be switched off; all are on by default. Order: check, weld, degenerate, duplicates,
+/// cut, orient, small components, unreferenced vertices.
 struct CleanOptions {
     bool weld = true;               ///< merge vertices at exactly equal positions (-0 equals +0)
     bool drop_unreferenced = true;  ///< drop vertices no remaining triangle uses
