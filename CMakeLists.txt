@@ -20,6 +20,7 @@ find_package(TBB REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(embree 3 REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(DEFLATE REQUIRED IMPORTED_TARGET libdeflate)
 find_path(FAST_FLOAT_INCLUDE fast_float/fast_float.h REQUIRED)
@@ -44,7 +45,7 @@ target_compile_options(meshcvd PRIVATE ${MESHCVD_WARNINGS})
 target_include_directories(meshcvd
   PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
   PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/io ${FAST_FLOAT_INCLUDE})
-target_link_libraries(meshcvd PRIVATE TBB::tbb ZLIB::ZLIB PkgConfig::DEFLATE embree Threads::Threads)
+target_link_libraries(meshcvd PRIVATE TBB::tbb ZLIB::ZLIB PkgConfig::DEFLATE embree Eigen3::Eigen Threads::Threads)
 target_compile_definitions(meshcvd PRIVATE MESHCVD_VERSION="${PROJECT_VERSION}")
 set_target_properties(meshcvd PROPERTIES POSITION_INDEPENDENT_CODE ON)
 

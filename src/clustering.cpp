@@ -820,6 +820,15 @@ uint32_t reseed_empty(const ItemGraph& g, std::vector<uint32_t>& labels, uint32_
 }  // namespace
 
 Clustering cluster(const Mesh& mesh, const ClusterOptions& options) {
+    auto t = Clock::now();
+    const Adjacency adj = build_adjacency(mesh);
+    const double seconds_adjacency = seconds_since(t);
+    Clustering out = cluster(mesh, adj, options);
+    out.stats.seconds_adjacency = seconds_adjacency;
+    return out;
+}
+
+Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions& options) {
     const uint32_t num_clusters = options.num_clusters;
     if (num_clusters == 0) throw JobError("", "the number of clusters must be at least 1");
     auto progress = [&](double f) {
@@ -831,9 +840,6 @@ Clustering cluster(const Mesh& mesh, const ClusterOptions& options) {
     ClusterStats& st = out.stats;
 
     auto t = Clock::now();
-    const Adjacency adj = build_adjacency(mesh);
-    st.seconds_adjacency = seconds_since(t);
-    t = Clock::now();
     const ItemGraph g = build_item_graph(mesh, adj, options.items, options.gradation, options.threads);
     st.seconds_item_graph = seconds_since(t);
     progress(0.1);

@@ -76,4 +76,8 @@ uint64_t split_disconnected(const ItemGraph& g, std::vector<uint32_t>& labels, u
 /// F of eq. 7 (items with kInvalid labels are ignored).
 double energy(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters);
 
+/// cluster() (include/meshcvd/cluster.hpp) on an adjacency the caller already has, so the pipeline
+/// builds it once for clustering and dual. stats.seconds_adjacency is left 0.
+Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions& options);
+
 }  // namespace meshcvd

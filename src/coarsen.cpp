@@ -8,7 +8,10 @@
 #include <cmath>
 #include <string>
 
+#include "adjacency.hpp"
 #include "closest_point.hpp"
+#include "clustering.hpp"
+#include "dual_internal.hpp"
 #include "improve.hpp"
 #include "meshcvd/error.hpp"
 #include "placement.hpp"
@@ -143,8 +146,11 @@ Result coarsen(const Mesh& input, const Options& options) {
     st.refined_triangles = work.num_triangles();
     st.seconds_refine = since(t);
 
-    // cluster (paper, 5.1 to 5.5)
+    // cluster (paper, 5.1 to 5.5); the adjacency serves the dual too.
     t = Clock::now();
+    report(options, "adjacency", 0);
+    const Adjacency adj = build_adjacency(work);
+    const double seconds_adjacency = since(t);
     ClusterOptions kopt;
     kopt.num_clusters = n;
     kopt.items = options.items;
@@ -153,8 +159,9 @@ Result coarsen(const Mesh& input, const Options& options) {
     kopt.gradation = options.gradation;
     kopt.max_passes = options.max_passes;
     kopt.progress = options.progress;
-    Clustering clustering = cluster(work, kopt);
+    Clustering clustering = cluster(work, adj, kopt);
     st.cluster = clustering.stats;
+    st.cluster.seconds_adjacency = seconds_adjacency;
     st.seconds_cluster = since(t);
 
     // dual-friendly repair + dual (paper, 6.2)
@@ -164,7 +171,7 @@ Result coarsen(const Mesh& input, const Options& options) {
     dopt.manifold = options.manifold;
     dopt.preserve_topology = options.preserve_topology;
     dopt.placement = options.placement;
-    DualResult dual = build_dual(work, clustering, dopt);
+    DualResult dual = build_dual(work, adj, clustering, dopt);
     st.dual = dual.stats;
     st.seconds_dual = since(t);
 

@@ -12,7 +12,7 @@
 #include "adjacency.hpp"
 
 // Eigen3 is not yet a CMake dependency (find_package(Eigen3)); its headers include each other relatively.
-#include <eigen3/Eigen/Dense>
+#include <Eigen/Dense>
 
 namespace meshcvd {
 

@@ -67,7 +67,9 @@ TEST_P(SharedMesh, EveryMeshCoarsensToAManifoldWithExactlyN) {
         // Closed wherever the cleaned input is closed.
         meshcvd::CleanResult c = meshcvd::clean(in);
         meshcvd::Topology tc = meshcvd::check_topology(c.mesh);
-        if (tc.closed) EXPECT_TRUE(t.closed) << t.boundary_edges << " boundary edges";
+        if (tc.closed) {
+            EXPECT_TRUE(t.closed) << t.boundary_edges << " boundary edges";
+        }
         EXPECT_EQ(r.cluster_of_item.size(), in.num_triangles());
         std::printf("  %-28s N=%-6u %6.2f s  genus %lld -> %lld, components %llu -> %llu, %s\n",
                     f.substr(f.rfind('/') + 1).c_str(), n, s, (long long)r.stats.dual.genus_in,

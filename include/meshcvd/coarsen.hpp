@@ -32,7 +32,7 @@ struct Options {
     double min_items_per_vertex = 10.0;
     uint64_t max_triangles = 200000000;  ///< memory limit for refinement (JobError beyond)
     uint32_t flip_passes = 10;           ///< edge-flip passes of the clean-up (0: none)
-    uint32_t smoothing_steps = 3;        ///< tangential smoothing steps projected to the input (0: none)
+    uint32_t smoothing_steps = 10;       ///< tangential smoothing steps projected to the input (0: none)
     uint32_t max_passes = 1000;          ///< safety cap on minimization passes
     ProgressFn progress;                 ///< optional; the library never prints
 };
