@@ -48,6 +48,131 @@ Mesh keep_triangles(const Mesh& m, const std::vector<uint8_t>& keep, std::vector
     return out;
 }
 
+// A non-orientable component (a Moebius-like band: clean leaves it as it is) cannot give an oriented
+// output. Orient it along a breadth-first spanning tree and drop the triangles on the far side of each
+// edge where that orientation conflicts: the band is cut open along that seam. Returns triangles dropped.
+uint64_t cut_non_orientable(Mesh& m, std::vector<uint32_t>& tri_origin, std::vector<uint32_t>& vert_of_input) {
+    const Adjacency adj = build_adjacency(m);
+    const uint32_t nt = static_cast<uint32_t>(m.num_triangles());
+    const uint32_t* T = m.triangles.data();
+    std::vector<uint8_t> flip(nt, 0), seen(nt, 0), drop(nt, 0);
+    std::vector<uint32_t> queue;
+    // +1 when triangle t runs a -> b, -1 when it runs b -> a.
+    auto dir = [&](uint32_t t, uint32_t a, uint32_t b) {
+        for (int i = 0; i < 3; ++i)
+            if (T[3 * t + i] == a && T[3 * t + (i + 1) % 3] == b) return 1;
+        return -1;
+    };
+    for (uint32_t s = 0; s < nt; ++s) {
+        if (seen[s]) continue;
+        seen[s] = 1;
+        queue.assign(1, s);
+        for (size_t q = 0; q < queue.size(); ++q) {
+            const uint32_t t = queue[q];
+            if (drop[t]) continue;
+            for (int i = 0; i < 3; ++i) {
+                const uint32_t nb = adj.tri_neighbors[3 * t + i];
+                if (nb == kInvalid) continue;
+                const uint32_t a = T[3 * t + i], b = T[3 * t + (i + 1) % 3];
+                const int et = flip[t] ? -1 : 1;           // t runs a -> b (as oriented)
+                const uint8_t want = dir(nb, a, b) == et;  // nb must run b -> a
+                if (!seen[nb]) {
+                    seen[nb] = 1;
+                    flip[nb] = want;
+                    queue.push_back(nb);
+                } else if (flip[nb] != want && !drop[nb]) {
+                    drop[nb] = 1;
+                }
+            }
+        }
+    }
+    std::vector<uint8_t> keep(nt);
+    uint64_t dropped = 0;
+    for (uint32_t t = 0; t < nt; ++t) {
+        keep[t] = !drop[t];
+        dropped += drop[t];
+        if (flip[t]) std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
+    }
+    std::vector<uint32_t> vmap;
+    m = keep_triangles(m, keep, tri_origin, vmap);
+    for (auto& v : vert_of_input)
+        if (v != kInvalid) v = vmap[v];
+    return dropped;
+}
+
+// Holes much smaller than the output's edge length (pin-holes of scans, the slits left where clean cut
+// non-manifold edges apart) cannot stay holes in the coarse mesh: each output loop needs at least three
+// vertices. Unless the topology is to be kept, close each boundary loop shorter than `max_perimeter`
+// with a fan around its centroid (oriented to match: every boundary edge a -> b gets the triangle
+// b, a, centre). Clean's output is manifold, so every loop is a simple cycle. Returns loops closed.
+uint64_t fill_small_holes(Mesh& m, double max_perimeter, std::vector<uint32_t>& tri_origin) {
+    const Adjacency adj = build_adjacency(m);
+    const uint32_t nt = static_cast<uint32_t>(m.num_triangles());
+    // next[a] = b for the boundary half-edge a -> b (one per boundary vertex of a manifold mesh).
+    std::vector<uint32_t> next(m.num_vertices(), kInvalid);
+    for (uint32_t h = 0; h < 3 * nt; ++h) {
+        if (adj.edge_degree(adj.tri_edges[h]) != 1) continue;
+        const uint32_t t = h / 3, i = h % 3;
+        const uint32_t a = m.triangles[3 * t + i], b = m.triangles[3 * t + (i + 1) % 3];
+        if (next[a] != kInvalid) return 0;  // not a simple boundary (should not happen after clean)
+        next[a] = b;
+    }
+    auto pos = [&](uint32_t v, int k) { return static_cast<double>(m.positions[3ull * v + k]); };
+    std::vector<uint8_t> done(m.num_vertices(), 0);
+    std::vector<uint32_t> loop;
+    uint64_t filled = 0;
+    for (uint32_t s = 0; s < next.size(); ++s) {
+        if (next[s] == kInvalid || done[s]) continue;
+        loop.clear();
+        double perimeter = 0;
+        bool closed = false;
+        for (uint32_t v = s; !done[v]; v = next[v]) {
+            done[v] = 1;
+            loop.push_back(v);
+            const uint32_t w = next[v];
+            if (w == kInvalid) break;
+            double d2 = 0;
+            for (int k = 0; k < 3; ++k) d2 += (pos(w, k) - pos(v, k)) * (pos(w, k) - pos(v, k));
+            perimeter += std::sqrt(d2);
+            if (w == s) {
+                closed = true;
+                break;
+            }
+        }
+        if (!closed || loop.size() < 3 || perimeter >= max_perimeter) continue;
+        double c[3] = {0, 0, 0};
+        for (uint32_t v : loop)
+            for (int k = 0; k < 3; ++k) c[k] += pos(v, k) / loop.size();
+        const uint32_t centre = static_cast<uint32_t>(m.num_vertices());
+        for (int k = 0; k < 3; ++k) m.positions.push_back(static_cast<float>(c[k]));
+        for (uint32_t v : loop) {
+            m.triangles.push_back(next[v]);
+            m.triangles.push_back(v);
+            m.triangles.push_back(centre);
+            tri_origin.push_back(kInvalid);
+        }
+        ++filled;
+    }
+    return filled;
+}
+
+double mesh_area(const Mesh& m) {
+    double area = 0;
+    for (size_t t = 0; t < m.num_triangles(); ++t) {
+        const float* a = &m.positions[3 * m.triangles[3 * t]];
+        const float* b = &m.positions[3 * m.triangles[3 * t + 1]];
+        const float* c = &m.positions[3 * m.triangles[3 * t + 2]];
+        double u[3], w[3];
+        for (int k = 0; k < 3; ++k) {
+            u[k] = double(b[k]) - a[k];
+            w[k] = double(c[k]) - a[k];
+        }
+        const double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
+        area += 0.5 * std::sqrt(x * x + y * y + z * z);
+    }
+    return area;
+}
+
 }  // namespace
 
 Result coarsen(const Mesh& input, const Options& options) {
@@ -82,6 +207,23 @@ Result coarsen(const Mesh& input, const Options& options) {
     std::vector<uint32_t> tri_origin = std::move(cleaned.triangle_origin);   // work triangle -> input triangle
     std::vector<uint32_t> vert_of_input = std::move(cleaned.vertex_of_input_vertex);  // input v -> work v
     if (work.num_triangles() == 0) throw InputError("", "no triangles left after clean-up (all degenerate)");
+    // Cutting a non-orientable band leaves dangling pieces: clean them again (no welding, or the cut
+    // would close), a bounded number of times.
+    uint64_t non_orientable = st.clean.non_orientable_components;
+    for (int round = 0; round < 4 && options.clean && copt.orient && non_orientable > 0; ++round) {
+        st.non_orientable_triangles_cut += cut_non_orientable(work, tri_origin, vert_of_input);
+        CleanOptions again = copt;
+        again.weld = false;
+        CleanResult c2 = clean(work, again);
+        for (auto& o : c2.triangle_origin) o = tri_origin[o];
+        tri_origin = std::move(c2.triangle_origin);
+        for (auto& v : vert_of_input)
+            if (v != kInvalid) v = c2.vertex_of_input_vertex[v];
+        work = std::move(c2.mesh);
+        non_orientable = c2.report.non_orientable_components;
+        st.clean.vertex_copies += c2.report.vertex_copies;
+        if (work.num_triangles() == 0) throw InputError("", "no triangles left after cutting non-orientable parts");
+    }
 
     // Small components: those whose area share of N is below min_component_vertices are dropped
     // (floating specks of scans), unless the user keeps them.
@@ -119,6 +261,11 @@ Result coarsen(const Mesh& input, const Options& options) {
                                    std::to_string(comps.count) + " components: the smallest N is " +
                                    std::to_string(comps.count * 4ull));
         }
+    }
+    // Close holes too small to stay holes at this N (paper 6.3: the clustering filters small topology).
+    if (options.clean && options.fill_small_holes && !options.preserve_topology) {
+        const double edge = std::sqrt(2.0 * mesh_area(work) / (std::sqrt(3.0) * n));
+        st.holes_filled = fill_small_holes(work, 3.0 * edge, tri_origin);
     }
     st.cleaned_vertices = work.num_vertices();
     st.cleaned_triangles = work.num_triangles();
@@ -203,6 +350,7 @@ Result coarsen(const Mesh& input, const Options& options) {
         // An input triangle refined into several takes the cluster of its first piece.
         for (size_t w = 0; w < tri_origin.size(); ++w) {
             uint32_t o = tri_origin[w];
+            if (o == kInvalid) continue;  // a triangle that closes a hole
             if (result.cluster_of_item[o] == kInvalid) result.cluster_of_item[o] = dual.cluster_of_item[w];
         }
     } else {

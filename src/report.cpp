@@ -76,6 +76,8 @@ std::string stats_json(const Stats& s) {
         .add("flipped_triangles", c.flipped_triangles)
         .add("non_orientable_components", c.non_orientable_components)
         .add("components", c.components)
+        .add("non_orientable_triangles_cut", s.non_orientable_triangles_cut)
+        .add("holes_filled", s.holes_filled)
         .add("small_components_dropped", s.small_components_dropped)
         .add("small_component_triangles_dropped", s.small_component_triangles_dropped);
     Obj cl;
@@ -144,7 +146,9 @@ std::string stats_text(const Stats& s) {
     item(c.nonmanifold_vertices_cut, "non-manifold vertices cut");
     item(c.flipped_triangles, "triangles flipped");
     item(c.non_orientable_components, "non-orientable components");
+    item(s.non_orientable_triangles_cut, "triangles cut out of non-orientable bands");
     item(s.small_components_dropped, "small components dropped");
+    item(s.holes_filled, "small holes closed");
     std::snprintf(b, sizeof b, "clean      %s -> %llu vertices, %llu triangles (%.3f s)\n",
                   cl.empty() ? "nothing to repair" : cl.c_str(), (unsigned long long)s.cleaned_vertices,
                   (unsigned long long)s.cleaned_triangles, s.seconds_clean);

@@ -28,6 +28,9 @@ struct Options {
     /// of N) are dropped and counted, unless keep_small_components.
     bool keep_small_components = false;
     uint32_t min_component_vertices = 4;
+    /// Close boundary loops shorter than three output edge lengths (not with preserve_topology):
+    /// such holes cannot stay holes at this N (each output loop needs three vertices).
+    bool fill_small_holes = true;
     /// Refine the input first when it has fewer than this many items per requested vertex.
     double min_items_per_vertex = 10.0;
     uint64_t max_triangles = 200000000;  ///< memory limit for refinement (JobError beyond)
@@ -44,6 +47,9 @@ struct Stats {
     uint64_t cleaned_vertices = 0, cleaned_triangles = 0;
     uint64_t refined_triangles = 0;     ///< triangles clustered (after refinement)
     uint32_t long_edge_splits = 0, subdivisions = 0;
+    /// Triangles dropped to cut non-orientable bands open along a seam (they cannot be oriented).
+    uint64_t non_orientable_triangles_cut = 0;
+    uint64_t holes_filled = 0;  ///< boundary loops closed by fill_small_holes
     uint64_t small_components_dropped = 0, small_component_triangles_dropped = 0;
     ClusterStats cluster;
     DualStats dual;
