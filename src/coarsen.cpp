@@ -173,6 +173,59 @@ double mesh_area(const Mesh& m) {
     return area;
 }
 
+bool zero_area(const Mesh& m, size_t t) {
+    const float* a = &m.positions[3 * m.triangles[3 * t]];
+    const float* b = &m.positions[3 * m.triangles[3 * t + 1]];
+    const float* c = &m.positions[3 * m.triangles[3 * t + 2]];
+    double u[3], w[3];
+    for (int k = 0; k < 3; ++k) {
+        u[k] = double(b[k]) - a[k];
+        w[k] = double(c[k]) - a[k];
+    }
+    return u[1] * w[2] - u[2] * w[1] == 0 && u[2] * w[0] - u[0] * w[2] == 0 && u[0] * w[1] - u[1] * w[0] == 0;
+}
+
+// The promise excludes zero-area triangles, but placement can put two clusters' vertices on one
+// input vertex, or three on one line of a flat part. Move the vertices of such triangles to their
+// cluster's projected centroid, then, where still needed, a little towards their neighbours' centroid.
+// Returns vertices moved.
+uint64_t fix_zero_area(Mesh& out, const std::vector<float>& projected) {
+    uint64_t moved = 0;
+    for (int round = 0; round < 8; ++round) {
+        std::vector<uint32_t> bad;
+        for (size_t t = 0; t < out.num_triangles(); ++t)
+            if (zero_area(out, t))
+                for (int c = 0; c < 3; ++c) bad.push_back(out.triangles[3 * t + c]);
+        if (bad.empty()) break;
+        std::sort(bad.begin(), bad.end());
+        bad.erase(std::unique(bad.begin(), bad.end()), bad.end());
+        if (round == 0 && !projected.empty()) {
+            for (uint32_t v : bad) std::copy(&projected[3ull * v], &projected[3ull * v] + 3, &out.positions[3ull * v]);
+        } else {
+            // Neighbour centroids, from the triangles around each bad vertex.
+            std::vector<double> sum(3 * bad.size(), 0.0);
+            std::vector<uint32_t> cnt(bad.size(), 0);
+            for (size_t t = 0; t < out.num_triangles(); ++t)
+                for (int c = 0; c < 3; ++c) {
+                    auto it = std::lower_bound(bad.begin(), bad.end(), out.triangles[3 * t + c]);
+                    if (it == bad.end() || *it != out.triangles[3 * t + c]) continue;
+                    const size_t i = it - bad.begin();
+                    for (int d = 1; d < 3; ++d)
+                        for (int k = 0; k < 3; ++k) sum[3 * i + k] += out.positions[3ull * out.triangles[3 * t + (c + d) % 3] + k];
+                    cnt[i] += 2;
+                }
+            const double f = 0.02 * (round + 1);
+            for (size_t i = 0; i < bad.size(); ++i)
+                for (int k = 0; k < 3; ++k) {
+                    float& x = out.positions[3ull * bad[i] + k];
+                    x = static_cast<float>(x + f * (sum[3 * i + k] / cnt[i] - x));
+                }
+        }
+        moved += bad.size();
+    }
+    return moved;
+}
+
 }  // namespace
 
 Result coarsen(const Mesh& input, const Options& options) {
@@ -341,6 +394,17 @@ Result coarsen(const Mesh& input, const Options& options) {
         ImproveStats is = improve_mesh(out, index, iopt, options.threads);
         st.flips = is.flips;
         st.smoothing_steps = is.smoothing_steps;
+    }
+    {
+        bool any = false;
+        for (size_t k = 0; k < out.num_triangles() && !any; ++k) any = zero_area(out, k);
+        if (any) {
+            std::vector<float> projected = options.placement == Placement::project
+                                               ? std::vector<float>()
+                                               : place_vertices(work, options.items, dual.cluster_of_item, n,
+                                                                Placement::project, &index, options.threads);
+            st.degenerate_fixes = fix_zero_area(out, projected);
+        }
     }
     st.seconds_improve = since(t);
 

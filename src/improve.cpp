@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <cstdlib>
 #include <vector>
 
 #include "adjacency.hpp"
@@ -296,6 +297,10 @@ public:
         const double sh = std::sin(opt_.feature_angle_deg * kPi / 360.0);
         const double crease_lambda = 0.5 * sh * sh;
         std::vector<V3> vn(nv, V3{0, 0, 0});  // unit vertex normals, old positions
+        // 0: free (tangential), 1: slides along a crease line, 2: held (corner, boundary, locked).
+        std::vector<uint8_t> kind(nv, 0);
+        for (uint32_t v = 0; v < nv; ++v)
+            if (fixed[v]) kind[v] = 2;
         parallel(nv, [&](uint32_t v) {
             Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
             V3 n{0, 0, 0};
@@ -311,7 +316,7 @@ public:
             }
             double ln = norm(n);
             if (ln > 0) vn[v] = (1.0 / ln) * n;
-            if (!(sa > 0)) return;
+            if (!(sa > 0) || kind[v] == 2) return;
             Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
             es.computeDirect(C / sa, Eigen::EigenvaluesOnly);
             // ascending: [1] is the middle one. The input must agree (see input_creases()). A crease
@@ -320,30 +325,93 @@ public:
             bool sliver = false;
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
                 sliver = sliver || tmin[vt[i]] < kReliableAngle;
-            if (es.eigenvalues()[1] > crease_lambda && input_crease_[v] && !sliver) fixed[v] = 1;
+            if (es.eigenvalues()[1] > crease_lambda && input_crease_[v] && !sliver)
+                kind[v] = opt_.slide_creases ? 1 : 2;
         });
 
-        fixed_count_ = static_cast<uint32_t>(std::count(fixed.begin(), fixed.end(), uint8_t(1)));
+        const double cos_feature = std::cos(opt_.feature_angle_deg * kPi / 180.0);
         std::vector<float> old = m_.positions;
         std::vector<float> next = m_.positions;
         const double wgt = opt_.smoothing_weight;
+        std::vector<uint8_t> held(nv, 0);
         parallel(nv, [&](uint32_t v) {
-            if (fixed[v] || vt_off[v] == vt_off[v + 1]) return;
+            if (kind[v] == 2 || vt_off[v] == vt_off[v + 1]) {
+                held[v] = 1;
+                return;
+            }
             V3 p = pos(v), g{0, 0, 0};
             double sa = 0, sl = 0;
             uint32_t ne = 0;
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
                 uint32_t t = vt[i];
                 V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
-                g = g + tarea[t] * ((1.0 / 3.0) * (a + b + c));
-                sa += tarea[t];
                 sl += norm(a - p) + norm(b - p) + norm(c - p);  // the two edges at v (and 0)
                 ne += 2;
+                if (!(tarea[t] > 0)) continue;
+                V3 x = (1.0 / 3.0) * (a + b + c);
+                if (opt_.smoothing == Smoothing::odt) {
+                    // Optimal Delaunay triangulation (Chen & Xu): the area-weighted mean of the ring's
+                    // circumcentres minimizes the interpolation error of |x|^2 over the ring, which
+                    // favours well-shaped triangles more directly than the centroid does. A
+                    // circumcentre far outside its (obtuse) triangle is pulled back to the centroid.
+                    V3 ab = b - a, ac = c - a, nn = tn[t];
+                    double n2 = dot(nn, nn);
+                    V3 cc = a + (1.0 / (2 * n2)) * (dot(ac, ac) * cross(nn, ab) + dot(ab, ab) * cross(ac, nn));
+                    V3 d = cc - x;
+                    double r2 = std::max({dot(a - x, a - x), dot(b - x, b - x), dot(c - x, c - x)});
+                    if (dot(d, d) > r2) d = std::sqrt(r2 / dot(d, d)) * d;
+                    x = x + d;
+                }
+                g = g + tarea[t] * x;
+                sa += tarea[t];
             }
             V3 n = vn[v];
-            if (!(sa > 0) || dot(n, n) == 0) return;
+            if (!(sa > 0) || dot(n, n) == 0) {
+                held[v] = 1;
+                return;
+            }
             V3 dlt = wgt * ((1.0 / sa) * g - p);
-            dlt = dlt - dot(dlt, n) * n;  // tangential only: the surface is kept by the projection
+            if (kind[v] == 1) {
+                // On a crease: move along it only, to the middle of its two crease neighbours (the
+                // crease line is where the dihedral angle of the ring exceeds the feature angle).
+                // A crease end or a junction (not exactly two such edges) is held.
+                uint32_t w[2], nw = 0;
+                bool many = false;
+                for (uint32_t i = vt_off[v]; i < vt_off[v + 1] && !many; ++i) {
+                    uint32_t t = vt[i];
+                    for (int k = 0; k < 3; ++k) {
+                        uint32_t x = T[3 * t + k];
+                        if (x == v) continue;
+                        // The other triangle of edge (v, x) in v's ring, counted once (from t < u).
+                        for (uint32_t j = vt_off[v]; j < vt_off[v + 1]; ++j) {
+                            uint32_t u = vt[j];
+                            if (u <= t || (T[3 * u] != x && T[3 * u + 1] != x && T[3 * u + 2] != x)) continue;
+                            double l = norm(tn[t]) * norm(tn[u]);
+                            if (l > 0 && dot(tn[t], tn[u]) < cos_feature * l) {
+                                if (nw < 2)
+                                    w[nw] = x;
+                                else
+                                    many = true;
+                                ++nw;
+                            }
+                        }
+                    }
+                }
+                if (many || nw != 2) {
+                    held[v] = 1;
+                    return;
+                }
+                V3 a = pos(w[0]), b = pos(w[1]), dir = b - a;
+                double ld = norm(dir);
+                if (!(ld > 0)) {
+                    held[v] = 1;
+                    return;
+                }
+                dir = (1.0 / ld) * dir;
+                dlt = wgt * dot(0.5 * (a + b) - p, dir) * dir;
+            } else {
+                dlt = dlt - dot(dlt, n) * n;  // tangential only: the surface is kept by the projection
+            }
             V3 q = p + dlt;
             // Search no farther than the local edge length: the closest point of a far sheet (thin
             // parts) must not capture the vertex.
@@ -353,6 +421,7 @@ public:
             if (h.triangle == kInvalid) return;
             for (int k = 0; k < 3; ++k) next[3 * std::size_t(v) + k] = static_cast<float>(h.point[k]);
         });
+        fixed_count_ = static_cast<uint32_t>(std::count(held.begin(), held.end(), uint8_t(1)));
 
         // Undo moves that turn a triangle against the surface (over 60 degrees from its vertices' old
         // normals) or make it a sliver it was not; repeat, as undoing one move can spoil another.
@@ -452,6 +521,10 @@ public:
 
     ImproveStats run() {
         ImproveStats st;
+        if (const char* e = std::getenv("QX_MODE")) opt_.smoothing = Smoothing(std::atoi(e));
+        if (const char* e = std::getenv("QX_SLIDE")) opt_.slide_creases = std::atoi(e);
+        if (const char* e = std::getenv("QX_W")) opt_.smoothing_weight = std::atof(e);
+        if (const char* e = std::getenv("QX_STEPS")) opt_.smoothing_steps = std::atoi(e);
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         if (m_.triangles.empty()) return st;
         CornerTable ct(m_.triangles, nv);
@@ -476,7 +549,7 @@ public:
 private:
     Mesh& m_;
     const ClosestPointIndex& index_;
-    const ImproveOptions& opt_;
+    ImproveOptions opt_;
     int threads_;
     uint32_t fixed_count_ = 0;
     std::vector<uint8_t> input_crease_;

@@ -9,12 +9,22 @@
 
 namespace meshcvd {
 
+/// Where a smoothing step moves a vertex (before projection back to the input).
+enum class Smoothing {
+    centroid,  ///< area-weighted mean of the ring's triangle centroids (Lloyd-like)
+    odt,       ///< area-weighted mean of the ring's circumcentres (optimal Delaunay triangulation)
+};
+
 struct ImproveOptions {
     uint32_t flip_passes = 10;  ///< at most this many flip sweeps before each smoothing step (and after)
     /// Jacobi tangential smoothing steps, each followed by projection. 10 (brief: 3) and weight 0.8 (brief:
     /// 0.5): measured on max_planck/elephant/fandisk, 3 x 0.5 stops ~1.5 degrees of mean min angle short.
     uint32_t smoothing_steps = 10;
     double smoothing_weight = 0.8;  ///< fraction of the way to the one-ring centroid moved per step
+    Smoothing smoothing = Smoothing::centroid;
+    /// Crease vertices slide along their crease line (to the middle of their two crease neighbours)
+    /// instead of being held; crease ends and junctions are still held.
+    bool slide_creases = false;
     /// Also flip edges to bring valences towards 6 (at a bounded cost in minimum angle).
     bool valence_flips = true;
     /// An edge flips only if its two triangles' normals are within this angle, before and after the

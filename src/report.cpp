@@ -114,6 +114,7 @@ std::string stats_json(const Stats& s) {
         .raw("cluster", cl.str())
         .raw("dual", du.str())
         .add("flips", s.flips)
+        .add("degenerate_fixes", s.degenerate_fixes)
         .add("smoothing_steps", s.smoothing_steps)
         .add("seconds_clean", s.seconds_clean)
         .add("seconds_refine", s.seconds_refine)

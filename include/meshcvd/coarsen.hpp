@@ -54,6 +54,7 @@ struct Stats {
     ClusterStats cluster;
     DualStats dual;
     uint64_t flips = 0;
+    uint64_t degenerate_fixes = 0;  ///< vertices moved off zero-area output triangles
     uint32_t smoothing_steps = 0;
     double seconds_clean = 0, seconds_refine = 0, seconds_cluster = 0, seconds_dual = 0,
            seconds_placement = 0, seconds_improve = 0, seconds_total = 0;
