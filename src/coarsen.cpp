@@ -380,8 +380,18 @@ Result coarsen(const Mesh& input, const Options& options) {
     report(options, "place", 0);
     ClosestPointIndex index(work);
     Mesh out = std::move(dual.mesh);
-    out.positions = place_vertices(work, options.items, dual.cluster_of_item, n, options.placement, &index,
-                                   options.threads);
+    {
+        std::vector<float> placed = place_vertices(work, options.items, dual.cluster_of_item, n, options.placement,
+                                                   &index, options.threads);
+        // A cluster can end without items where the dual fell back to contracting the input (its vertex
+        // is then an input vertex the contraction kept): keep the dual's own position for it.
+        std::vector<uint8_t> has_items(n, 0);
+        for (uint32_t c : dual.cluster_of_item)
+            if (c != kInvalid) has_items[c] = 1;
+        for (uint32_t c = 0; c < n; ++c)
+            if (!has_items[c]) std::copy(&out.positions[3ull * c], &out.positions[3ull * c] + 3, &placed[3ull * c]);
+        out.positions = std::move(placed);
+    }
     st.seconds_placement = since(t);
 
     // improve (flips, smoothing)

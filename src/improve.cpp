@@ -362,6 +362,12 @@ public:
                     if (dot(d, d) > r2) d = std::sqrt(r2 / dot(d, d)) * d;
                     x = x + d;
                 }
+                if (opt_.smoothing == Smoothing::laplacian) {
+                    // Each neighbour is met twice around a closed ring: weight 1 per meeting.
+                    g = g + 0.5 * (a + b + c - p);
+                    sa += 1;
+                    continue;
+                }
                 g = g + tarea[t] * x;
                 sa += tarea[t];
             }
@@ -524,13 +530,19 @@ public:
         if (const char* e = std::getenv("QX_MODE")) opt_.smoothing = Smoothing(std::atoi(e));
         if (const char* e = std::getenv("QX_SLIDE")) opt_.slide_creases = std::atoi(e);
         if (const char* e = std::getenv("QX_W")) opt_.smoothing_weight = std::atof(e);
+        if (const char* e = std::getenv("QX_FEAT")) opt_.feature_angle_deg = std::atof(e);
         if (const char* e = std::getenv("QX_STEPS")) opt_.smoothing_steps = std::atoi(e);
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         if (m_.triangles.empty()) return st;
         CornerTable ct(m_.triangles, nv);
         if (opt_.smoothing_steps > 0) input_creases();
+        uint32_t inner = opt_.flip_passes;
+        if (const char* e = std::getenv("QX_INNER")) inner = std::atoi(e);
+        bool first = true;
         auto flips = [&] {
-            for (uint32_t p = 0; p < opt_.flip_passes; ++p) {
+            const uint32_t passes = first ? opt_.flip_passes : std::min(opt_.flip_passes, inner);
+            first = false;
+            for (uint32_t p = 0; p < passes; ++p) {
                 uint64_t f = flip_pass(ct);
                 st.flips += f;
                 if (f == 0) break;

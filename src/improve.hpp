@@ -13,6 +13,7 @@ namespace meshcvd {
 enum class Smoothing {
     centroid,  ///< area-weighted mean of the ring's triangle centroids (Lloyd-like)
     odt,       ///< area-weighted mean of the ring's circumcentres (optimal Delaunay triangulation)
+    laplacian, ///< mean of the neighbours (uniform weights)
 };
 
 struct ImproveOptions {
