@@ -241,9 +241,7 @@ Result coarsen(const Mesh& input, const Options& options) {
         throw InputError("", "positions and triangles must hold 3 values per element");
     if (input.num_triangles() == 0) throw InputError("", "the mesh has no triangles");
     if (n < 4)
-        throw JobError("", "N = " + std::to_string(n) +
-                               " gives no closed mesh: the smallest N that gives a mesh is 4 (3 for an open surface "
-                               "only as a single triangle)");
+        throw JobError("", "N = " + std::to_string(n) + " is too small: the smallest N that gives a mesh is 4");
 
     // clean
     auto t = Clock::now();

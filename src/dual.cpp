@@ -184,6 +184,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
         // Step 2: make the clustering dual-friendly, a bounded number of local rounds. Each scan also
         // builds the paper's dual of the clustering scanned.
         const uint32_t max_rounds = options.manifold ? 10 : 0;
+        uint64_t fewest = ~uint64_t(0);
         for (uint32_t round = 0;; ++round) {
             ViolationCounts vc = find_violations(input, adj, label, n, !options.preserve_topology,
                                                  &bad_cluster, &bad_vertices, &dual_triangles, &unite);
@@ -192,6 +193,10 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
                 first_bad = bad_cluster;
             }
             if (vc.total() == 0 || round == max_rounds) break;
+            // Diverging rounds (measured on the shared scans: once the count is 1.5 times its best it
+            // never came back to 0) end in the fallback below, which starts from the clustering as given.
+            fewest = std::min(fewest, vc.total());
+            if (2 * vc.total() > 3 * fewest) break;
             // Not re-minimized afterwards: minimizing eq. 7 again mostly rebuilds the configuration that
             // was just repaired (measured on the shared meshes: the rounds stop converging).
             st.cells_moved += split_bad_regions(input, adj, tri_area, label, n, bad_cluster, unite);

@@ -7,7 +7,8 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
-#include <cstdlib>
+#include <chrono>
+#include <cstdio>
 #include <vector>
 
 #include "adjacency.hpp"
@@ -421,9 +422,15 @@ public:
             V3 q = p + dlt;
             // Search no farther than the local edge length: the closest point of a far sheet (thin
             // parts) must not capture the vertex.
+            // p is (nearly) on the input, so the surface is within about |dlt| of q: a search that
+            // small visits far fewer BVH nodes, and when it finds a point it is the same point the
+            // wide search would give (the closest within any radius that holds one).
             double radius = sl / ne;
             double qd[3] = {q.x, q.y, q.z};
-            ClosestPointIndex::HitD h = index_.closest_within(qd, radius);
+            double near_radius = 1.5 * norm(dlt) + 1e-3 * radius;
+            ClosestPointIndex::HitD h{{0, 0, 0}, kInvalid, 0};
+            if (near_radius < radius) h = index_.closest_within(qd, near_radius);
+            if (h.triangle == kInvalid) h = index_.closest_within(qd, radius);
             if (h.triangle == kInvalid) return;
             for (int k = 0; k < 3; ++k) next[3 * std::size_t(v) + k] = static_cast<float>(h.point[k]);
         });
@@ -527,30 +534,30 @@ public:
 
     ImproveStats run() {
         ImproveStats st;
-        if (const char* e = std::getenv("QX_MODE")) opt_.smoothing = Smoothing(std::atoi(e));
-        if (const char* e = std::getenv("QX_SLIDE")) opt_.slide_creases = std::atoi(e);
-        if (const char* e = std::getenv("QX_W")) opt_.smoothing_weight = std::atof(e);
-        if (const char* e = std::getenv("QX_FEAT")) opt_.feature_angle_deg = std::atof(e);
-        if (const char* e = std::getenv("QX_STEPS")) opt_.smoothing_steps = std::atoi(e);
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         if (m_.triangles.empty()) return st;
         CornerTable ct(m_.triangles, nv);
+        auto t0 = std::chrono::steady_clock::now();
         if (opt_.smoothing_steps > 0) input_creases();
-        uint32_t inner = opt_.flip_passes;
-        if (const char* e = std::getenv("QX_INNER")) inner = std::atoi(e);
+        fprintf(stderr, "QXDBG creases %.3f\n", std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+        // After the first sweeps, one smoothing step only unsettles a few edges: measured on the six
+        // shared cases, a second pass between steps never found a flip.
         bool first = true;
         auto flips = [&] {
-            const uint32_t passes = first ? opt_.flip_passes : std::min(opt_.flip_passes, inner);
+            const uint32_t passes = first ? opt_.flip_passes : std::min(opt_.flip_passes, opt_.flip_passes_between);
             first = false;
             for (uint32_t p = 0; p < passes; ++p) {
                 uint64_t f = flip_pass(ct);
+                fprintf(stderr, "QXDBG pass %u flips %lu\n", p, (unsigned long)f);
                 st.flips += f;
                 if (f == 0) break;
             }
         };
         for (uint32_t s = 0; s < opt_.smoothing_steps; ++s) {
             flips();
+            auto t0 = std::chrono::steady_clock::now();
             st.reverted_moves += smooth_step(ct);
+            fprintf(stderr, "QXDBG smooth %.3f\n", std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
             ++st.smoothing_steps;
             st.fixed_vertices = fixed_count_;
         }
@@ -561,7 +568,7 @@ public:
 private:
     Mesh& m_;
     const ClosestPointIndex& index_;
-    ImproveOptions opt_;
+    const ImproveOptions& opt_;
     int threads_;
     uint32_t fixed_count_ = 0;
     std::vector<uint8_t> input_crease_;

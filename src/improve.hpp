@@ -11,29 +11,33 @@ namespace meshcvd {
 
 /// Where a smoothing step moves a vertex (before projection back to the input).
 enum class Smoothing {
-    centroid,  ///< area-weighted mean of the ring's triangle centroids (Lloyd-like)
-    odt,       ///< area-weighted mean of the ring's circumcentres (optimal Delaunay triangulation)
-    laplacian, ///< mean of the neighbours (uniform weights)
+    centroid,   ///< area-weighted mean of the ring's triangle centroids (Lloyd-like)
+    odt,        ///< area-weighted mean of the ring's circumcentres (optimal Delaunay triangulation)
+    laplacian,  ///< mean of the neighbours (uniform weights): the best angles measured
 };
 
 struct ImproveOptions {
-    uint32_t flip_passes = 10;  ///< at most this many flip sweeps before each smoothing step (and after)
-    /// Jacobi tangential smoothing steps, each followed by projection. 10 (brief: 3) and weight 0.8 (brief:
-    /// 0.5): measured on max_planck/elephant/fandisk, 3 x 0.5 stops ~1.5 degrees of mean min angle short.
+    uint32_t flip_passes = 10;  ///< at most this many flip sweeps first (and after the last smoothing step)
+    uint32_t flip_passes_between = 2;  ///< at most this many sweeps before each later smoothing step
+    /// Jacobi tangential smoothing steps, each followed by projection. Steps x weight measured on the six
+    /// shared cases (bunny, max_planck, dragon, elephant, fandisk, igea): uniform weights 0.6 x 10 give
+    /// 0.5-1 degree of mean min angle more than area-weighted centroids 0.8 x 10, at the same Hausdorff.
     uint32_t smoothing_steps = 10;
-    double smoothing_weight = 0.8;  ///< fraction of the way to the one-ring centroid moved per step
-    Smoothing smoothing = Smoothing::centroid;
+    double smoothing_weight = 0.6;  ///< fraction of the way to the target moved per step
+    Smoothing smoothing = Smoothing::laplacian;
     /// Crease vertices slide along their crease line (to the middle of their two crease neighbours)
-    /// instead of being held; crease ends and junctions are still held.
-    bool slide_creases = false;
+    /// instead of being held; crease ends and junctions (corners) are held.
+    bool slide_creases = true;
     /// Also flip edges to bring valences towards 6 (at a bounded cost in minimum angle).
     bool valence_flips = true;
     /// An edge flips only if its two triangles' normals are within this angle, before and after the
     /// flip, so creases (fandisk) and thin parts are never flipped across.
     double flip_max_normal_angle_deg = 30.0;
-    /// Coarse edges whose triangles' normals differ by more than this are crease lines; their vertices
-    /// do not move during smoothing.
-    double feature_angle_deg = 45.0;
+    /// Coarse edges whose triangles' normals differ by more than this are crease lines (their vertices
+    /// slide along them, or are held); also the threshold of the input's normal spread. 60 (was 45):
+    /// at 45 the organic cases (max_planck, elephant) hold many false creases, min angle 14-23 degrees
+    /// instead of 26-28, with the Hausdorff distance unchanged.
+    double feature_angle_deg = 60.0;
 };
 
 struct ImproveStats {

@@ -6,11 +6,13 @@
 #include <sys/stat.h>
 
 #include <algorithm>
+#include <cmath>
 #include <chrono>
 #include <cstdlib>
 #include <string>
 #include <vector>
 
+#include "closest_point.hpp"
 #include "meshcvd/clean.hpp"
 #include "meshcvd/coarsen.hpp"
 #include "meshcvd/error.hpp"
@@ -71,6 +73,16 @@ TEST_P(SharedMesh, EveryMeshCoarsensToAManifoldWithExactlyN) {
             EXPECT_TRUE(t.closed) << t.boundary_edges << " boundary edges";
         }
         EXPECT_EQ(r.cluster_of_item.size(), in.num_triangles());
+        // Every output vertex lies on (or next to) the input surface: no vertex left at a default spot.
+        {
+            meshcvd::ClosestPointIndex index(in);
+            std::vector<meshcvd::ClosestPointIndex::Hit> hits(r.mesh.num_vertices());
+            index.closest_batch(r.mesh.positions.data(), hits.size(), hits.data());
+            double worst = 0;
+            for (const auto& h : hits) worst = std::max(worst, std::sqrt(double(h.distance2)));
+            meshcvd::Quality q = meshcvd::measure_quality(in);
+            EXPECT_LT(worst, 0.02 * q.bbox_diagonal) << "an output vertex is far from the input surface";
+        }
         std::printf("  %-28s N=%-6u %6.2f s  genus %lld -> %lld, components %llu -> %llu, %s\n",
                     f.substr(f.rfind('/') + 1).c_str(), n, s, (long long)r.stats.dual.genus_in,
                     (long long)r.stats.dual.genus_out, (unsigned long long)r.stats.dual.components_in,

@@ -296,7 +296,9 @@ int main(int argc, char** argv) {
         return 0;
     } catch (const meshcvd::Error& e) {
         progress.clear();
-        return fail(e.what());
+        // Errors about an in-memory mesh carry no file: name the input they came from.
+        std::string where = e.file().empty() && !input.empty() ? input + ": " : "";
+        return fail(where + e.what());
     } catch (const std::bad_alloc&) {
         progress.clear();
         return fail((input.empty() ? std::string("meshcvd") : input) + ": out of memory");
