@@ -13,6 +13,7 @@
 #include <string>
 
 #include "clean_detail.hpp"
+#include "cluster_memory.hpp"
 #include "meshcvd/error.hpp"
 
 namespace meshcvd {
@@ -63,8 +64,9 @@ std::size_t table_size(std::size_t n) {
 // rep[v] = the lowest-index vertex at exactly v's position. A flat linear-probing table visited in
 // vertex order: the first vertex of each position is inserted first, so it is the representative.
 std::vector<uint32_t> weld_vertices(const float* P, uint32_t nv, uint64_t& welded) {
-    std::vector<uint32_t> rep(nv);
-    std::vector<uint32_t> table(table_size(nv), kInvalid);
+    std::vector<uint32_t> rep, table;
+    huge_assign(rep, nv, 0u);
+    huge_assign(table, table_size(nv), kInvalid);
     const std::size_t mask = table.size() - 1;
     for (uint32_t v = 0; v < nv; ++v) {
         const uint32_t x = coord_bits(P[3 * v]), y = coord_bits(P[3 * v + 1]), z = coord_bits(P[3 * v + 2]);
@@ -167,7 +169,7 @@ void build_neighbours(uint32_t nv, const std::vector<uint32_t>& tris, const std:
                       Neighbours& n, bool have_vt = false) {
     const uint32_t nt = static_cast<uint32_t>(tris.size() / 3);
     if (!have_vt) detail::vertex_triangles(nv, tris, inert, n.off, n.vt);
-    n.nb.assign(3ull * nt, kInvalid);
+    huge_assign(n.nb, 3ull * nt, kInvalid);
     n.nm.clear();
     const uint32_t* T = tris.data();
     std::vector<std::vector<NonManifoldHalfEdge>> nm(num_chunks(nt));
@@ -341,7 +343,7 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
     if (o.weld) {
         rep_of = weld_vertices(P, nv, rep.welded_vertices);
     } else {
-        rep_of.resize(nv);
+        huge_assign(rep_of, nv, 0u);
         for (uint32_t v = 0; v < nv; ++v) rep_of[v] = v;
     }
 
@@ -349,8 +351,8 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
     std::vector<uint32_t> T, origin;
     std::vector<uint8_t> inert;  // kept triangles with a repeated index (drop_degenerate off), or empty
     bool any_inert = false;
-    T.reserve(3ull * nf);
-    origin.reserve(nf);
+    huge_reserve(T, 3ull * nf);
+    huge_reserve(origin, nf);
     for (uint32_t t = 0; t < nf; ++t) {
         const uint32_t a = rep_of[mesh.triangles[3 * t]], b = rep_of[mesh.triangles[3 * t + 1]],
                        c = rep_of[mesh.triangles[3 * t + 2]];
@@ -476,10 +478,12 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
     }
 
     // Orientation and components by breadth-first search through the kept neighbours.
-    std::vector<uint32_t> comp(nt, kInvalid), queue;
-    std::vector<uint8_t> flip(nt, 0), comp_state;  // per component: bit 0 conflict, bit 1 open
-    std::vector<uint32_t> comp_origin;             // a vertex of each component, origin for its volume
-    queue.reserve(nt);
+    std::vector<uint32_t> comp, queue;
+    std::vector<uint8_t> flip, comp_state;  // per component: bit 0 conflict, bit 1 open
+    std::vector<uint32_t> comp_origin;      // a vertex of each component, origin for its volume
+    huge_assign(comp, nt, kInvalid);
+    huge_assign(flip, nt, uint8_t(0));
+    huge_reserve(queue, nt);
     for (uint32_t s = 0; s < nt; ++s) {
         if (comp[s] != kInvalid || (!inert.empty() && inert[s])) continue;
         const uint32_t id = static_cast<uint32_t>(comp_state.size());
@@ -563,11 +567,13 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
                 ++rep.dropped_components;
             }
 
-    std::vector<uint32_t> new_id(ncur, kInvalid);
-    std::vector<uint8_t> used(ncur, 0);
+    std::vector<uint32_t> new_id;
+    std::vector<uint8_t> used;
+    huge_assign(new_id, ncur, kInvalid);
+    huge_assign(used, ncur, uint8_t(0));
     Mesh& out = res.mesh;
-    out.triangles.reserve(3ull * nt);
-    res.triangle_origin.reserve(nt);
+    huge_reserve(out.triangles, 3ull * nt);
+    huge_reserve(res.triangle_origin, nt);
     for (uint32_t t = 0; t < nt; ++t) {
         if (comp[t] != kInvalid && drop_comp[comp[t]]) {
             ++rep.dropped_triangles;
@@ -593,14 +599,14 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
         else
             ++rep.unreferenced_vertices;
     }
-    out.positions.resize(3ull * nout);
+    huge_assign(out.positions, 3ull * nout, 0.0f);
     for (uint32_t v = 0; v < ncur; ++v)
         if (new_id[v] != kInvalid) {
             const uint32_t s = src_or(src, v);
             std::copy(P + 3ull * s, P + 3ull * s + 3, &out.positions[3ull * new_id[v]]);
         }
     for (uint32_t& x : out.triangles) x = new_id[x];
-    res.vertex_of_input_vertex.resize(nv);
+    huge_assign(res.vertex_of_input_vertex, nv, 0u);
     for (uint32_t v = 0; v < nv; ++v) res.vertex_of_input_vertex[v] = new_id[rep_of[v]];
     return res;
 }
@@ -610,15 +616,16 @@ Components triangle_components(const Mesh& mesh) {
     const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
     const uint32_t nt = static_cast<uint32_t>(mesh.num_triangles());
     const uint32_t* T = mesh.triangles.data();
-    std::vector<uint8_t> inert(nt, 0);
+    std::vector<uint8_t> inert;
+    huge_assign(inert, nt, uint8_t(0));
     for (uint32_t t = 0; t < nt; ++t)
         inert[t] = T[3 * t] == T[3 * t + 1] || T[3 * t + 1] == T[3 * t + 2] || T[3 * t] == T[3 * t + 2];
     Neighbours nbr;
     build_neighbours(nv, mesh.triangles, inert, nbr);
     Components c;
-    c.of_triangle.assign(nt, kInvalid);
+    huge_assign(c.of_triangle, nt, kInvalid);
     std::vector<uint32_t> queue;
-    queue.reserve(nt);
+    huge_reserve(queue, nt);
     for (uint32_t s = 0; s < nt; ++s) {
         if (c.of_triangle[s] != kInvalid) continue;
         const uint32_t id = c.count++;

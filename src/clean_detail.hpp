@@ -8,6 +8,7 @@
 #include <utility>
 #include <vector>
 
+#include "cluster_memory.hpp"
 #include "meshcvd/mesh.hpp"
 
 namespace meshcvd::detail {
@@ -18,7 +19,7 @@ inline void vertex_triangles(uint32_t nv, const std::vector<uint32_t>& tris, con
                              std::vector<uint32_t>& off, std::vector<uint32_t>& vt) {
     const uint32_t nf = static_cast<uint32_t>(tris.size() / 3);
     const uint32_t* T = tris.data();
-    off.assign(nv + 2, 0);
+    huge_assign(off, size_t(nv) + 2, 0u);
     for (uint32_t t = 0; t < nf; ++t) {
         if (!skip.empty() && skip[t]) continue;
         ++off[T[3 * t] + 2];
@@ -26,7 +27,7 @@ inline void vertex_triangles(uint32_t nv, const std::vector<uint32_t>& tris, con
         ++off[T[3 * t + 2] + 2];
     }
     for (uint32_t i = 2; i < nv + 2; ++i) off[i] += off[i - 1];
-    vt.resize(off[nv + 1]);
+    huge_assign(vt, off[nv + 1], 0u);
     for (uint32_t t = 0; t < nf; ++t) {
         if (!skip.empty() && skip[t]) continue;
         vt[off[T[3 * t] + 1]++] = t;

@@ -14,6 +14,7 @@
 #include "dual_internal.hpp"
 #include "improve.hpp"
 #include "meshcvd/error.hpp"
+#include "meshcvd/quality.hpp"
 #include "placement.hpp"
 
 namespace meshcvd {
@@ -415,6 +416,23 @@ Result coarsen(const Mesh& input, const Options& options) {
         }
     }
     st.seconds_improve = since(t);
+
+    // The promise is checked, never assumed: a mesh that breaks it is not returned.
+    {
+        const Topology check = check_topology(out);
+        std::string broken;
+        if (!check.manifold) broken = "it is not manifold";
+        else if (!check.oriented) broken = "its orientation is not consistent";
+        else if (check.degenerate_triangles > 0)
+            broken = std::to_string(check.degenerate_triangles) + " triangles have zero area";
+        else if (check.duplicate_triangles > 0)
+            broken = std::to_string(check.duplicate_triangles) + " triangles are duplicates";
+        else if (check.unreferenced_vertices > 0)
+            broken = std::to_string(check.unreferenced_vertices) + " vertices are unused";
+        if (!broken.empty())
+            throw JobError("", "cannot build a valid mesh with " + std::to_string(n) + " vertices from this input: " +
+                                   broken + " (try another N or --seed)");
+    }
 
     // Cluster of every input item.
     if (options.items == ItemKind::triangles) {

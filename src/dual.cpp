@@ -10,6 +10,7 @@
 #include <string>
 
 #include "adjacency.hpp"
+#include "cluster_memory.hpp"
 #include "dual_check.hpp"
 #include "dual_internal.hpp"
 #include "manifold_repair.hpp"
@@ -27,7 +28,8 @@ double seconds_since(Clock::time_point t0) {
 
 std::vector<double> triangle_areas(const Mesh& m) {
     const uint32_t nt = static_cast<uint32_t>(m.num_triangles());
-    std::vector<double> area(nt);
+    std::vector<double> area;
+    huge_assign(area, nt, 0.0);
     const auto& P = m.positions;
     for (uint32_t t = 0; t < nt; ++t) {
         const uint32_t a = m.triangles[3 * t], b = m.triangles[3 * t + 1], c = m.triangles[3 * t + 2];

@@ -6,13 +6,18 @@
 #include <numeric>
 #include <vector>
 
+#include "cluster_memory.hpp"
+
 namespace meshcvd {
 
 namespace {
 
 struct UnionFind {
     std::vector<uint32_t> parent;
-    explicit UnionFind(std::size_t n) : parent(n) { std::iota(parent.begin(), parent.end(), 0u); }
+    explicit UnionFind(std::size_t n) {
+        huge_assign(parent, n, 0u);
+        std::iota(parent.begin(), parent.end(), 0u);
+    }
     uint32_t find(uint32_t x) {
         while (parent[x] != x) x = parent[x] = parent[parent[x]];
         return x;
@@ -206,8 +211,10 @@ InputTopology input_topology(const Mesh& mesh, const Adjacency& adj) {
         }
     }
     // Per component: V, E, F and loops, indexed by the root vertex.
-    std::vector<int64_t> chi(nv, 0);
-    std::vector<uint64_t> loops(nv, 0);
+    std::vector<int64_t> chi;
+    std::vector<uint64_t> loops;
+    huge_assign(chi, nv, int64_t(0));
+    huge_assign(loops, nv, uint64_t(0));
     std::vector<uint8_t> is_root(nv, 0), loop_seen(nv, 0);
     for (uint32_t v = 0; v < nv; ++v) {
         if (!used[v]) continue;

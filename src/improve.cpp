@@ -7,8 +7,6 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
-#include <chrono>
-#include <cstdio>
 #include <vector>
 
 #include "adjacency.hpp"
@@ -537,9 +535,7 @@ public:
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         if (m_.triangles.empty()) return st;
         CornerTable ct(m_.triangles, nv);
-        auto t0 = std::chrono::steady_clock::now();
         if (opt_.smoothing_steps > 0) input_creases();
-        fprintf(stderr, "QXDBG creases %.3f\n", std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
         // After the first sweeps, one smoothing step only unsettles a few edges: measured on the six
         // shared cases, a second pass between steps never found a flip.
         bool first = true;
@@ -548,16 +544,13 @@ public:
             first = false;
             for (uint32_t p = 0; p < passes; ++p) {
                 uint64_t f = flip_pass(ct);
-                fprintf(stderr, "QXDBG pass %u flips %lu\n", p, (unsigned long)f);
                 st.flips += f;
                 if (f == 0) break;
             }
         };
         for (uint32_t s = 0; s < opt_.smoothing_steps; ++s) {
             flips();
-            auto t0 = std::chrono::steady_clock::now();
             st.reverted_moves += smooth_step(ct);
-            fprintf(stderr, "QXDBG smooth %.3f\n", std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
             ++st.smoothing_steps;
             st.fixed_vertices = fixed_count_;
         }

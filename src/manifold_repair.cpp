@@ -6,6 +6,8 @@
 #include <cmath>
 #include <numeric>
 
+#include "cluster_memory.hpp"
+
 namespace meshcvd {
 
 bool ordered_fan(const Mesh& mesh, const Adjacency& adj, uint32_t v, std::vector<uint32_t>& fan) {
@@ -487,7 +489,8 @@ void restore_connected(const Adjacency& adj, const std::vector<double>& tri_area
                        std::vector<uint32_t>& label, uint32_t num_clusters) {
     const uint32_t nt = adj.num_triangles;
     // Pieces of each cluster over triangle neighbours; the heaviest piece keeps the label.
-    std::vector<uint32_t> piece(nt, kInvalid), stack;
+    std::vector<uint32_t> piece, stack;
+    huge_assign(piece, nt, kInvalid);
     std::vector<double> piece_w;
     std::vector<uint32_t> piece_label;
     for (uint32_t s = 0; s < nt; ++s) {

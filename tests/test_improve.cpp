@@ -308,3 +308,89 @@ TEST(Improve, NonManifoldAndUnreferencedLeftAlone) {
     }
     EXPECT_EQ(fins, 1u);
 }
+
+namespace {
+
+// A grid folded into a roof along y = 0.5 (z = 0.5 - |y - 0.5|): a straight crease at 90 degrees.
+Mesh make_roof(uint32_t n) {
+    Mesh m = make_grid(n, n);
+    for (size_t v = 0; v < m.num_vertices(); ++v)
+        m.positions[3 * v + 2] = 0.5f - std::fabs(m.positions[3 * v + 1] - 0.5f);
+    return m;
+}
+
+// Largest over smallest gap between consecutive crease vertices (sorted by x).
+double crease_spread(const Mesh& m, const std::vector<uint32_t>& crease) {
+    std::vector<float> xs;
+    for (uint32_t v : crease) xs.push_back(m.positions[3 * v]);
+    std::sort(xs.begin(), xs.end());
+    double lo = 1e9, hi = 0;
+    for (size_t i = 1; i < xs.size(); ++i) {
+        lo = std::min(lo, double(xs[i] - xs[i - 1]));
+        hi = std::max(hi, double(xs[i] - xs[i - 1]));
+    }
+    return hi / lo;
+}
+
+}  // namespace
+
+TEST(Improve, CreaseVerticesSlideAlongTheCrease) {
+    // Ridge vertices bunched along the ridge: they must stay on the ridge line, spread out along it,
+    // and stay put when sliding is off.
+    const Mesh input = make_roof(48);
+    ClosestPointIndex index(input);
+    Mesh coarse = make_roof(12);
+    std::vector<uint32_t> ridge;
+    std::mt19937_64 rng(7);
+    std::uniform_real_distribution<double> U(-0.3 / 12, 0.3 / 12);
+    for (uint32_t v = 0; v < coarse.num_vertices(); ++v) {
+        float* p = coarse.positions.data() + 3 * std::size_t(v);
+        if (p[1] != 0.5f) continue;
+        ridge.push_back(v);
+        if (p[0] != 0.f && p[0] != 1.f) p[0] += float(U(rng));
+    }
+    ASSERT_EQ(ridge.size(), 13u);
+    const double before = crease_spread(coarse, ridge);
+
+    Mesh out = coarse;
+    improve_mesh(out, index, ImproveOptions{}, 2);
+    bool moved = false;
+    for (uint32_t v : ridge) {
+        const float* p = out.positions.data() + 3 * std::size_t(v);
+        EXPECT_NEAR(p[1], 0.5f, 1e-5) << v;
+        EXPECT_NEAR(p[2], 0.5f, 1e-5) << v;
+        moved = moved || p[0] != coarse.positions[3 * std::size_t(v)];
+    }
+    EXPECT_TRUE(moved);
+    EXPECT_LT(crease_spread(out, ridge), 0.8 * before) << before;
+
+    ImproveOptions held;
+    held.slide_creases = false;
+    Mesh out2 = coarse;
+    improve_mesh(out2, index, held, 2);
+    for (uint32_t v : ridge)
+        for (int k = 0; k < 3; ++k)
+            EXPECT_EQ(out2.positions[3 * std::size_t(v) + k], coarse.positions[3 * std::size_t(v) + k]) << v;
+}
+
+TEST(Improve, EverySmoothingTargetImprovesAndKeepsTopology) {
+    Mesh input = make_sphere(40000, 0.0, 1);
+    ClosestPointIndex index(input);
+    const Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
+    const double before = check(coarse).mean_min_angle_deg;
+    double laplacian = 0, centroid = 0;
+    for (Smoothing s : {Smoothing::centroid, Smoothing::odt, Smoothing::laplacian}) {
+        ImproveOptions o;
+        o.smoothing = s;
+        Mesh out = coarse;
+        improve_mesh(out, index, o, 2);
+        Check c = check(out);
+        EXPECT_TRUE(c.manifold_oriented) << int(s);
+        EXPECT_EQ(c.euler, 2) << int(s);
+        EXPECT_GT(c.mean_min_angle_deg, before + 5) << int(s);
+        if (s == Smoothing::laplacian) laplacian = c.mean_min_angle_deg;
+        if (s == Smoothing::centroid) centroid = c.mean_min_angle_deg;
+    }
+    // The default (uniform weights) was chosen for its angles: it must not lose to the centroid here.
+    EXPECT_GE(laplacian, centroid - 0.5);
+}
