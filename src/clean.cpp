@@ -12,6 +12,7 @@
 #include <cstring>
 #include <string>
 
+#include "adjacency_components.hpp"
 #include "clean_detail.hpp"
 #include "cluster_memory.hpp"
 #include "meshcvd/error.hpp"
@@ -638,6 +639,45 @@ Components triangle_components(const Mesh& mesh) {
             area += triangle_area(mesh.positions.data(), T + 3ull * t);
             for (uint32_t i = 0; i < 3; ++i) {
                 const uint32_t m = nbr.nb[3 * t + i];
+                if (m != kInvalid && c.of_triangle[m] == kInvalid) {
+                    c.of_triangle[m] = id;
+                    queue.push_back(m);
+                }
+            }
+        }
+        c.area.push_back(area);
+    }
+    return c;
+}
+
+Components triangle_components(const Mesh& mesh, const Adjacency& adj) {
+    const uint32_t nt = adj.num_triangles;
+    const uint32_t* T = mesh.triangles.data();
+    assert(nt == mesh.num_triangles());
+    // build_neighbours pairs the triangles of a non-manifold edge and leaves out triangles with a
+    // repeated index; the adjacency does neither. Without both, their relations are the same.
+    for (uint32_t e = 0; e < adj.num_edges; ++e)
+        if (adj.edge_degree(e) > 2) return triangle_components(mesh);
+    for (uint32_t t = 0; t < nt; ++t)
+        if (T[3 * t] == T[3 * t + 1] || T[3 * t + 1] == T[3 * t + 2] || T[3 * t] == T[3 * t + 2])
+            return triangle_components(mesh);
+    Components c;
+    huge_assign(c.of_triangle, nt, kInvalid);
+    std::vector<uint32_t> queue;
+    huge_reserve(queue, nt);
+    const uint32_t* nb = adj.tri_neighbors.data();
+    for (uint32_t s = 0; s < nt; ++s) {
+        if (c.of_triangle[s] != kInvalid) continue;
+        const uint32_t id = c.count++;
+        double area = 0;
+        queue.clear();
+        queue.push_back(s);
+        c.of_triangle[s] = id;
+        for (std::size_t qi = 0; qi < queue.size(); ++qi) {
+            const uint32_t t = queue[qi];
+            area += triangle_area(mesh.positions.data(), T + 3ull * t);
+            for (uint32_t i = 0; i < 3; ++i) {
+                const uint32_t m = nb[3 * t + i];
                 if (m != kInvalid && c.of_triangle[m] == kInvalid) {
                     c.of_triangle[m] = id;
                     queue.push_back(m);

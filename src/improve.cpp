@@ -205,6 +205,12 @@ public:
         std::vector<uint32_t>& T = ct.T;
         const uint32_t nc = static_cast<uint32_t>(T.size());
         uint64_t flips = 0;
+        // Each triangle's smallest angle, kept up to date through the flips: half the min_angle calls
+        // (they were the largest part of the flip passes' time).
+        tmin_.resize(nc / 3);
+        parallel(nc / 3, [&](uint32_t t) {
+            tmin_[t] = min_angle(pos(T[3 * t]), pos(T[3 * t + 1]), pos(T[3 * t + 2]));
+        });
         for (uint32_t c0 = 0; c0 < nc; ++c0) {
             uint32_t d0 = ct.opp[c0];
             if (d0 == kInvalid || d0 < c0) continue;
@@ -219,9 +225,10 @@ public:
             V3 w0 = cross(a - c, d - c), w1 = cross(b - d, c - d);
             double lo0 = norm(o0), lo1 = norm(o1), lw0 = norm(w0), lw1 = norm(w1);
             if (!(lw0 > 0) || !(lw1 > 0)) continue;
-            double m_old0 = min_angle(a, b, c), m_old1 = min_angle(b, a, d);
-            double q_old = std::min(m_old0, m_old1);
-            double q_new = std::min(min_angle(c, a, d), min_angle(d, b, c));
+            const double m_old0 = tmin_[c0 / 3], m_old1 = tmin_[d0 / 3];
+            const double q_old = std::min(m_old0, m_old1);
+            const double m_new0 = min_angle(c, a, d), m_new1 = min_angle(d, b, c);
+            const double q_new = std::min(m_new0, m_new1);
             // A margin so that near-cocircular quads do not flip back and forth between passes.
             // Min-angle flips (Delaunay-like), and, when valence_flips, flips that bring the four
             // valences closer to 6 at a bounded angle cost: irregular valences cap what smoothing can
@@ -264,6 +271,8 @@ public:
             --ct.valence[vb];
             ++ct.valence[vc];
             ++ct.valence[vd];
+            tmin_[c0 / 3] = m_new0;
+            tmin_[d0 / 3] = m_new1;
             ++flips;
         }
         return flips;
@@ -355,7 +364,8 @@ public:
                     // circumcentre far outside its (obtuse) triangle is pulled back to the centroid.
                     V3 ab = b - a, ac = c - a, nn = tn[t];
                     double n2 = dot(nn, nn);
-                    V3 cc = a + (1.0 / (2 * n2)) * (dot(ac, ac) * cross(nn, ab) + dot(ab, ab) * cross(ac, nn));
+                    V3 cc = a + (1.0 / (2 * n2)) *
+                                    (dot(ac, ac) * cross(nn, ab) + dot(ab, ab) * cross(ac, nn));
                     V3 d = cc - x;
                     double r2 = std::max({dot(a - x, a - x), dot(b - x, b - x), dot(c - x, c - x)});
                     if (dot(d, d) > r2) d = std::sqrt(r2 / dot(d, d)) * d;
@@ -536,25 +546,23 @@ public:
         if (m_.triangles.empty()) return st;
         CornerTable ct(m_.triangles, nv);
         if (opt_.smoothing_steps > 0) input_creases();
-        // After the first sweeps, one smoothing step only unsettles a few edges: measured on the six
-        // shared cases, a second pass between steps never found a flip.
-        bool first = true;
-        auto flips = [&] {
-            const uint32_t passes = first ? opt_.flip_passes : std::min(opt_.flip_passes, opt_.flip_passes_between);
-            first = false;
+        // After the first sweeps, one smoothing step only unsettles a few edges: on igea and fandisk,
+        // 1, 2 or 10 sweeps between steps gave the same mesh.
+        auto flips = [&](uint32_t passes) {
             for (uint32_t p = 0; p < passes; ++p) {
                 uint64_t f = flip_pass(ct);
                 st.flips += f;
                 if (f == 0) break;
             }
         };
+        const uint32_t between = std::min(opt_.flip_passes, opt_.flip_passes_between);
         for (uint32_t s = 0; s < opt_.smoothing_steps; ++s) {
-            flips();
+            flips(s == 0 ? opt_.flip_passes : between);
             st.reverted_moves += smooth_step(ct);
             ++st.smoothing_steps;
             st.fixed_vertices = fixed_count_;
         }
-        flips();
+        flips(opt_.flip_passes);
         return st;
     }
 
@@ -565,6 +573,7 @@ private:
     int threads_;
     uint32_t fixed_count_ = 0;
     std::vector<uint8_t> input_crease_;
+    std::vector<double> tmin_;  // flip passes: sine of each triangle's smallest angle
 };
 
 }  // namespace

@@ -17,11 +17,12 @@ enum class Smoothing {
 };
 
 struct ImproveOptions {
-    uint32_t flip_passes = 10;  ///< at most this many flip sweeps first (and after the last smoothing step)
+    uint32_t flip_passes = 10;  ///< at most this many flip sweeps first and after the last smoothing step
     uint32_t flip_passes_between = 2;  ///< at most this many sweeps before each later smoothing step
     /// Jacobi tangential smoothing steps, each followed by projection. Steps x weight measured on the six
     /// shared cases (bunny, max_planck, dragon, elephant, fandisk, igea): uniform weights 0.6 x 10 give
-    /// 0.5-1 degree of mean min angle more than area-weighted centroids 0.8 x 10, at the same Hausdorff.
+    /// 0.5-1 degree of mean min angle more than area-weighted centroids 0.8 x 10 (ODT: 0.5 less), the
+    /// Hausdorff distance staying under ACVD's; 20 steps add only 0.1-0.3 degree.
     uint32_t smoothing_steps = 10;
     double smoothing_weight = 0.6;  ///< fraction of the way to the target moved per step
     Smoothing smoothing = Smoothing::laplacian;
@@ -44,11 +45,14 @@ struct ImproveStats {
     uint64_t flips = 0;
     uint32_t smoothing_steps = 0;
     uint64_t reverted_moves = 0;  ///< smoothing moves undone because a triangle would fold
-    uint32_t fixed_vertices = 0;  ///< vertices held in place in the last smoothing step (crease, boundary)
+    /// Vertices held in place in the last smoothing step: boundary, locked, crease ends and junctions
+    /// (every crease vertex when !slide_creases).
+    uint32_t fixed_vertices = 0;
 };
 
 /// Raises triangle quality; keeps the vertex count, manifoldness, orientation and topology. Edges that
-/// are boundary or non-manifold never flip and vertices on them (and on creases) never move; a flip
+/// are boundary or non-manifold never flip and vertices on them never move; crease vertices slide
+/// along the crease (slide_creases) or are held, crease ends and junctions are held; a flip
 /// never creates an existing edge nor a vertex of valence < 3. Smoothed vertices are put back on the
 /// input surface with `input_index`. Deterministic at any thread count (0 = all cores).
 ImproveStats improve_mesh(Mesh& coarse, const ClosestPointIndex& input_index, const ImproveOptions& opt,

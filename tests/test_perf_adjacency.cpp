@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "adjacency.hpp"
+#include "adjacency_components.hpp"
 #include "meshcvd/generate.hpp"
 
 namespace meshcvd {
@@ -34,8 +35,8 @@ void expect_matches_reference(const Mesh& m, const Adjacency& a) {
     }
     et_offsets.push_back(static_cast<uint32_t>(keys.size()));
     ASSERT_EQ(a.num_edges, edge_verts.size() / 2);
-    EXPECT_EQ(std::vector<uint32_t>(a.edge_verts.begin(), a.edge_verts.begin() + 2 * a.num_edges), edge_verts);
-    EXPECT_EQ(std::vector<uint32_t>(a.et_offsets.begin(), a.et_offsets.begin() + a.num_edges + 1), et_offsets);
+    EXPECT_EQ(a.edge_verts, edge_verts);
+    EXPECT_EQ(a.et_offsets, et_offsets);
     EXPECT_EQ(a.et_tris, et_tris);
     EXPECT_EQ(a.tri_edges, tri_edges);
     for (uint32_t h = 0; h < 3 * nf; ++h) {
@@ -59,6 +60,37 @@ TEST(PerfAdjacency, MatchesReferenceAtAnyThreadCount) {
         EXPECT_EQ(a.num_vertices, m.num_vertices());
         expect_matches_reference(m, a);
     }
+}
+
+void expect_same_components(const Mesh& m) {
+    const Components want = triangle_components(m);
+    const Components got = triangle_components(m, build_adjacency(m));
+    EXPECT_EQ(got.count, want.count);
+    EXPECT_EQ(got.of_triangle, want.of_triangle);
+    EXPECT_EQ(got.area, want.area);  // same order of summation, so exactly equal
+}
+
+TEST(PerfAdjacency, ComponentsFromAdjacencyMatch) {
+    // Two tori and a lone triangle: three components, all manifold.
+    Mesh m = make_torus(20000, 0.35, 0.8, 5);
+    const Mesh b = make_torus(8000, 0.2, 0.5, 6);
+    const uint32_t nv = static_cast<uint32_t>(m.num_vertices());
+    for (size_t i = 0; i < b.positions.size(); ++i)
+        m.positions.push_back(b.positions[i] + (i % 3 == 0 ? 3.f : 0.f));
+    for (uint32_t x : b.triangles) m.triangles.push_back(x + nv);
+    const uint32_t nv2 = static_cast<uint32_t>(m.num_vertices());
+    m.positions.insert(m.positions.end(), {9, 0, 0, 10, 0, 0, 9, 1, 0});
+    m.triangles.insert(m.triangles.end(), {nv2, nv2 + 1, nv2 + 2});
+    EXPECT_EQ(triangle_components(m, build_adjacency(m)).count, 3u);
+    expect_same_components(m);
+    // A non-manifold fin and a degenerate triangle: the fallback.
+    Mesh f = m;
+    f.positions.insert(f.positions.end(), {5, 5, 5});
+    f.triangles.insert(f.triangles.end(), {f.triangles[0], f.triangles[1], nv2 + 3});
+    expect_same_components(f);
+    Mesh d = m;
+    d.triangles.insert(d.triangles.end(), {nv2, nv2, nv2 + 1});
+    expect_same_components(d);
 }
 
 TEST(PerfAdjacency, EmptyMesh) {
