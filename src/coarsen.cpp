@@ -9,6 +9,7 @@
 #include <string>
 
 #include "adjacency.hpp"
+#include "adjacency_components.hpp"
 #include "closest_point.hpp"
 #include "clustering.hpp"
 #include "dual_internal.hpp"
@@ -279,7 +280,10 @@ Result coarsen(const Mesh& input, const Options& options) {
 
     // Small components: those whose area share of N is below min_component_vertices are dropped
     // (floating specks of scans), unless the user keeps them.
-    Components comps = triangle_components(work);
+    // One adjacency gives the components and, when nothing is dropped, filled or refined, serves the
+    // clustering too.
+    Adjacency adj0 = build_adjacency(work);
+    Components comps = triangle_components(work, adj0);
     {
         double total = 0;
         for (double a : comps.area) total += a;
@@ -304,6 +308,7 @@ Result coarsen(const Mesh& input, const Options& options) {
             }
             std::vector<uint32_t> vmap;
             work = keep_triangles(work, keep, tri_origin, vmap);
+            adj0 = Adjacency();
             for (auto& v : vert_of_input)
                 if (v != kInvalid) v = vmap[v];
             st.small_components_dropped = dropped;
@@ -318,6 +323,7 @@ Result coarsen(const Mesh& input, const Options& options) {
     if (options.clean && options.fill_small_holes && !options.preserve_topology) {
         const double edge = std::sqrt(2.0 * mesh_area(work) / (std::sqrt(3.0) * n));
         st.holes_filled = fill_small_holes(work, 3.0 * edge, tri_origin);
+        if (st.holes_filled > 0) adj0 = Adjacency();
     }
     st.cleaned_vertices = work.num_vertices();
     st.cleaned_triangles = work.num_triangles();
@@ -334,6 +340,7 @@ Result coarsen(const Mesh& input, const Options& options) {
         ropt.min_triangles = static_cast<uint64_t>(std::ceil(options.min_items_per_vertex * n * per));
         ropt.max_triangles = options.max_triangles;
         const size_t nv_before = work.num_vertices();
+        adj0 = Adjacency();
         RefineResult r = refine(work, ropt);
         st.long_edge_splits = r.long_edge_splits;
         st.subdivisions = r.subdivisions;
@@ -348,7 +355,8 @@ Result coarsen(const Mesh& input, const Options& options) {
     // cluster (paper, 5.1 to 5.5); the adjacency serves the dual too.
     t = Clock::now();
     report(options, "adjacency", 0);
-    const Adjacency adj = build_adjacency(work);
+    const bool reuse = adj0.num_triangles == work.num_triangles() && adj0.num_triangles > 0;
+    const Adjacency adj = reuse ? std::move(adj0) : build_adjacency(work);
     const double seconds_adjacency = since(t);
     ClusterOptions kopt;
     kopt.num_clusters = n;
