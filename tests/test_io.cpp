@@ -693,12 +693,15 @@ TEST_F(IoTest, SharedMeshesRoundTrip) {
     std::sort(names.begin(), names.end());
     ASSERT_FALSE(names.empty());
     // The largest (16 MB dragon) takes seconds through ascii formats; under sanitizers keep it small.
-    const off_t limit = kSanitized ? (1 << 20) : (8 << 20);
-    int done = 0;
+    const off_t limit = kSanitized ? (1 << 20) : (64 << 20);  // every shared mesh in the optimized build
+    int done = 0, skipped = 0;
     for (const std::string& n : names) {
         struct stat st {};
         ::stat((dir + "/" + n).c_str(), &st);
-        if (st.st_size > limit) continue;
+        if (st.st_size > limit) {
+            ++skipped;
+            continue;
+        }
         Mesh m = read_mesh(dir + "/" + n);
         ASSERT_GT(m.num_triangles(), 0u) << n;
         for (const char* ext : {".ply", ".obj", ".off", ".stl", ".ply.gz"}) {
@@ -709,5 +712,8 @@ TEST_F(IoTest, SharedMeshesRoundTrip) {
         }
         ++done;
     }
+    if (skipped > 0)
+        std::printf("note: %d shared meshes over %lld bytes not round-tripped in this sanitizer build "
+                    "(the optimized build does all)\n", skipped, static_cast<long long>(limit));
     EXPECT_GT(done, 5);
 }
