@@ -385,7 +385,8 @@ Result coarsen(const Mesh& input, const Options& options) {
     // place vertices (6.1 or better)
     t = Clock::now();
     report(options, "place", 0);
-    ClosestPointIndex index(work);
+    // Low build quality: half the build time of medium for the same query speed here (closest_point.cpp).
+    ClosestPointIndex index(work, IndexQuality::low);
     Mesh out = std::move(dual.mesh);
     {
         std::vector<float> placed = place_vertices(work, options.items, dual.cluster_of_item, n, options.placement,
