@@ -141,7 +141,7 @@ int main(int argc, char** argv) {
         double clean = field(j, "seconds_clean", "run") + field(j, "seconds_refine", "run");
         double adj = field(j, "seconds_adjacency", "cluster"), init = field(j, "seconds_init", "cluster");
         double mini = field(j, "seconds_minimize", "cluster"), conn = field(j, "seconds_connectivity", "cluster");
-        double dual = field(j, "seconds_dual", "run");
+        double dual = field(j, "seconds_repair", "dual") + field(j, "seconds_dual", "dual");
         double place = field(j, "seconds_placement", "run"), impr = field(j, "seconds_improve", "run");
         double passes = field(j, "passes", "cluster"), moves = field(j, "moves", "cluster");
         double bpt = r.rss_mb * 1048576.0 / r.c.triangles;

@@ -86,6 +86,7 @@ std::string stats_json(const Stats& s) {
         .add("connectivity_rounds", s.cluster.connectivity_rounds)
         .add("energy", s.cluster.energy)
         .add("seconds_adjacency", s.cluster.seconds_adjacency)
+        .add("seconds_item_graph", s.cluster.seconds_item_graph)
         .add("seconds_init", s.cluster.seconds_init)
         .add("seconds_minimize", s.cluster.seconds_minimize)
         .add("seconds_connectivity", s.cluster.seconds_connectivity);
