@@ -1,23 +1,6 @@
-// libFuzzer entry point: meshcvd::parse_mesh on arbitrary bytes as OFF. Only meshcvd::Error may
-// escape the parser; anything else (another exception, a crash, a sanitizer report) is a finding.
-
-#include <cstddef>
-#include <cstdint>
-#include <exception>
-
-#include "meshcvd/error.hpp"
-#include "meshcvd/io.hpp"
+// libFuzzer entry point: meshcvd::parse_mesh on arbitrary bytes as OFF (see fuzz_reader.hpp).
+#include "fuzz_reader.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
-    try {
-        meshcvd::Mesh m =
-            meshcvd::parse_mesh(reinterpret_cast<const char*>(data), size, meshcvd::Format::off, "fuzz");
-        // A returned mesh must be valid: indices in range, at least one triangle.
-        if (m.triangles.empty() || m.triangles.size() % 3 != 0 || m.positions.size() % 3 != 0)
-            std::terminate();
-        for (uint32_t v : m.triangles)
-            if (v >= m.num_vertices()) std::terminate();
-    } catch (const meshcvd::Error&) {
-    }
-    return 0;
+    return fuzz_parse(data, size, meshcvd::Format::off);
 }
