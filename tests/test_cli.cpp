@@ -177,6 +177,19 @@ TEST(Cli, SameOutputForAnyThreadCount) {
     EXPECT_NE(slurp(a), slurp(d));
 }
 
+TEST(Cli, CleanStepsAreSwitchable) {
+    meshcvd::Mesh m = meshcvd::make_torus(20000, 0.35, 0.6, 3);
+    m.triangles.insert(m.triangles.end(), m.triangles.begin(), m.triangles.begin() + 3);  // one duplicate
+    std::string in = tmpdir() + "/dup.ply", out = tmpdir() + "/dup_out.ply";
+    meshcvd::write_mesh(in, m);
+    CmdResult on = run(in + " -n 300 --json -o " + out);
+    ASSERT_EQ(on.code, 0) << on.err;
+    EXPECT_NE(on.out.find("\"duplicate_triangles\": 1"), std::string::npos) << on.out;
+    CmdResult off = run(in + " -n 300 --json --keep-duplicates -o " + out);
+    ASSERT_EQ(off.code, 0) << off.err;
+    EXPECT_NE(off.out.find("\"duplicate_triangles\": 0"), std::string::npos) << off.out;
+}
+
 TEST(Cli, Demo) {
     std::string out = tmpdir() + "/demo.ply";
     CmdResult r = run("--demo -n 500 -o " + out);

@@ -114,6 +114,13 @@ int main(int argc, char** argv) {
                  "Keep every component, each with the few vertices it needs");
     bool no_clean = false, no_manifold = false;
     app.add_flag("--no-clean", no_clean, "Skip the clean-up stage (weld, drop degenerate, cut non-manifold, orient)");
+    // Each clean-up step on its own (all on by default; --no-clean turns them all off).
+    bool no_weld = false, keep_degenerate = false, keep_duplicates = false, no_cut = false, no_orient = false;
+    app.add_flag("--no-weld", no_weld, "Clean-up: do not merge vertices at equal positions");
+    app.add_flag("--keep-degenerate", keep_degenerate, "Clean-up: keep zero-area and repeated-index triangles");
+    app.add_flag("--keep-duplicates", keep_duplicates, "Clean-up: keep triangles repeating an earlier one");
+    app.add_flag("--no-cut", no_cut, "Clean-up: do not cut non-manifold edges and vertices apart");
+    app.add_flag("--no-orient", no_orient, "Clean-up: do not make orientation consistent");
     app.add_flag("--no-manifold-repair", no_manifold, "Dualize the clustering as the paper does, without repair");
     app.add_option("--flips", opt.flip_passes, "Edge-flip passes of the final clean-up")->capture_default_str();
     app.add_option("--smooth", opt.smoothing_steps, "Tangential smoothing steps projected to the input")
@@ -220,6 +227,11 @@ int main(int argc, char** argv) {
                         : placement == "project" ? meshcvd::Placement::project
                                                  : meshcvd::Placement::qem;
         opt.clean = !no_clean;
+        opt.clean_options.weld = !no_weld;
+        opt.clean_options.drop_degenerate = !keep_degenerate;
+        opt.clean_options.drop_duplicates = !keep_duplicates;
+        opt.clean_options.split_nonmanifold = !no_cut;
+        opt.clean_options.orient = !no_orient;
         opt.manifold = !no_manifold;
         opt.progress = [&progress](const char* stage, double f) { progress(stage, f); };
 
