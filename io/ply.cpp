@@ -194,24 +194,11 @@ double load_double(const char* p, PType t, bool swap) {
     return 0;
 }
 
-/// Integer value of an integer-typed scalar; float types are ruled out by the header checks.
+/// Integer value of an integer-typed scalar; float types are ruled out by the header checks (-1 here).
+/// A double holds every 8- to 32-bit integer exactly, so this goes through load_double.
 int64_t load_int(const char* p, PType t, bool swap) {
-    switch (t) {
-        case PType::i8:
-            return static_cast<int8_t>(*p);
-        case PType::u8:
-            return static_cast<uint8_t>(*p);
-        case PType::i16:
-            return load<int16_t>(p, swap);
-        case PType::u16:
-            return load<uint16_t>(p, swap);
-        case PType::i32:
-            return load<int32_t>(p, swap);
-        case PType::u32:
-            return load<uint32_t>(p, swap);
-        default:
-            return -1;
-    }
+    if (t == PType::f32 || t == PType::f64) return -1;
+    return static_cast<int64_t>(load_double(p, t, swap));
 }
 
 /// Float value of a coordinate read as double (or float: the conversion is then exact).

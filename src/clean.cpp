@@ -612,60 +612,17 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
     return res;
 }
 
-Components triangle_components(const Mesh& mesh) {
-    validate(mesh, false);
-    const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
+namespace {
+
+// Breadth-first search through nb (3 per triangle, kInvalid for none): component id per triangle in
+// order of first triangles, and each component's area.
+Components components_from_neighbours(const Mesh& mesh, const uint32_t* nb) {
     const uint32_t nt = static_cast<uint32_t>(mesh.num_triangles());
     const uint32_t* T = mesh.triangles.data();
-    std::vector<uint8_t> inert;
-    huge_assign(inert, nt, uint8_t(0));
-    for (uint32_t t = 0; t < nt; ++t)
-        inert[t] = T[3 * t] == T[3 * t + 1] || T[3 * t + 1] == T[3 * t + 2] || T[3 * t] == T[3 * t + 2];
-    Neighbours nbr;
-    build_neighbours(nv, mesh.triangles, inert, nbr);
     Components c;
     huge_assign(c.of_triangle, nt, kInvalid);
     std::vector<uint32_t> queue;
     huge_reserve(queue, nt);
-    for (uint32_t s = 0; s < nt; ++s) {
-        if (c.of_triangle[s] != kInvalid) continue;
-        const uint32_t id = c.count++;
-        double area = 0;
-        queue.clear();
-        queue.push_back(s);
-        c.of_triangle[s] = id;
-        for (std::size_t qi = 0; qi < queue.size(); ++qi) {
-            const uint32_t t = queue[qi];
-            area += triangle_area(mesh.positions.data(), T + 3ull * t);
-            for (uint32_t i = 0; i < 3; ++i) {
-                const uint32_t m = nbr.nb[3 * t + i];
-                if (m != kInvalid && c.of_triangle[m] == kInvalid) {
-                    c.of_triangle[m] = id;
-                    queue.push_back(m);
-                }
-            }
-        }
-        c.area.push_back(area);
-    }
-    return c;
-}
-
-Components triangle_components(const Mesh& mesh, const Adjacency& adj) {
-    const uint32_t nt = adj.num_triangles;
-    const uint32_t* T = mesh.triangles.data();
-    assert(nt == mesh.num_triangles());
-    // build_neighbours pairs the triangles of a non-manifold edge and leaves out triangles with a
-    // repeated index; the adjacency does neither. Without both, their relations are the same.
-    for (uint32_t e = 0; e < adj.num_edges; ++e)
-        if (adj.edge_degree(e) > 2) return triangle_components(mesh);
-    for (uint32_t t = 0; t < nt; ++t)
-        if (T[3 * t] == T[3 * t + 1] || T[3 * t + 1] == T[3 * t + 2] || T[3 * t] == T[3 * t + 2])
-            return triangle_components(mesh);
-    Components c;
-    huge_assign(c.of_triangle, nt, kInvalid);
-    std::vector<uint32_t> queue;
-    huge_reserve(queue, nt);
-    const uint32_t* nb = adj.tri_neighbors.data();
     for (uint32_t s = 0; s < nt; ++s) {
         if (c.of_triangle[s] != kInvalid) continue;
         const uint32_t id = c.count++;
@@ -687,6 +644,36 @@ Components triangle_components(const Mesh& mesh, const Adjacency& adj) {
         c.area.push_back(area);
     }
     return c;
+}
+
+}  // namespace
+
+Components triangle_components(const Mesh& mesh) {
+    validate(mesh, false);
+    const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
+    const uint32_t nt = static_cast<uint32_t>(mesh.num_triangles());
+    const uint32_t* T = mesh.triangles.data();
+    std::vector<uint8_t> inert;
+    huge_assign(inert, nt, uint8_t(0));
+    for (uint32_t t = 0; t < nt; ++t)
+        inert[t] = T[3 * t] == T[3 * t + 1] || T[3 * t + 1] == T[3 * t + 2] || T[3 * t] == T[3 * t + 2];
+    Neighbours nbr;
+    build_neighbours(nv, mesh.triangles, inert, nbr);
+    return components_from_neighbours(mesh, nbr.nb.data());
+}
+
+Components triangle_components(const Mesh& mesh, const Adjacency& adj) {
+    const uint32_t nt = adj.num_triangles;
+    const uint32_t* T = mesh.triangles.data();
+    assert(nt == mesh.num_triangles());
+    // build_neighbours pairs the triangles of a non-manifold edge and leaves out triangles with a
+    // repeated index; the adjacency does neither. Without both, their relations are the same.
+    for (uint32_t e = 0; e < adj.num_edges; ++e)
+        if (adj.edge_degree(e) > 2) return triangle_components(mesh);
+    for (uint32_t t = 0; t < nt; ++t)
+        if (T[3 * t] == T[3 * t + 1] || T[3 * t + 1] == T[3 * t + 2] || T[3 * t] == T[3 * t + 2])
+            return triangle_components(mesh);
+    return components_from_neighbours(mesh, adj.tri_neighbors.data());
 }
 
 }  // namespace meshcvd
