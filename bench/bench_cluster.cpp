@@ -1,10 +1,12 @@
 // Clustering speed, stage by stage (plain driver, prints a table).
 // Usage: bench_cluster [--threads T] [--quick]   (quick: only the 1M torus)
+//        bench_cluster --file IN.ply -n N [--threads T] [--repeat R]   (one mesh, as read: no clean-up)
 
 #include <chrono>
 #include <ctime>
 #include <malloc.h>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 #include <vector>
@@ -92,6 +94,9 @@ void run(const char* name, const Mesh& mesh, uint32_t n, int threads, ItemKind k
 int main(int argc, char** argv) {
     int threads = 0;
     bool quick = false, sweep = false, sphere_only = false;
+    const char* file = nullptr;
+    uint32_t file_n = 10000;
+    int repeat = 1;
     for (int a = 1; a < argc; ++a) {
         if (!std::strcmp(argv[a], "--heap")) {
             // Keep freed memory in the process (no munmap / re-zeroing between stages): what a
@@ -103,6 +108,9 @@ int main(int argc, char** argv) {
         if (!std::strcmp(argv[a], "--quick")) quick = true;
         if (!std::strcmp(argv[a], "--sweep")) sweep = true;
         if (!std::strcmp(argv[a], "--sphere")) sphere_only = true;
+        if (!std::strcmp(argv[a], "--file") && a + 1 < argc) file = argv[++a];
+        if (!std::strcmp(argv[a], "-n") && a + 1 < argc) file_n = static_cast<uint32_t>(std::atol(argv[++a]));
+        if (!std::strcmp(argv[a], "--repeat") && a + 1 < argc) repeat = std::atoi(argv[++a]);
     }
     std::printf("%-22s %8s %7s %s %4s %-8s %6s %6s %6s %6s %6s %5s %9s %3s %12s %6s %6s\n", "input", "items",
                 "N", "kind", "grad", "init", "adj", "graph", "init", "minim", "conn", "pass", "moves", "rnd",
@@ -110,6 +118,12 @@ int main(int argc, char** argv) {
     const auto S = ClusterOptions::Init::spread_seeds, W = ClusterOptions::Init::weighted_seeds,
                R = ClusterOptions::Init::random_seeds;
     const auto TRI = ItemKind::triangles;
+    if (file) {
+        const Mesh m = read_mesh(file);
+        const char* base = std::strrchr(file, '/');
+        for (int r = 0; r < repeat; ++r) run(base ? base + 1 : file, m, file_n, threads, TRI, 0, S);
+        return 0;
+    }
     if (sphere_only) {
         run("sphere 1M", make_sphere(1000000), 10000, threads, TRI, 0, S);
         return 0;

@@ -1,6 +1,8 @@
 // Timings of the quality report: check_topology, measure_quality and measure_distance (Metro-style,
 // 300k samples a side) on the Dragon against a ~20k-vertex coarse mesh made here by grid vertex
-// clustering, and on generated tori. Usage: bench_quality [mesh.ply] [threads] (default Dragon, 2).
+// clustering (or the given output mesh), the whole comparison as `meshcvd stats` runs it
+// (compare_meshes: both reports and the distance side by side), and on generated tori.
+// Usage: bench_quality [mesh.ply] [threads] [coarse.ply] (default Dragon, 2, grid clustering).
 #include <sys/resource.h>
 #include <tbb/global_control.h>
 
@@ -14,6 +16,7 @@
 
 #include "meshcvd/generate.hpp"
 #include "meshcvd/quality.hpp"
+#include "meshcvd/report.hpp"
 #include "quality_test_ply.hpp"
 
 using namespace meshcvd;
@@ -133,6 +136,22 @@ void run_report(const char* label, const Mesh& m) {
         q.q_avg);
 }
 
+void run_compare(const char* label, const Mesh& a, const Mesh& b, int threads) {
+    DistanceOptions o;
+    o.threads = threads;
+    compare_meshes(a, b, o);  // warm-up
+    double best = 1e30, best_cpu = 1e30;
+    for (int rep = 0; rep < 3; ++rep) {
+        auto t0 = std::chrono::steady_clock::now();
+        double c0 = cpu_seconds();
+        compare_meshes(a, b, o);
+        best = std::min(best, seconds_since(t0));
+        best_cpu = std::min(best_cpu, cpu_seconds() - c0);
+    }
+    std::printf("%-34s threads %d: compare_meshes %.3f s wall, %.3f s cpu (best of 3)\n", label, threads, best,
+                best_cpu);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -142,11 +161,13 @@ int main(int argc, char** argv) {
 
     Mesh big;
     if (quality_test::read_simple_ply(path, big)) {
-        Mesh coarse = cluster_grid(big, 20000);
+        Mesh coarse;
+        if (!(argc > 3 && quality_test::read_simple_ply(argv[3], coarse))) coarse = cluster_grid(big, 20000);
         run_report("input", big);
         run_report("grid-clustered coarse", coarse);
         run_distance("input vs coarse", big, coarse, threads);
         if (threads != 1) run_distance("input vs coarse", big, coarse, 1);
+        run_compare("input vs coarse (whole report)", big, coarse, threads);
     } else {
         std::printf("cannot read %s; generated meshes only\n", path.c_str());
     }

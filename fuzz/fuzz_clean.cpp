@@ -10,6 +10,9 @@
 #include <numeric>
 #include <vector>
 
+#include "adjacency.hpp"
+#include "adjacency_components.hpp"
+#include "clean_detail.hpp"
 #include "meshcvd/clean.hpp"
 #include "meshcvd/error.hpp"
 
@@ -158,6 +161,38 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
     bool finite = true;
     for (float x : m.positions) finite &= std::isfinite(x);
     check_basic(r.mesh, finite);
+    {
+        // The fast path for manifold input gives what the general one gives, and what it hands out is
+        // the output's own adjacency (and components).
+        Adjacency adj;
+        Components comps;
+        const CleanResult g = detail::clean(m, o, &adj, &comps, false), f = detail::clean(m, o, &adj, &comps);
+        require(f.mesh.triangles == r.mesh.triangles && g.mesh.triangles == r.mesh.triangles);
+        require(f.triangle_origin == r.triangle_origin && g.triangle_origin == r.triangle_origin);
+        require(f.vertex_of_input_vertex == r.vertex_of_input_vertex &&
+                g.vertex_of_input_vertex == r.vertex_of_input_vertex);
+        require(f.mesh.positions.size() == r.mesh.positions.size() &&
+                g.mesh.positions.size() == r.mesh.positions.size());
+        require(r.mesh.positions.empty() ||
+                (std::memcmp(f.mesh.positions.data(), r.mesh.positions.data(), 4 * r.mesh.positions.size()) == 0 &&
+                 std::memcmp(g.mesh.positions.data(), r.mesh.positions.data(), 4 * r.mesh.positions.size()) == 0));
+        require(g.report.flipped_triangles == r.report.flipped_triangles &&
+                g.report.components == r.report.components);
+        if (adj.num_triangles > 0) {
+            const Adjacency want = build_adjacency(r.mesh);
+            require(adj.num_vertices == want.num_vertices && adj.num_edges == want.num_edges);
+            require(adj.vt_offsets == want.vt_offsets && adj.vt_tris == want.vt_tris);
+            require(adj.edge_verts == want.edge_verts && adj.tri_edges == want.tri_edges);
+            require(adj.et_offsets == want.et_offsets && adj.et_tris == want.et_tris);
+            require(adj.tri_neighbors == want.tri_neighbors);
+            if (comps.count > 0) {
+                const Components c = triangle_components(r.mesh, adj);
+                require(c.count == comps.count && c.of_triangle == comps.of_triangle);
+                require(c.area.size() == comps.area.size() &&
+                        (c.area.empty() || std::memcmp(c.area.data(), comps.area.data(), 8 * c.area.size()) == 0));
+            }
+        }
+    }
     require(r.triangle_origin.size() == r.mesh.num_triangles());
     for (uint32_t x : r.triangle_origin) require(x < m.num_triangles());
     require(std::is_sorted(r.triangle_origin.begin(), r.triangle_origin.end()));

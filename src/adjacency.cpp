@@ -2,6 +2,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 
 #include <algorithm>
 #include <cassert>
@@ -13,73 +14,101 @@ namespace meshcvd {
 namespace {
 // Vertices per chunk of the parallel passes: fixed, so the result is the same at any thread count.
 constexpr uint32_t kAdjGrain = 8192;
+
+// False for a corner repeating an earlier corner's index: a triangle enters a vertex's list once.
+inline bool first_of_its_index(const uint32_t* T, uint32_t t, uint32_t c) {
+    return c == 0 || (T[3 * t + c] != T[3 * t] && (c == 1 || T[3 * t + 2] != T[3 * t + 1]));
+}
+
+// vertex -> triangles (each triangle once per distinct corner, ascending), and, when lo_count is
+// given, the number of half-edges whose lower vertex is v, in lo_count[v + 1] (prefix-summed, so
+// lo_count[v] is where v's half-edges start). The triangles are split into two fixed halves, each
+// counted and filled into its own part of every vertex's list: the lists come out ascending and the
+// same at any thread count, with both halves running at once.
+void vertex_triangles_two_halves(uint32_t nv, const std::vector<uint32_t>& triangles, std::vector<uint32_t>& offsets,
+                                 std::vector<uint32_t>& tris, std::vector<uint32_t>* lo_count) {
+    const uint32_t nf = static_cast<uint32_t>(triangles.size() / 3);
+    const uint32_t* T = triangles.data();
+    const uint32_t mid = nf / 2;
+    // Scratch per vertex, in one block (one large allocation takes huge pages, see cluster_memory.hpp):
+    // the second half's corner counts (later its fill cursors), and its lower-vertex half-edge counts.
+    std::vector<uint32_t> scratch;
+    huge_assign(scratch, size_t(nv) * (lo_count ? 2 : 1), 0u);
+    uint32_t* second = scratch.data();
+    uint32_t* lo_second = lo_count ? scratch.data() + nv : nullptr;
+    huge_assign(offsets, size_t(nv) + 1, 0u);
+    if (lo_count) huge_assign(*lo_count, size_t(nv) + 1, 0u);
+    auto count = [&](uint32_t b, uint32_t e, uint32_t* cnt, uint32_t* lo) {
+        for (uint32_t t = b; t < e; ++t)
+            for (uint32_t c = 0; c < 3; ++c) {
+                if (first_of_its_index(T, t, c)) ++cnt[T[3 * t + c]];
+                if (lo) ++lo[std::min(T[3 * t + c], T[3 * t + (c + 1) % 3])];
+            }
+    };
+    tbb::parallel_invoke([&] { count(0, mid, offsets.data() + 1, lo_count ? lo_count->data() + 1 : nullptr); },
+                         [&] { count(mid, nf, second, lo_second); });
+    // offsets[v + 1] holds v's first-half count: offsets[v] becomes the start of v's list (the first
+    // half's fill cursor), second[v] the start of its second-half part (that half's cursor).
+    uint32_t run = 0, lo_run = 0;
+    for (uint32_t v = 0; v < nv; ++v) {
+        const uint32_t first = offsets[v + 1];
+        offsets[v] = run;
+        const uint32_t s = second[v];
+        second[v] = run + first;
+        run += first + s;
+        if (lo_count) {
+            const uint32_t l = (*lo_count)[v + 1] + lo_second[v];
+            (*lo_count)[v] = lo_run;
+            lo_run += l;
+        }
+    }
+    if (lo_count) (*lo_count)[nv] = lo_run;
+    huge_assign(tris, size_t(run), 0u);
+    auto fill = [&](uint32_t b, uint32_t e, uint32_t* cur) {
+        for (uint32_t t = b; t < e; ++t)
+            for (uint32_t c = 0; c < 3; ++c)
+                if (first_of_its_index(T, t, c)) tris[cur[T[3 * t + c]]++] = t;
+    };
+    tbb::parallel_invoke([&] { fill(0, mid, offsets.data()); }, [&] { fill(mid, nf, second); });
+    // Now second[v] is the end of v's list, the start of the next one's.
+    offsets[0] = 0;
+    for (uint32_t v = 0; v < nv; ++v) offsets[v + 1] = second[v];
+}
+
 }  // namespace
 
 void build_vertex_triangles(const Mesh& mesh, std::vector<uint32_t>& offsets, std::vector<uint32_t>& tris) {
-    const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
-    const uint32_t nf = static_cast<uint32_t>(mesh.num_triangles());
-    const uint32_t* T = mesh.triangles.data();
-    huge_assign(offsets, size_t(nv) + 1, 0u);
-    for (uint32_t i = 0; i < 3 * nf; ++i) ++offsets[T[i] + 1];
-    for (uint32_t v = 0; v < nv; ++v) offsets[v + 1] += offsets[v];
-    huge_assign(tris, 3ull * nf, 0u);
-    std::vector<uint32_t> fill(offsets.begin(), offsets.end() - 1);
-    // Triangles in ascending order per vertex because t ascends.
-    for (uint32_t t = 0; t < nf; ++t)
-        for (int c = 0; c < 3; ++c) {
-            uint32_t v = T[3 * t + c];
-            // A triangle with a repeated index would appear twice; keep it once.
-            if (c > 0 && (T[3 * t] == v || (c == 2 && T[3 * t + 1] == v))) continue;
-            tris[fill[v]++] = t;
-        }
-    // Compact away the slots left by repeated indices (rare: only dirty, uncleaned input).
-    bool gaps = false;
-    for (uint32_t v = 0; v < nv && !gaps; ++v) gaps = fill[v] != offsets[v + 1];
-    if (gaps) {
-        uint32_t w = 0;
-        for (uint32_t v = 0; v < nv; ++v) {
-            uint32_t b = offsets[v], e = fill[v];
-            offsets[v] = w;
-            for (uint32_t i = b; i < e; ++i) tris[w++] = tris[i];
-        }
-        offsets[nv] = w;
-        tris.resize(w);
-    }
+    build_vertex_triangles(static_cast<uint32_t>(mesh.num_vertices()), mesh.triangles, offsets, tris);
+}
+
+void build_vertex_triangles(uint32_t nv, const std::vector<uint32_t>& triangles, std::vector<uint32_t>& offsets,
+                            std::vector<uint32_t>& tris) {
+    vertex_triangles_two_halves(nv, triangles, offsets, tris, nullptr);
 }
 
 Adjacency build_adjacency(const Mesh& mesh) {
-    Adjacency a;
-    const uint32_t nv = a.num_vertices = static_cast<uint32_t>(mesh.num_vertices());
-    const uint32_t nf = a.num_triangles = static_cast<uint32_t>(mesh.num_triangles());
-    const uint32_t* T = mesh.triangles.data();
-    build_vertex_triangles(mesh, a.vt_offsets, a.vt_tris);
+    return build_adjacency(static_cast<uint32_t>(mesh.num_vertices()), mesh.triangles);
+}
 
-    // Half-edge h = 3t + i goes from corner i to corner i+1. Bucket half-edges by their lower vertex
-    // (counting sort), then within a bucket group equal higher vertices: buckets hold ~3 entries.
-    const uint32_t nh = 3 * nf;
+Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& triangles) {
+    Adjacency a;
+    const uint32_t nv = a.num_vertices = num_vertices;
+    const uint32_t nf = a.num_triangles = static_cast<uint32_t>(triangles.size() / 3);
+    const uint32_t* T = triangles.data();
+    // Half-edge h = 3t + i goes from corner i to corner i+1. Its bucket is its lower vertex; off[v] is
+    // where v's bucket starts (counted with the vertex -> triangles lists).
     std::vector<uint32_t> off;
-    huge_assign(off, size_t(nv) + 1, 0u);
-    auto lo_of = [&](uint32_t h) {
-        uint32_t t = h / 3, i = h % 3;
-        return std::min(T[3 * t + i], T[3 * t + (i + 1) % 3]);
-    };
-    auto hi_of = [&](uint32_t h) {
-        uint32_t t = h / 3, i = h % 3;
-        return std::max(T[3 * t + i], T[3 * t + (i + 1) % 3]);
-    };
-    for (uint32_t h = 0; h < nh; ++h) ++off[lo_of(h) + 1];
-    for (uint32_t v = 0; v < nv; ++v) off[v + 1] += off[v];
-    std::vector<uint32_t> bucket;
-    huge_assign(bucket, nh, 0u);
-    {
-        std::vector<uint32_t> fill(off.begin(), off.end() - 1);
-        for (uint32_t h = 0; h < nh; ++h) bucket[fill[lo_of(h)]++] = h;
-    }
-    // Sort each bucket by (hi, h); h ascending already, so a stable insertion sort on hi suffices.
-    // Then the edges: numbered by (lower vertex, higher vertex), so a vertex's first edge id is the
-    // count of edges of the vertices before it. Two passes over fixed vertex chunks (count, prefix
-    // sum, write): every write depends only on the mesh, never on the thread count or scheduling.
-    // et_tris is the bucket order itself (bucket v starts at off[v]), so it needs no cursor.
+    vertex_triangles_two_halves(nv, triangles, a.vt_offsets, a.vt_tris, &off);
+    const uint32_t nh = 3 * nf;
+
+    // Each bucket, gathered from the vertex's triangles as keys (higher vertex, half-edge) and sorted:
+    // that is the order of edges by (lower vertex, higher vertex) and, within an edge, of triangles.
+    // Edges are numbered in that order, so a vertex's first edge id is the count of edges of the
+    // vertices before it. Two passes over fixed vertex chunks (sort and count, prefix sum, write): every
+    // write depends only on the mesh, never on the thread count or scheduling. et_tris is the bucket
+    // order itself (bucket v starts at off[v]).
+    std::vector<uint64_t> bucket;
+    huge_assign(bucket, nh, uint64_t(0));
     const uint32_t chunks = static_cast<uint32_t>((uint64_t(nv) + kAdjGrain - 1) / kAdjGrain);
     std::vector<uint32_t> first_edge(size_t(chunks) + 1, 0);
     tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t c) {
@@ -87,16 +116,25 @@ Adjacency build_adjacency(const Mesh& mesh) {
         const uint32_t v1 = static_cast<uint32_t>(std::min<uint64_t>(nv, uint64_t(v0) + kAdjGrain));
         uint32_t count = 0;
         for (uint32_t v = v0; v < v1; ++v) {
-            const uint32_t b = off[v], e = off[v + 1];
-            for (uint32_t i = b + 1; i < e; ++i) {
-                uint32_t x = bucket[i], hx = hi_of(x), j = i;
-                while (j > b && hi_of(bucket[j - 1]) > hx) {
-                    bucket[j] = bucket[j - 1];
-                    --j;
+            const uint32_t b = off[v];
+            uint32_t e = b;
+            for (uint32_t k = a.vt_offsets[v]; k < a.vt_offsets[v + 1]; ++k) {
+                const uint32_t t = a.vt_tris[k];
+                for (uint32_t i = 0; i < 3; ++i) {
+                    const uint32_t x = T[3 * t + i], y = T[3 * t + (i + 1) % 3];
+                    if (std::min(x, y) != v) continue;
+                    const uint64_t key = uint64_t(std::max(x, y)) << 32 | (3 * t + i);
+                    // Insertion sort: buckets hold ~3 entries.
+                    uint32_t j = e++;
+                    while (j > b && bucket[j - 1] > key) {
+                        bucket[j] = bucket[j - 1];
+                        --j;
+                    }
+                    bucket[j] = key;
                 }
-                bucket[j] = x;
             }
-            for (uint32_t i = b; i < e; ++i) count += i == b || hi_of(bucket[i]) != hi_of(bucket[i - 1]);
+            assert(e == off[v + 1]);
+            for (uint32_t i = b; i < e; ++i) count += i == b || (bucket[i] >> 32) != (bucket[i - 1] >> 32);
         }
         first_edge[c + 1] = count;
     });
@@ -113,8 +151,8 @@ Adjacency build_adjacency(const Mesh& mesh) {
         for (uint32_t v = v0; v < v1; ++v) {
             const uint32_t b = off[v], e = off[v + 1];
             for (uint32_t i = b; i < e; ++i) {
-                const uint32_t h = bucket[i], hv = hi_of(h);
-                if (i == b || hv != hi_of(bucket[i - 1])) {
+                const uint32_t h = static_cast<uint32_t>(bucket[i]), hv = static_cast<uint32_t>(bucket[i] >> 32);
+                if (i == b || hv != static_cast<uint32_t>(bucket[i - 1] >> 32)) {
                     a.edge_verts[2ull * edge] = v;
                     a.edge_verts[2ull * edge + 1] = hv;
                     a.et_offsets[edge] = i;
@@ -142,6 +180,18 @@ Adjacency build_adjacency(const Mesh& mesh) {
         }
     });
     return a;
+}
+
+std::vector<uint8_t> boundary_half_edges(const Adjacency& a) {
+    bool any = false;
+    for (uint32_t e = 0; e < a.num_edges && !any; ++e) any = a.edge_degree(e) == 1;
+    if (!any) return {};
+    std::vector<uint8_t> b(3ull * a.num_triangles);
+    using Range = tbb::blocked_range<uint32_t>;
+    tbb::parallel_for(Range(0, 3 * a.num_triangles, 3 * kAdjGrain), [&](const Range& r) {
+        for (uint32_t h = r.begin(); h < r.end(); ++h) b[h] = a.edge_degree(a.tri_edges[h]) == 1;
+    });
+    return b;
 }
 
 }  // namespace meshcvd

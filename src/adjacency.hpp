@@ -31,8 +31,16 @@ struct Adjacency {
 
 /// Builds the full adjacency. Indices must be < num_vertices (checked by the caller: readers and clean).
 Adjacency build_adjacency(const Mesh& mesh);
+/// The same for a bare triangle array over `num_vertices` vertices (no positions needed).
+Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& triangles);
+
+/// Per half-edge (3t + i): 1 where its edge has one triangle (a boundary edge), else 0; empty when
+/// there is no boundary edge at all (a closed mesh).
+std::vector<uint8_t> boundary_half_edges(const Adjacency& adj);
 
 /// Only vertex -> triangles (cheaper, for stages that need nothing else).
 void build_vertex_triangles(const Mesh& mesh, std::vector<uint32_t>& offsets, std::vector<uint32_t>& tris);
+void build_vertex_triangles(uint32_t num_vertices, const std::vector<uint32_t>& triangles,
+                            std::vector<uint32_t>& offsets, std::vector<uint32_t>& tris);
 
 }  // namespace meshcvd

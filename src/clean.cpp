@@ -1,17 +1,22 @@
 // Cleaning real-world input before clustering (see clean.hpp). Each defect is one pass over flat
 // arrays; the neighbour relation across edges comes from a vertex -> triangles CSR (detail::
 // vertex_triangles), and non-manifold configurations are cut by splitting vertices into one copy per
-// fan of triangles, which removes non-manifold edges and vertices alike.
+// fan of triangles, which removes non-manifold edges and vertices alike. Fast path: a mesh that is
+// manifold once welded (nearly every real one) is checked, oriented and measured on one adjacency
+// (adjacency.hpp), which is then handed on to the pipeline (detail::clean) instead of being rebuilt.
 #include "meshcvd/clean.hpp"
 
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cassert>
 #include <cmath>
 #include <cstring>
 #include <string>
 
+#include "adjacency.hpp"
 #include "adjacency_components.hpp"
 #include "clean_detail.hpp"
 #include "cluster_memory.hpp"
@@ -62,31 +67,49 @@ std::size_t table_size(std::size_t n) {
     return cap;
 }
 
-// rep[v] = the lowest-index vertex at exactly v's position. A flat linear-probing table visited in
-// vertex order: the first vertex of each position is inserted first, so it is the representative.
+// rep[v] = the lowest-index vertex at exactly v's position. A flat linear-probing table filled in
+// parallel: a slot, once taken, always holds a vertex of the same position, and an equal vertex
+// lowers it to the smaller index (compare-and-swap), so it ends at the position's lowest index
+// whatever the order of insertion. Each vertex notes its slot (in rep) and reads the result back.
 std::vector<uint32_t> weld_vertices(const float* P, uint32_t nv, uint64_t& welded) {
     std::vector<uint32_t> rep, table;
     huge_assign(rep, nv, 0u);
     huge_assign(table, table_size(nv), kInvalid);
     const std::size_t mask = table.size() - 1;
-    for (uint32_t v = 0; v < nv; ++v) {
-        const uint32_t x = coord_bits(P[3 * v]), y = coord_bits(P[3 * v + 1]), z = coord_bits(P[3 * v + 2]);
-        std::size_t i = mix64((uint64_t(x) << 32 | y) ^ mix64(z + 0x9E3779B97F4A7C15ull)) & mask;
-        for (;;) {
-            const uint32_t u = table[i];
-            if (u == kInvalid) {
-                table[i] = v;
-                rep[v] = v;
-                break;
+    uint32_t* tab = table.data();
+    for_chunks(nv, [&](uint32_t, uint32_t begin, uint32_t end) {
+        for (uint32_t v = begin; v < end; ++v) {
+            const uint32_t x = coord_bits(P[3 * v]), y = coord_bits(P[3 * v + 1]), z = coord_bits(P[3 * v + 2]);
+            std::size_t i = mix64((uint64_t(x) << 32 | y) ^ mix64(z + 0x9E3779B97F4A7C15ull)) & mask;
+            for (;;) {
+                uint32_t u = __atomic_load_n(&tab[i], __ATOMIC_RELAXED);
+                if (u == kInvalid) {
+                    if (__atomic_compare_exchange_n(&tab[i], &u, v, false, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) break;
+                    // Taken meanwhile: u now holds the taker; look at it as at any other.
+                }
+                if (coord_bits(P[3ull * u]) == x && coord_bits(P[3ull * u + 1]) == y &&
+                    coord_bits(P[3ull * u + 2]) == z) {
+                    while (v < u &&
+                           !__atomic_compare_exchange_n(&tab[i], &u, v, false, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
+                    }
+                    break;
+                }
+                i = (i + 1) & mask;
             }
-            if (coord_bits(P[3 * u]) == x && coord_bits(P[3 * u + 1]) == y && coord_bits(P[3 * u + 2]) == z) {
-                rep[v] = u;
-                ++welded;
-                break;
-            }
-            i = (i + 1) & mask;
+            rep[v] = static_cast<uint32_t>(i);
         }
-    }
+    });
+    // Joined in chunk order after the parallel loop: all compare-and-swaps are finished.
+    std::vector<uint32_t> count(num_chunks(nv), 0);
+    for_chunks(nv, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+        uint32_t c = 0;
+        for (uint32_t v = begin; v < end; ++v) {
+            rep[v] = tab[rep[v]];
+            c += rep[v] != v;
+        }
+        count[chunk] = c;
+    });
+    for (uint32_t c : count) welded += c;
     return rep;
 }
 
@@ -303,6 +326,63 @@ uint32_t vertex_fans(uint32_t v, const uint32_t* T, const Neighbours& n, const s
     return fans;
 }
 
+// The triangles around v form one fan (or there are none): walk from v's first triangle across the
+// edges at v both ways and count. Needs every edge at v on at most two triangles and no repeated
+// index (then the neighbour links at v form paths and cycles, and one fan means one of them).
+bool single_fan(uint32_t v, const uint32_t* T, const uint32_t* off, const uint32_t* vt, const uint32_t* nb) {
+    const uint32_t d = off[v + 1] - off[v];
+    if (d <= 1) return true;
+    const uint32_t t0 = vt[off[v]], c0 = corner_of(T, t0, v);
+    uint32_t count = 1;
+    // side 0 leaves a triangle across the edge after corner c (v -> next), side 1 across the one before.
+    for (uint32_t side = 0; side < 2; ++side) {
+        uint32_t t = t0, c = c0, h = side == 0 ? 3 * t0 + c0 : 3 * t0 + (c0 + 2) % 3;
+        for (;;) {
+            const uint32_t m = nb[h];
+            if (m == kInvalid) break;
+            if (m == t0) return count == d;  // around a closed fan (seen from side 0 only)
+            if (++count > d) return false;
+            // The vertex of the shared edge other than v, then leave m across its other edge at v.
+            const uint32_t x = h % 3 == c ? T[3 * t + (c + 1) % 3] : T[3 * t + (c + 2) % 3];
+            const uint32_t cm = corner_of(T, m, v);
+            h = T[3 * m + (cm + 1) % 3] == x ? 3 * m + (cm + 2) % 3 : 3 * m + cm;
+            t = m;
+            c = cm;
+        }
+    }
+    return count == d;
+}
+
+// The fast path of clean(): the mesh (welded, without degenerate triangles) already is manifold with
+// no duplicate, which is what nearly every real mesh is. Then the neighbour relation build_neighbours
+// would give is the adjacency's own (every edge with at most two triangles, paired as they are), and
+// nothing is to be cut. Deterministic: the answer is a yes/no over fixed chunks.
+bool at_most_two_per_edge(const Adjacency& a) {
+    for (uint32_t e = 0; e < a.num_edges; ++e)
+        if (a.edge_degree(e) > 2) return false;
+    return true;
+}
+
+// Given at_most_two_per_edge(a).
+bool manifold_without_duplicates(const Adjacency& a, const std::vector<uint32_t>& tris, bool check_duplicates) {
+    const uint32_t* T = tris.data();
+    const uint32_t* nb = a.tri_neighbors.data();
+    std::atomic<bool> ok{true};
+    // Duplicates: with at most two triangles per edge, a later triangle with an earlier one's vertex
+    // set has that triangle across all three of its edges (and vice versa).
+    if (check_duplicates)
+        for_chunks(a.num_triangles, [&](uint32_t, uint32_t begin, uint32_t end) {
+            for (uint32_t t = begin; t < end && ok.load(std::memory_order_relaxed); ++t)
+                if (nb[3 * t] != kInvalid && nb[3 * t] == nb[3 * t + 1] && nb[3 * t] == nb[3 * t + 2]) ok = false;
+        });
+    if (!ok) return false;
+    for_chunks(a.num_vertices, [&](uint32_t, uint32_t begin, uint32_t end) {
+        for (uint32_t v = begin; v < end && ok.load(std::memory_order_relaxed); ++v)
+            if (!single_fan(v, T, a.vt_offsets.data(), a.vt_tris.data(), nb)) ok = false;
+    });
+    return ok;
+}
+
 uint32_t src_or(const std::vector<uint32_t>& src, uint32_t v) {
     return src.empty() ? v : src[v];
 }
@@ -319,6 +399,20 @@ void validate(const Mesh& mesh, bool check_finite) {
         input_error("too many triangles (limit " + std::to_string(kMaxTriangles) + ")", "");
     const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
     const std::size_t ni = mesh.triangles.size();
+    // A parallel look first; the serial loops below find the first culprit for the message.
+    std::atomic<bool> bad{false};
+    for_chunks(static_cast<uint32_t>(mesh.num_triangles()), [&](uint32_t, uint32_t begin, uint32_t end) {
+        bool b = false;
+        for (std::size_t i = 3ull * begin; i < 3ull * end; ++i) b |= mesh.triangles[i] >= nv;
+        if (b) bad = true;
+    });
+    if (check_finite)
+        for_chunks(nv, [&](uint32_t, uint32_t begin, uint32_t end) {
+            bool b = false;
+            for (std::size_t i = 3ull * begin; i < 3ull * end; ++i) b |= !std::isfinite(mesh.positions[i]);
+            if (b) bad = true;
+        });
+    if (!bad) return;
     for (std::size_t i = 0; i < ni; ++i)
         if (mesh.triangles[i] >= nv)
             input_error("vertex index " + std::to_string(mesh.triangles[i]) + " out of range (" +
@@ -332,7 +426,11 @@ void validate(const Mesh& mesh, bool check_finite) {
 
 }  // namespace
 
-CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
+CleanResult clean(const Mesh& mesh, const CleanOptions& o) { return detail::clean(mesh, o, nullptr, nullptr); }
+
+CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* adj_out, Components* comps_out,
+                          bool fast_path) {
+    if (adj_out) *adj_out = Adjacency();
     validate(mesh, o.check_finite);
     const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
     const uint32_t nf = static_cast<uint32_t>(mesh.num_triangles());
@@ -348,29 +446,139 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
         for (uint32_t v = 0; v < nv; ++v) rep_of[v] = v;
     }
 
-    // Remap triangles to representatives; drop degenerate ones.
+    // Remap triangles to representatives; drop degenerate ones. Two passes over fixed chunks (classify
+    // and count, then write at the chunk's offset) give the serial order at any thread count.
     std::vector<uint32_t> T, origin;
     std::vector<uint8_t> inert;  // kept triangles with a repeated index (drop_degenerate off), or empty
-    bool any_inert = false;
-    huge_reserve(T, 3ull * nf);
-    huge_reserve(origin, nf);
-    for (uint32_t t = 0; t < nf; ++t) {
-        const uint32_t a = rep_of[mesh.triangles[3 * t]], b = rep_of[mesh.triangles[3 * t + 1]],
-                       c = rep_of[mesh.triangles[3 * t + 2]];
-        const bool repeated = a == b || b == c || a == c;
-        if (o.drop_degenerate && (repeated || zero_area(P, a, b, c))) {
-            ++rep.degenerate_triangles;
-            continue;
+    {
+        const uint32_t* I = mesh.triangles.data();
+        const uint32_t chunks = num_chunks(nf);
+        std::vector<uint8_t> status;  // bit 0: kept, bit 1: repeated index
+        huge_assign(status, nf, uint8_t(0));
+        std::vector<uint32_t> kept(size_t(chunks) + 1, 0), repeated_kept(chunks, 0);
+        for_chunks(nf, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+            uint32_t k = 0, r = 0;
+            for (uint32_t t = begin; t < end; ++t) {
+                const uint32_t a = rep_of[I[3 * t]], b = rep_of[I[3 * t + 1]], c = rep_of[I[3 * t + 2]];
+                const bool repeated = a == b || b == c || a == c;
+                if (o.drop_degenerate && (repeated || zero_area(P, a, b, c))) continue;
+                status[t] = uint8_t(1 | (repeated << 1));
+                ++k;
+                r += repeated;
+            }
+            kept[chunk + 1] = k;
+            repeated_kept[chunk] = r;
+        });
+        bool any_inert = false;
+        for (uint32_t c = 0; c < chunks; ++c) {
+            kept[c + 1] += kept[c];
+            any_inert |= repeated_kept[c] > 0;
         }
-        if (repeated && !any_inert) {
-            any_inert = true;
-            inert.assign(origin.size(), 0);
+        const uint32_t nk = kept[chunks];
+        rep.degenerate_triangles = nf - nk;
+        huge_assign(T, 3ull * nk, 0u);
+        huge_assign(origin, nk, 0u);
+        if (any_inert) inert.assign(nk, 0);
+        for_chunks(nf, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+            uint32_t w = kept[chunk];
+            for (uint32_t t = begin; t < end; ++t) {
+                if (!status[t]) continue;
+                for (int c = 0; c < 3; ++c) T[3ull * w + c] = rep_of[I[3 * t + c]];
+                origin[w] = t;
+                if (any_inert) inert[w] = status[t] >> 1;
+                ++w;
+            }
+        });
+    }
+    // Fast path (see manifold_without_duplicates): one adjacency serves the checks, the orientation and,
+    // handed out, the caller's later stages. Otherwise the general neighbour relation and the cuts.
+    Adjacency adj;
+    bool fast = false, searched = false;
+    std::vector<uint32_t> src;  // current vertex -> input vertex (copies point at their original)
+    uint32_t ncur = nv;
+    uint32_t nt = static_cast<uint32_t>(origin.size());
+    // Orientation and components by breadth-first search through the kept neighbours.
+    std::vector<uint32_t> comp;
+    std::vector<uint8_t> flip, comp_state;  // per component: bit 0 conflict, bit 1 open
+    std::vector<uint32_t> comp_origin;      // a vertex of each component, origin for its volume
+    // On the fast path the search visits the triangles as triangle_components(output, its adjacency)
+    // will (same neighbour array, unless a triangle gets flipped): with_areas sums the component areas
+    // here, in that order, for the caller (the positions are the input's, src is empty).
+    std::vector<double> bfs_area;
+    auto search = [&](const uint32_t* NB, bool with_areas) {
+        huge_assign(comp, nt, kInvalid);
+        huge_assign(flip, nt, uint8_t(0));
+        comp_state.clear();
+        comp_origin.clear();
+        bfs_area.clear();
+        // Bit 1 + i of flip[t]: the neighbour across edge i runs that edge the same way as t (found in
+        // parallel, so that the serial search below reads no neighbour's corners); bit 0 is the flip.
+        // The triangle areas too, when wanted: the search only adds them up.
+        std::vector<double> tri_area;
+        if (with_areas) huge_assign(tri_area, nt, 0.0);
+        for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
+            const uint32_t* TT = T.data();
+            if (with_areas)
+                for (uint32_t t = begin; t < end; ++t) tri_area[t] = triangle_area(P, TT + 3ull * t);
+            for (uint32_t t = begin; t < end; ++t) {
+                uint8_t bits = 0;
+                for (uint32_t i = 0; i < 3; ++i) {
+                    const uint32_t m = NB[3 * t + i];
+                    if (m != kInvalid && runs(TT, m, TT[3 * t + i], TT[3 * t + (i + 1) % 3])) bits |= uint8_t(2u << i);
+                }
+                flip[t] = bits;
+            }
+        });
+        std::vector<uint32_t> queue;
+        huge_reserve(queue, nt);
+        for (uint32_t s = 0; s < nt; ++s) {
+            if (comp[s] != kInvalid || (!inert.empty() && inert[s])) continue;
+            const uint32_t id = static_cast<uint32_t>(comp_state.size());
+            queue.clear();
+            queue.push_back(s);
+            comp[s] = id;
+            uint8_t state = 0;
+            double area = 0;
+            for (std::size_t qi = 0; qi < queue.size(); ++qi) {
+                const uint32_t t = queue[qi];
+                if (with_areas) area += tri_area[t];
+                for (uint32_t i = 0; i < 3; ++i) {
+                    const uint32_t m = NB[3 * t + i];
+                    if (m == kInvalid) {
+                        state |= 2;
+                        continue;
+                    }
+                    // A consistently oriented neighbour runs the shared edge the other way.
+                    const uint8_t want = (flip[t] ^ (flip[t] >> (1 + i))) & 1;
+                    if (comp[m] == kInvalid) {
+                        comp[m] = id;
+                        flip[m] |= want;
+                        queue.push_back(m);
+                    } else if ((flip[m] & 1) != want) {
+                        state |= 1;
+                    }
+                }
+            }
+            comp_state.push_back(state);
+            comp_origin.push_back(src_or(src, T[3ull * s]));
+            if (with_areas) bfs_area.push_back(area);
         }
-        if (any_inert) inert.push_back(repeated);
-        T.insert(T.end(), {a, b, c});
-        origin.push_back(t);
+        for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
+            for (uint32_t t = begin; t < end; ++t) flip[t] &= 1;
+        });
+    };
+    if (inert.empty() && fast_path) {
+        adj = build_adjacency(nv, T);
+        if (at_most_two_per_edge(adj)) {
+            // The (parallel) checks and the (serial) search at once; the search counts if they pass.
+            tbb::parallel_invoke([&] { fast = manifold_without_duplicates(adj, T, o.drop_duplicates); },
+                                 [&] { search(adj.tri_neighbors.data(), comps_out != nullptr); });
+        }
+        searched = fast;
+        if (!fast) adj = Adjacency();
     }
     Neighbours nbr;
+    if (!fast) {
     detail::vertex_triangles(nv, T, inert, nbr.off, nbr.vt);
     if (o.drop_duplicates) {
         // The first of each vertex set stays, whatever the orientation of the later ones.
@@ -394,13 +602,11 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
             detail::vertex_triangles(nv, T, inert, nbr.off, nbr.vt);
         }
     }
-    uint32_t nt = static_cast<uint32_t>(origin.size());
+    nt = static_cast<uint32_t>(origin.size());
 
     // Cut non-manifold edges and vertices: one vertex copy per fan. Round 0 pairs the triangles of
     // each non-manifold edge; when a cut-off triangle still reaches its edge's kept pair around both
     // ends, later rounds isolate it (by pair, then corner by corner) at the edge's lower vertex.
-    std::vector<uint32_t> src;  // current vertex -> input vertex (copies point at their original)
-    uint32_t ncur = nv;
     {
         std::vector<uint32_t> iso;
         for (int round = 0;; ++round) {
@@ -477,45 +683,10 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
             iso.clear();
         }
     }
+    }  // !fast
+    const uint32_t* NB = fast ? adj.tri_neighbors.data() : nbr.nb.data();
 
-    // Orientation and components by breadth-first search through the kept neighbours.
-    std::vector<uint32_t> comp, queue;
-    std::vector<uint8_t> flip, comp_state;  // per component: bit 0 conflict, bit 1 open
-    std::vector<uint32_t> comp_origin;      // a vertex of each component, origin for its volume
-    huge_assign(comp, nt, kInvalid);
-    huge_assign(flip, nt, uint8_t(0));
-    huge_reserve(queue, nt);
-    for (uint32_t s = 0; s < nt; ++s) {
-        if (comp[s] != kInvalid || (!inert.empty() && inert[s])) continue;
-        const uint32_t id = static_cast<uint32_t>(comp_state.size());
-        queue.clear();
-        queue.push_back(s);
-        comp[s] = id;
-        uint8_t state = 0;
-        for (std::size_t qi = 0; qi < queue.size(); ++qi) {
-            const uint32_t t = queue[qi];
-            for (uint32_t i = 0; i < 3; ++i) {
-                const uint32_t m = nbr.nb[3 * t + i];
-                if (m == kInvalid) {
-                    state |= 2;
-                    continue;
-                }
-                // A consistently oriented neighbour runs the shared edge the other way.
-                const uint8_t want =
-                    flip[t] ^ uint8_t(runs(T.data(), m, T[3 * t + i], T[3 * t + (i + 1) % 3]));
-                if (comp[m] == kInvalid) {
-                    comp[m] = id;
-                    flip[m] = want;
-                    queue.push_back(m);
-                } else if (flip[m] != want) {
-                    state |= 1;
-                }
-            }
-        }
-        comp_state.push_back(state);
-        comp_origin.push_back(src_or(src, T[3ull * s]));
-    }
-    std::vector<uint32_t>().swap(queue);
+    if (!searched) search(NB, false);
     // Areas, signed volumes (closed components) and flip counts, in triangle order.
     const std::size_t ncomp = comp_state.size();
     std::vector<double> comp_area(ncomp, 0), comp_volume(ncomp, 0);
@@ -526,7 +697,7 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
         if (id == kInvalid) continue;
         const uint32_t* tv = &T[3ull * t];
         const uint32_t x[3] = {src_or(src, tv[0]), src_or(src, tv[1]), src_or(src, tv[2])};
-        comp_area[id] += triangle_area(P, x);
+        if (o.min_component_share > 0) comp_area[id] += triangle_area(P, x);  // only for dropping
         ++comp_size[id];
         comp_flips[id] += flip[t];
         if (comp_state[id] == 0) {
@@ -568,47 +739,115 @@ CleanResult clean(const Mesh& mesh, const CleanOptions& o) {
                 ++rep.dropped_components;
             }
 
-    std::vector<uint32_t> new_id;
-    std::vector<uint8_t> used;
-    huge_assign(new_id, ncur, kInvalid);
-    huge_assign(used, ncur, uint8_t(0));
+    bool any_drop = false;
+    for (uint8_t d : drop_comp) any_drop |= d != 0;
+    std::vector<uint32_t> new_id;  // (unless the identity)
     Mesh& out = res.mesh;
-    huge_reserve(out.triangles, 3ull * nt);
-    huge_reserve(res.triangle_origin, nt);
-    for (uint32_t t = 0; t < nt; ++t) {
-        if (comp[t] != kInvalid && drop_comp[comp[t]]) {
-            ++rep.dropped_triangles;
-            continue;
+    if (!any_drop) {
+        // Every triangle stays (the usual case): T itself, flipped in place.
+        for (uint32_t t = 0; t < nt; ++t) rep.flipped_triangles += flip[t];
+        if (rep.flipped_triangles > 0)
+            for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
+                for (uint32_t t = begin; t < end; ++t)
+                    if (flip[t]) std::swap(T[3 * t + 1], T[3 * t + 2]);
+            });
+        out.triangles = std::move(T);
+        res.triangle_origin = std::move(origin);
+    } else {
+        huge_reserve(out.triangles, 3ull * nt);
+        huge_reserve(res.triangle_origin, nt);
+        for (uint32_t t = 0; t < nt; ++t) {
+            if (comp[t] != kInvalid && drop_comp[comp[t]]) {
+                ++rep.dropped_triangles;
+                continue;
+            }
+            uint32_t a = T[3 * t], b = T[3 * t + 1], c = T[3 * t + 2];
+            if (flip[t]) {
+                std::swap(b, c);
+                ++rep.flipped_triangles;
+            }
+            out.triangles.push_back(a);
+            out.triangles.push_back(b);
+            out.triangles.push_back(c);
+            res.triangle_origin.push_back(origin[t]);
         }
-        uint32_t a = T[3 * t], b = T[3 * t + 1], c = T[3 * t + 2];
-        if (flip[t]) {
-            std::swap(b, c);
-            ++rep.flipped_triangles;
-        }
-        out.triangles.push_back(a);
-        out.triangles.push_back(b);
-        out.triangles.push_back(c);
-        used[a] = used[b] = used[c] = 1;
-        res.triangle_origin.push_back(origin[t]);
+    }
+    // A vertex stays if it survived welding and a triangle uses it (or unreferenced ones are kept).
+    // On the fast path with every triangle kept, the adjacency's vertex lists say which are used, and
+    // usually all stay: then the numbering is the identity and nothing needs renumbering.
+    const bool lists = fast && !any_drop;
+    const uint32_t* vo = lists ? adj.vt_offsets.data() : nullptr;
+    bool identity = false;
+    if (lists && src.empty()) {
+        identity = true;
+        for (uint32_t v = 0; v < ncur && identity; ++v)
+            identity = rep_of[v] == v && (vo[v + 1] > vo[v] || !o.drop_unreferenced);
     }
     uint32_t nout = 0;
-    for (uint32_t v = 0; v < ncur; ++v) {
-        const bool survivor = v >= nv || rep_of[v] == v;  // welded duplicates never survive
-        if (!survivor) continue;
-        if (used[v] || (!o.drop_unreferenced && v < nv))
-            new_id[v] = nout++;
-        else
-            ++rep.unreferenced_vertices;
-    }
-    huge_assign(out.positions, 3ull * nout, 0.0f);
-    for (uint32_t v = 0; v < ncur; ++v)
-        if (new_id[v] != kInvalid) {
-            const uint32_t s = src_or(src, v);
-            std::copy(P + 3ull * s, P + 3ull * s + 3, &out.positions[3ull * new_id[v]]);
+    if (identity) {
+        nout = ncur;
+        huge_reserve(out.positions, 3ull * nv);
+        out.positions.assign(P, P + 3ull * nv);
+        res.vertex_of_input_vertex = std::move(rep_of);  // the identity, as new_id is
+    } else {
+        huge_assign(new_id, ncur, kInvalid);
+        std::vector<uint8_t> used;
+        if (!lists) {
+            huge_assign(used, ncur, uint8_t(0));
+            for (uint32_t x : out.triangles) used[x] = 1;
         }
-    for (uint32_t& x : out.triangles) x = new_id[x];
-    huge_assign(res.vertex_of_input_vertex, nv, 0u);
-    for (uint32_t v = 0; v < nv; ++v) res.vertex_of_input_vertex[v] = new_id[rep_of[v]];
+        for (uint32_t v = 0; v < ncur; ++v) {
+            const bool survivor = v >= nv || rep_of[v] == v;  // welded duplicates never survive
+            if (!survivor) continue;
+            if ((lists ? vo[v + 1] > vo[v] : used[v] != 0) || (!o.drop_unreferenced && v < nv))
+                new_id[v] = nout++;
+            else
+                ++rep.unreferenced_vertices;
+        }
+        huge_assign(out.positions, 3ull * nout, 0.0f);
+        for_chunks(ncur, [&](uint32_t, uint32_t begin, uint32_t end) {
+            for (uint32_t v = begin; v < end; ++v)
+                if (new_id[v] != kInvalid) {
+                    const uint32_t s = src_or(src, v);
+                    std::copy(P + 3ull * s, P + 3ull * s + 3, &out.positions[3ull * new_id[v]]);
+                }
+        });
+        uint32_t* X = out.triangles.data();
+        for_chunks(static_cast<uint32_t>(out.triangles.size() / 3), [&](uint32_t, uint32_t begin, uint32_t end) {
+            for (uint32_t i = 3 * begin; i < 3 * end; ++i) X[i] = new_id[X[i]];
+        });
+        huge_assign(res.vertex_of_input_vertex, nv, 0u);
+        for_chunks(nv, [&](uint32_t, uint32_t begin, uint32_t end) {
+            for (uint32_t v = begin; v < end; ++v) res.vertex_of_input_vertex[v] = new_id[rep_of[v]];
+        });
+    }
+    if (adj_out && fast && !any_drop) {
+        // The output is T with some triangles flipped and the vertices renumbered in order (the ones
+        // dropped have no triangles), so T's adjacency carries over: edges keep their numbers.
+        for (uint32_t t = 0; t < nt; ++t)
+            if (flip[t]) {
+                // (a, b, c) -> (a, c, b): the new edge 0 is the old edge 2 and vice versa.
+                std::swap(adj.tri_edges[3 * t], adj.tri_edges[3 * t + 2]);
+                std::swap(adj.tri_neighbors[3 * t], adj.tri_neighbors[3 * t + 2]);
+            }
+        if (nout != nv) {
+            for (uint32_t v = 0; v < nv; ++v)
+                if (new_id[v] != kInvalid) adj.vt_offsets[new_id[v]] = adj.vt_offsets[v];
+            adj.vt_offsets[nout] = adj.vt_offsets[nv];
+            adj.vt_offsets.resize(size_t(nout) + 1);
+            for (uint32_t& x : adj.edge_verts) x = new_id[x];
+            adj.num_vertices = nout;
+        }
+        *adj_out = std::move(adj);
+    }
+    if (comps_out) {
+        *comps_out = Components();
+        if (fast && !any_drop && rep.flipped_triangles == 0) {
+            comps_out->count = static_cast<uint32_t>(ncomp);
+            comps_out->of_triangle = std::move(comp);
+            comps_out->area = std::move(bfs_area);
+        }
+    }
     return res;
 }
 

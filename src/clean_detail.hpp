@@ -1,7 +1,8 @@
 #pragma once
 // Small flat-array helpers shared by clean.cpp and subdivide.cpp: a vertex -> triangles CSR that can
 // leave triangles out, and the triangles on one edge found by scanning the shorter of the two
-// vertex lists (valences are small, so this beats sorting all half-edges by far).
+// vertex lists (valences are small, so this beats sorting all half-edges by far). Also clean() for
+// the pipeline (coarsen.cpp), which hands on the adjacency and components it built anyway.
 
 #include <algorithm>
 #include <cstdint>
@@ -9,9 +10,22 @@
 #include <vector>
 
 #include "cluster_memory.hpp"
+#include "meshcvd/clean.hpp"
 #include "meshcvd/mesh.hpp"
 
+namespace meshcvd {
+struct Adjacency;
+}
+
 namespace meshcvd::detail {
+
+/// As meshcvd::clean(); when `adj` is given, it is set to build_adjacency(result.mesh) where that
+/// comes for free (a manifold input, nothing dropped by min_component_share), else emptied
+/// (num_triangles == 0). Likewise `comps` (when given) to triangle_components(result.mesh, *adj) where
+/// that comes for free too (besides, no triangle flipped), else emptied (count == 0). fast_path = false
+/// takes the general way even for a manifold mesh (for tests: both ways give the same result).
+CleanResult clean(const Mesh& mesh, const CleanOptions& options, Adjacency* adj, Components* comps,
+                  bool fast_path = true);
 
 /// vertex -> triangles, ascending: vt[off[v] .. off[v+1]). Triangles with skip[t] != 0 are left out
 /// (skip may be empty). Counting sort; the count array doubles as the fill cursor.

@@ -3,12 +3,15 @@
 #include <embree3/rtcore.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
 #include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <mutex>
 #include <string>
+#include <vector>
 
 #include "meshcvd/error.hpp"
 
@@ -105,6 +108,45 @@ struct ClosestPointIndex::Impl {
     double diag = 0;
     double abs_slack = 0;     // absolute widening of the search radius, so exact ties are never culled
     double start_radius = 0;  // first radius tried by closest(): twice the mean edge length
+    std::size_t nv = 0;
+
+    // Boundary edges, gathered on first use, sorted by the x of their midpoint (a query scans the
+    // slab |x - p.x| <= radius + the longest half edge).
+    std::once_flag boundary_once;
+    struct BoundaryEdge {
+        double mid_x;
+        uint32_t a, b, tri;
+    };
+    std::vector<BoundaryEdge> boundary;
+    double boundary_half = 0;
+
+    void gather_boundary() {
+        // Undirected edge keys with their triangle; an edge that occurs once is a boundary edge.
+        std::vector<std::pair<uint64_t, uint32_t>> keys(3 * nf);
+        tbb::parallel_for(std::size_t(0), nf, [&](std::size_t t) {
+            for (int i = 0; i < 3; ++i) {
+                uint64_t a = tris[3 * t + i], b = tris[3 * t + (i + 1) % 3];
+                keys[3 * t + i] = {std::min(a, b) << 32 | std::max(a, b), uint32_t(t)};
+            }
+        });
+        tbb::parallel_sort(keys.begin(), keys.end());
+        for (std::size_t i = 0; i < keys.size();) {
+            std::size_t j = i + 1;
+            while (j < keys.size() && keys[j].first == keys[i].first) ++j;
+            if (j == i + 1) {
+                uint32_t a = uint32_t(keys[i].first >> 32), b = uint32_t(keys[i].first);
+                if (a != b) {
+                    const float *pa = verts + 3 * std::size_t(a), *pb = verts + 3 * std::size_t(b);
+                    boundary.push_back({0.5 * (double(pa[0]) + pb[0]), a, b, keys[i].second});
+                    boundary_half = std::max(boundary_half, 0.5 * std::abs(double(pa[0]) - pb[0]));
+                }
+            }
+            i = j;
+        }
+        std::sort(boundary.begin(), boundary.end(), [](const BoundaryEdge& x, const BoundaryEdge& y) {
+            return x.mid_x < y.mid_x || (x.mid_x == y.mid_x && (x.a < y.a || (x.a == y.a && x.b < y.b)));
+        });
+    }
 
     ~Impl() {
         if (scene) rtcReleaseScene(scene);
@@ -127,9 +169,20 @@ bool query_callback(RTCPointQueryFunctionArguments* args) {
     const auto* impl = q->impl;
     uint32_t t = args->primID;
     const uint32_t* T = impl->tris + 3 * std::size_t(t);
+    const float* a = impl->verts + 3 * std::size_t(T[0]);
+    const float* b = impl->verts + 3 * std::size_t(T[1]);
+    const float* c = impl->verts + 3 * std::size_t(T[2]);
+    // The triangle's box first: Embree hands over every triangle of a leaf that meets the query
+    // sphere, and most are farther than the best so far (the exact test was most of the query time).
+    double box = 0;
+    for (int k = 0; k < 3; ++k) {
+        double lo = std::min({a[k], b[k], c[k]}), hi = std::max({a[k], b[k], c[k]});
+        double d = std::max({0.0, lo - q->p[k], q->p[k] - hi});
+        box += d * d;
+    }
+    if (box > q->best_d2) return false;
     double v[3][3];
-    for (int i = 0; i < 3; ++i)
-        for (int k = 0; k < 3; ++k) v[i][k] = impl->verts[3 * std::size_t(T[i]) + k];
+    for (int k = 0; k < 3; ++k) v[0][k] = a[k], v[1][k] = b[k], v[2][k] = c[k];
     double out[3];
     double d2 = closest_point_on_triangle(q->p, v[0], v[1], v[2], out);
     if (d2 < q->best_d2 || (d2 == q->best_d2 && t < q->best_tri)) {
@@ -154,6 +207,7 @@ ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality)
     Impl& m = *impl_;
     const std::size_t nv = mesh.num_vertices(), nf = mesh.num_triangles();
     m.nf = nf;
+    m.nv = nv;
     double lo[3] = {HUGE_VAL, HUGE_VAL, HUGE_VAL}, hi[3] = {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL};
     for (std::size_t i = 0; i < nv; ++i)
         for (int k = 0; k < 3; ++k) {
@@ -181,7 +235,8 @@ ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality)
         m.start_radius = std::max(2 * sum / double(n), 1e-6 * m.diag);
     }
 
-    m.device = rtcNewDevice(nullptr);
+    // Huge pages: fresh 4 KiB pages are slow to fault in on the target VM (see cluster_memory.hpp).
+    m.device = rtcNewDevice("hugepages=1");
     if (!m.device) throw JobError("", "cannot create the Embree device for closest-point queries");
     m.scene = rtcNewScene(m.device);
     // Embree rather than a hand-written BVH, measured (bench_improve, make_torus(1M), 1M queries within
@@ -193,6 +248,9 @@ ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality)
                                : quality == IndexQuality::high ? RTC_BUILD_QUALITY_HIGH
                                                                : RTC_BUILD_QUALITY_MEDIUM;
     rtcSetSceneBuildQuality(m.scene, bq);
+    // Compact leaves hold indices, not vertex copies: the callbacks read the vertices themselves, and
+    // the BVH takes about half the memory (it is built on top of the pipeline's arrays, at the peak).
+    rtcSetSceneFlags(m.scene, RTC_SCENE_FLAG_COMPACT);
     RTCGeometry geom = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_TRIANGLE);
     auto* vb = static_cast<float*>(
         rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
@@ -296,6 +354,33 @@ ClosestPointIndex::HitD ClosestPointIndex::closest_within(const double p[3], dou
     hit.point[0] = q.best[0], hit.point[1] = q.best[1], hit.point[2] = q.best[2];
     hit.triangle = q.best_tri;
     hit.distance2 = q.best_d2;
+    return hit;
+}
+
+ClosestPointIndex::HitD ClosestPointIndex::closest_on_boundary(const double p[3], double radius) const {
+    HitD hit{{p[0], p[1], p[2]}, kInvalid, HUGE_VAL};
+    Impl& m = *impl_;
+    if (m.nf == 0 || !(radius >= 0)) return hit;
+    std::call_once(m.boundary_once, [&] { m.gather_boundary(); });
+    const double reach = radius + m.boundary_half;
+    auto lo = std::lower_bound(m.boundary.begin(), m.boundary.end(), p[0] - reach,
+                               [](const Impl::BoundaryEdge& e, double x) { return e.mid_x < x; });
+    double best = radius * radius;
+    for (auto it = lo; it != m.boundary.end() && it->mid_x <= p[0] + reach; ++it) {
+        double a[3], b[3], q[3];
+        for (int k = 0; k < 3; ++k) {
+            a[k] = m.verts[3 * std::size_t(it->a) + k];
+            b[k] = m.verts[3 * std::size_t(it->b) + k];
+        }
+        closest_on_segment(p, a, b, q);
+        double d2 = dist2(p, q);
+        if (d2 < best || (d2 == best && hit.triangle != kInvalid && it->tri < hit.triangle)) {
+            best = d2;
+            hit.point[0] = q[0], hit.point[1] = q[1], hit.point[2] = q[2];
+            hit.triangle = it->tri;
+            hit.distance2 = d2;
+        }
+    }
     return hit;
 }
 

@@ -54,6 +54,11 @@ public:
     /// all cores. Each result is independent of the thread count.
     void closest_batch(const float* points, std::size_t n, Hit* hits, int threads = 0) const;
 
+    /// Nearest point within `radius` of p on the boundary of the indexed mesh (its edges with one
+    /// triangle); triangle == kInvalid if there is none, else the boundary edge's triangle. Thread-safe;
+    /// the boundary is gathered on the first call (a sort of the edges), so closed meshes never pay.
+    HitD closest_on_boundary(const double p[3], double radius) const;
+
     /// Appends to `out` every triangle within distance `radius` of p, ascending. Thread-safe.
     void triangles_within(const double p[3], double radius, std::vector<uint32_t>& out) const;
     /// The corners of triangle t of the indexed mesh.

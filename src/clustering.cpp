@@ -41,84 +41,83 @@ struct Rng {
     double unit() { return double(next() >> 11) * (1.0 / 9007199254740992.0); }
 };
 
-// Per-cluster sums of 5.3, struct of arrays: SRho (s), SGamma (gx, gy, gz), the item count (to refuse
-// emptying), and the centroid SGamma / SRho kept next to SRho (one cache line per cluster for the
-// eq. 10 test, which runs far more often than a move).
+// Per-cluster sums of 5.3: SRho (s), SGamma (gx, gy, gz), the centroid SGamma / SRho (x, y, z), the item
+// count (to refuse emptying), all in one cache line per cluster: the eq. 10 test reads one line per
+// cluster, and a move writes the two it touches. (minimize()'s change flags are a separate byte array:
+// they are read for every boundary edge, tested or not, and stay in L1 that way.)
 struct Sums {
-    struct Centre {
-        double x, y, z, s;
+    struct alignas(64) Centre {
+        double x = 0, y = 0, z = 0, s = 0;
+        double gx = 0, gy = 0, gz = 0;
+        uint32_t count = 0;
     };
-    std::vector<double> gx, gy, gz;
     std::vector<Centre> centre;
-    std::vector<uint32_t> count;
 
     void init(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters) {
-        gx.assign(num_clusters, 0.0);
-        gy.assign(num_clusters, 0.0);
-        gz.assign(num_clusters, 0.0);
-        centre.assign(num_clusters, Centre{0, 0, 0, 0});
-        count.assign(num_clusters, 0);
+        centre.assign(num_clusters, Centre{});
         for (uint32_t i = 0; i < g.num_items(); ++i) {
             const uint32_t k = labels[i];
             if (k == kInvalid) continue;
-            const double w = g.weight[i];
-            const double* p = &g.point[3ull * i];
-            centre[k].s += w;
-            gx[k] += w * p[0];
-            gy[k] += w * p[1];
-            gz[k] += w * p[2];
-            ++count[k];
+            const double w = g.weight(i);
+            const float* p = g.point(i);
+            Centre& c = centre[k];
+            c.s += w;
+            c.gx += w * p[0];
+            c.gy += w * p[1];
+            c.gz += w * p[2];
+            ++c.count;
         }
-        for (uint32_t k = 0; k < num_clusters; ++k) update(k);
+        for (uint32_t k = 0; k < num_clusters; ++k) update(centre[k]);
     }
-    void update(uint32_t k) {
-        Centre& c = centre[k];
+    uint32_t count(uint32_t k) const { return centre[k].count; }
+    static void update(Centre& c) {
         const double inv = c.s > 0 ? 1.0 / c.s : 0.0;
-        c.x = gx[k] * inv;
-        c.y = gy[k] * inv;
-        c.z = gz[k] * inv;
+        c.x = c.gx * inv;
+        c.y = c.gy * inv;
+        c.z = c.gz * inv;
     }
     void add(const ItemGraph& g, uint32_t i, uint32_t k) {
-        const double w = g.weight[i];
-        const double* p = &g.point[3ull * i];
-        centre[k].s += w;
-        gx[k] += w * p[0];
-        gy[k] += w * p[1];
-        gz[k] += w * p[2];
-        ++count[k];
-        update(k);
+        const double w = g.weight(i);
+        const float* p = g.point(i);
+        Centre& c = centre[k];
+        c.s += w;
+        c.gx += w * p[0];
+        c.gy += w * p[1];
+        c.gz += w * p[2];
+        ++c.count;
+        update(c);
     }
     void remove(const ItemGraph& g, uint32_t i, uint32_t k) {
-        assert(count[k] > 0);
-        if (--count[k] == 0) {  // exact zero: no drift left behind in an empty cluster
-            centre[k] = Centre{0, 0, 0, 0};
-            gx[k] = gy[k] = gz[k] = 0.0;
+        Centre& c = centre[k];
+        assert(c.count > 0);
+        if (--c.count == 0) {  // exact zero: no drift left behind in an empty cluster
+            c.x = c.y = c.z = c.s = c.gx = c.gy = c.gz = 0.0;
             return;
         }
-        const double w = g.weight[i];
-        const double* p = &g.point[3ull * i];
-        centre[k].s -= w;
-        gx[k] -= w * p[0];
-        gy[k] -= w * p[1];
-        gz[k] -= w * p[2];
-        update(k);
+        const double w = g.weight(i);
+        const float* p = g.point(i);
+        c.s -= w;
+        c.gx -= w * p[0];
+        c.gy -= w * p[1];
+        c.gz -= w * p[2];
+        update(c);
     }
     // Change of F (eq. 7) when item i joins cluster k, resp. leaves cluster k. This is eq. 10's
     // difference of -|SGamma|^2 / SRho terms, written around the centroid so that it does not cancel
     // catastrophically when the mesh lies far from the origin.
     double join_cost(const ItemGraph& g, uint32_t i, uint32_t k) const {
-        const double w = g.weight[i];
+        const double w = g.weight(i);
         const Centre& c = centre[k];
-        const double* p = &g.point[3ull * i];
+        const float* p = g.point(i);
         const double dx = p[0] - c.x, dy = p[1] - c.y, dz = p[2] - c.z;
         return w * c.s / (c.s + w) * (dx * dx + dy * dy + dz * dz);
     }
     double leave_gain(const ItemGraph& g, uint32_t i, uint32_t k) const {
-        const double w = g.weight[i];
+        const double w = g.weight(i);
         const Centre& c = centre[k];
         const double rest = c.s - w;
-        if (count[k] <= 1 || rest <= 0) return 0.0;
-        const double* p = &g.point[3ull * i];
+        if (c.count <= 1 || rest <= 0) return 0.0;
+        const float* p = g.point(i);
         const double dx = p[0] - c.x, dy = p[1] - c.y, dz = p[2] - c.z;
         return w * c.s / rest * (dx * dx + dy * dy + dz * dz);
     }
@@ -158,17 +157,17 @@ bool fan_in_cluster(const ItemGraph& g, const std::vector<uint32_t>& labels, uin
 // one run of k-items around its ring, so k stays connected without it. Conservative: it may refuse a
 // move that would in fact keep k connected, never the reverse.
 bool can_leave(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t i, uint32_t k) {
-    uint32_t same = 0;
-    for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a)
-        same += label_at(labels, g.nbrs[a]) == k;
-    if (same <= 1) return true;  // a leaf (or isolated in k: then k holds other pieces anyway)
-    if (g.kind == ItemKind::triangles) {
-        // The k-neighbours (across t's edges) must stay linked through k around the shared corners:
-        // with two of them, around their common corner; with three, around two of the corners.
-        if (!g.corners || !g.across) return false;
+    if (g.kind == ItemKind::triangles && g.corners && g.across) {
+        // The k-neighbours (across t's edges, the same as its graph neighbours) must stay linked
+        // through k around the shared corners: with two of them, around their common corner; with
+        // three, around two of the corners.
         bool in[3];
-        for (int e = 0; e < 3; ++e)
+        uint32_t same = 0;
+        for (int e = 0; e < 3; ++e) {
             in[e] = g.across[3 * i + e] != kInvalid && label_at(labels, g.across[3 * i + e]) == k;
+            same += in[e];
+        }
+        if (same <= 1) return true;  // a leaf (or isolated in k: then k holds other pieces anyway)
         uint32_t linked = 0;
         for (int e = 0; e < 3; ++e)
             if (in[e] && in[(e + 1) % 3] && fan_in_cluster(g, labels, i, e, k)) {
@@ -177,6 +176,11 @@ bool can_leave(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t
             }
         return false;
     }
+    uint32_t same = 0;
+    for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a)
+        same += label_at(labels, g.nbrs[a]) == k;
+    if (same <= 1) return true;  // a leaf (or isolated in k: then k holds other pieces anyway)
+    if (g.kind == ItemKind::triangles) return false;  // no corner data: leaves only
     if (g.ring_offsets.empty()) return false;
     const uint32_t b = g.ring_offsets[i], e = g.ring_offsets[i + 1], len = e - b;
     if (len == 0) return false;
@@ -214,92 +218,79 @@ bool can_leave(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t
 
 namespace {
 
-double item_distance(const ItemGraph& g, uint32_t a, uint32_t b) {
-    const double* p = &g.point[3ull * a];
-    const double* q = &g.point[3ull * b];
-    return std::sqrt((p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]) +
-                     (p[2] - q[2]) * (p[2] - q[2]));
-}
 
 // Gives every null item reachable from a cluster (and not frozen) to the nearest cluster along the item
 // graph (shortest path over centroid-to-centroid distances, ties to the lower label). Returns the number
-// of items given. Frontier-based Bellman-Ford with an atomic minimum on (distance, label) packed in 64
-// bits: the fixpoint is unique, so the result depends on neither the order nor the thread count, and
-// each item's label is that of a closer neighbour on its path, so every cluster stays connected.
-uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint8_t* frozen, int threads) {
+// of items given. The result is the unique fixpoint of key(y) = min over neighbours x of
+// (float(dist(x) + |x y|), label(x)), compared as (distance, label): it depends on no order, and each
+// item's label is that of a closer neighbour on its path, so every cluster stays connected. It is
+// reached by sweeps over a bitmap of items to relax, alternately in ascending and descending item
+// order (as a chamfer distance transform): items are met in memory order, which on this memory-bound
+// loop beats a priority or bucket queue (those jump over the whole mesh) by far. Serial: a relaxation
+// costs a few nanoseconds, less than the atomics a parallel version needs.
+uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint8_t* frozen) {
     const uint32_t n = g.num_items();
-    constexpr uint64_t kNone = ~0ull;
-    std::vector<uint64_t> key;  // float distance bits (non-negative: they order as integers), label
-    huge_assign(key, n, kNone);
-    std::vector<uint8_t> queued;
-    huge_assign(queued, n, uint8_t(0));
-    std::vector<uint32_t> frontier;
+    const float kInf = std::numeric_limits<float>::infinity();
+    std::vector<float> dist;  // -1: labelled from the start (never changes); +inf: not reached yet
+    huge_assign(dist, n, kInf);
+    uint32_t* L = labels.data();
+    const uint32_t words = (n + 63) / 64;
+    std::vector<uint64_t> dirty(words, 0);
+    const uint32_t* off = g.nbr_offsets.data();
+    const uint32_t* nb = g.nbrs.data();
     for (uint32_t i = 0; i < n; ++i) {
-        if (labels[i] == kInvalid) continue;
-        key[i] = labels[i];  // distance 0
-        for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a)
-            if (labels[g.nbrs[a]] == kInvalid) {
-                frontier.push_back(i);
+        if (L[i] == kInvalid) continue;
+        dist[i] = -1.0f;
+        for (uint32_t a = off[i]; a < off[i + 1]; ++a)
+            if (L[nb[a]] == kInvalid) {
+                dirty[i >> 6] |= 1ull << (i & 63);
                 break;
             }
     }
-    auto relax = [&](uint32_t x, std::vector<uint32_t>& out) {
-        __atomic_store_n(&queued[x], uint8_t(0), __ATOMIC_RELAXED);
-        const uint64_t kx = __atomic_load_n(&key[x], __ATOMIC_RELAXED);
-        float dx;
-        const uint32_t bits = static_cast<uint32_t>(kx >> 32);
-        std::memcpy(&dx, &bits, 4);
-        for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
-            const uint32_t y = g.nbrs[a];
-            if (labels[y] != kInvalid || (frozen && frozen[y])) continue;  // labels: only seeds so far
-            const float d = static_cast<float>(double(dx) + item_distance(g, x, y));
-            uint32_t db;
-            std::memcpy(&db, &d, 4);
-            const uint64_t cand = (uint64_t(db) << 32) | (kx & 0xffffffffu);
-            uint64_t cur = __atomic_load_n(&key[y], __ATOMIC_RELAXED);
-            bool improved = false;
-            while (cand < cur) {
-                if (__atomic_compare_exchange_n(&key[y], &cur, cand, true, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
-                    improved = true;
-                    break;
-                }
+    uint64_t given = 0;
+    // Relaxes the neighbours of x; improved ones are flagged (met later in this sweep if they come after
+    // x in its direction, else in the next sweep).
+    auto relax = [&](uint32_t x) {
+        const float fx = dist[x];
+        const double dx = fx < 0 ? 0.0 : double(fx);
+        const uint32_t kx = L[x];
+        const float* px = g.point(x);
+        for (uint32_t a = off[x]; a < off[x + 1]; ++a) {
+            const uint32_t y = nb[a];
+            const float fy = dist[y];
+            if (fy < 0 || (frozen && frozen[y])) continue;
+            const float* py = g.point(y);
+            const double ex = double(px[0]) - py[0], ey = double(px[1]) - py[1], ez = double(px[2]) - py[2];
+            const float d = static_cast<float>(dx + std::sqrt(ex * ex + ey * ey + ez * ez));
+            if (d < fy || (d == fy && kx < L[y])) {
+                given += fy == kInf;
+                dist[y] = d;
+                L[y] = kx;
+                dirty[y >> 6] |= 1ull << (y & 63);
             }
-            if (improved && !__atomic_exchange_n(&queued[y], uint8_t(1), __ATOMIC_RELAXED)) out.push_back(y);
         }
     };
-    constexpr uint32_t kChunk = 4096;
-    std::vector<std::vector<uint32_t>> outs;
-    std::vector<uint32_t> next;
-    tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
-    while (!frontier.empty()) {
-        next.clear();
-        if (frontier.size() <= kChunk) {
-            for (uint32_t x : frontier) relax(x, next);
+    for (bool any = true, forward = true; any; forward = !forward) {
+        any = false;
+        if (forward) {
+            for (uint32_t w = 0; w < words; ++w)
+                while (dirty[w]) {
+                    const uint64_t bits = dirty[w];
+                    dirty[w] = bits & (bits - 1);
+                    any = true;
+                    relax(w * 64 + static_cast<uint32_t>(__builtin_ctzll(bits)));
+                }
         } else {
-            const size_t chunks = (frontier.size() + kChunk - 1) / kChunk;
-            outs.resize(chunks);
-            arena.execute([&] {
-                tbb::parallel_for(
-                    tbb::blocked_range<size_t>(0, chunks, 1),
-                    [&](const tbb::blocked_range<size_t>& r) {
-                        for (size_t c = r.begin(); c < r.end(); ++c) {
-                            outs[c].clear();
-                            const size_t e = std::min(frontier.size(), (c + 1) * kChunk);
-                            for (size_t q = c * kChunk; q < e; ++q) relax(frontier[q], outs[c]);
-                        }
-                    },
-                    tbb::simple_partitioner());
-            });
-            for (size_t c = 0; c < chunks; ++c) next.insert(next.end(), outs[c].begin(), outs[c].end());
+            for (uint32_t w = words; w-- > 0;)
+                while (dirty[w]) {
+                    const uint64_t bits = dirty[w];
+                    const int top = 63 - __builtin_clzll(bits);
+                    dirty[w] = bits & ~(1ull << top);
+                    any = true;
+                    relax(w * 64 + static_cast<uint32_t>(top));
+                }
         }
-        frontier.swap(next);
     }
-    uint64_t given = 0;
-    for (uint32_t i = 0; i < n; ++i)
-        if (labels[i] == kInvalid && key[i] != kNone) {
-            labels[i] = static_cast<uint32_t>(key[i]);
-            ++given;
-        }
     return given;
 }
 
@@ -320,7 +311,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     {
         uint32_t nulls = 0;
         for (uint32_t i = 0; i < n; ++i) nulls += labels[i] == kInvalid;
-        if (nulls > 0) res.moves += grow_null(g, labels, frozen, opt.threads);
+        if (nulls > 0) res.moves += grow_null(g, labels, frozen);
     }
 
     Sums sums;
@@ -329,9 +320,10 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     // Passes over boundary edges (5.3), as ACVD's FIFO with an end-of-pass marker: a pass visits the
     // flagged items, each once, in ascending order (memory locality; bitmaps, so flagging twice is
     // free and the order is fixed). An edge is tested only if one of its clusters changed since the
-    // previous pass (ACVD's rule). Items still on a boundary, moved items and their neighbours are
-    // flagged for the next pass; items after the current one are also visited in this pass
-    // (Gauss-Seidel), so a boundary can travel more than one item per pass.
+    // previous pass (ACVD's rule). Boundary items with an edge tested, moved items and their
+    // neighbours are flagged for the next pass, boundary items with none are filed as dormant (below);
+    // items after the current one are also visited in this pass (Gauss-Seidel), so a boundary can
+    // travel more than one item per pass.
     //
     // Deterministic parallelism: clusters are cut into kParts fixed parts by label (labels follow a
     // Morton order of the seeds, so a part is a patch of surface). Phase A handles the edges between
@@ -341,11 +333,14 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     // The outcome depends on neither the thread count nor the scheduling.
     //
     // Stop: a pass that moves at most n/1000 items (ACVD's early stop), or that lowers F by less than
-    // 1e-4 of F (the tail of slow drift: measured on 1M-triangle tori and spheres, the F still to gain
-    // is then below 0.06 %, for twice the passes), or max_passes.
+    // 8e-5 of F (the tail of slow drift: measured on 1M-triangle tori and spheres, the F still to gain
+    // is then below 0.06 %, for twice the passes; 8e-5 rather than the earlier 1e-4: with single-
+    // precision items and dormant items the path differs slightly, and 8e-5 keeps the final F within
+    // +-0.01 % of the earlier code's, measured on the 1M torus at N = 1k, 10k, 100k and the Dragon at
+    // 20k, seeds 0 to 2), or max_passes.
     constexpr uint32_t kParts = 8;
     const uint64_t tolerance = n / 1000;
-    constexpr double rel_tolerance = 1e-4;
+    constexpr double rel_tolerance = 8e-5;
     double f = energy(g, labels, num_clusters);
     const uint32_t words = (n + 63) / 64;
     std::vector<uint8_t> part_table(num_clusters);
@@ -360,10 +355,23 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         foreign(size_t(kParts) * words, 0);
     for (uint32_t i = 0; i < n; ++i)
         if (L[i] != kInvalid) cur[size_t(part_of(L[i])) * words + (i >> 6)] |= 1ull << (i & 63);
-    std::vector<uint8_t> changed_prev(num_clusters, 1), changed_now(num_clusters, 0);
+    // Per cluster: kPrev = changed in the previous pass, kNow = changed in this one.
+    constexpr uint8_t kPrev = 1, kNow = 2;
+    std::vector<uint8_t> changed_flags(num_clusters, kPrev);
+    uint8_t* changed = changed_flags.data();
     std::vector<uint32_t> prev_list;
+    // Dormant boundary items (ACVD's rule at item level): an item whose edges were all skipped because
+    // none of their clusters changed is not flagged for the next pass but filed under each of those
+    // clusters, in a flat list per part (head per cluster, `next` links), and flagged again when one of
+    // them changes. In the long tail most boundary items lie between quiet clusters: they cost
+    // nothing then, where they cost a visit per pass before.
+    struct Dormant {
+        uint32_t item, next;
+    };
+    std::vector<uint32_t> dormant_head(num_clusters, kInvalid);
     struct PartState {
         std::vector<uint32_t> changed, iface;
+        std::vector<Dormant> dormant;  // filed under this part's clusters
         uint64_t moves = 0;
         double gain = 0;  // F lost by this part's moves in this pass
     };
@@ -388,25 +396,39 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
             }
         };
         auto mark = [&](uint32_t k) {
-            if (!changed_now[k]) {
-                changed_now[k] = 1;
+            if (!(changed[k] & kNow)) {
+                changed[k] |= kNow;
                 ps.changed.push_back(k);
+                // Wake the items filed under k (phase A: k is in part p, so the list is p's own).
+                const std::vector<Dormant>& list = parts[part_of(k)].dormant;
+                for (uint32_t e = dormant_head[k]; e != kInvalid; e = list[e].next) enqueue(list[e].item);
+                dormant_head[k] = kInvalid;
             }
         };
-        bool boundary = false, iface = false;
+        auto file_under = [&](uint32_t k) {
+            std::vector<Dormant>& list = parts[part_of(k)].dormant;
+            list.push_back(Dormant{i, dormant_head[k]});
+            dormant_head[k] = static_cast<uint32_t>(list.size() - 1);
+        };
+        // 5.2 for each boundary edge (i, j) whose clusters changed: F_init against F_1 (j joins i's
+        // cluster) against F_2 (i joins j's), compared as changes of F; the better move that the
+        // connectivity test allows is made. (Testing only i's own moves reads fewer points but, measured
+        // on the 1M torus and the cleaned Dragon, needs 15-30 % more passes and ends at a higher F.)
+        bool iface = false, tested = false;
+        uint32_t phase_edges = 0;
         for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a) {
             const uint32_t j = g.nbrs[a];
             const uint32_t li = load(i), lj = load(j);
             if (li == lj || li == kInvalid || lj == kInvalid) continue;
-            boundary = true;
             if ((part_of(li) != part_of(lj)) != phase_b) {
                 iface = true;
                 continue;
             }
-            if (!(changed_prev[li] | changed_prev[lj] | changed_now[li] | changed_now[lj])) continue;
-            // 5.2: F_init vs F_1 (j joins li) vs F_2 (i joins lj), compared as changes of F.
+            ++phase_edges;
+            if (!(changed[li] | changed[lj])) continue;
+            tested = true;
             double d1 = 0, d2 = 0, s1 = 0, s2 = 0;
-            const bool m1 = movable(j) && sums.count[lj] > 1, m2 = movable(i) && sums.count[li] > 1;
+            const bool m1 = movable(j) && sums.count(lj) > 1, m2 = movable(i) && sums.count(li) > 1;
             if (m1) {
                 const double c = sums.join_cost(g, j, li), r = sums.leave_gain(g, j, lj);
                 d1 = c - r;
@@ -429,9 +451,9 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 if (opt.keep_connected && !can_leave(g, labels, x, from)) continue;
                 sums.remove(g, x, from);
                 sums.add(g, x, to);
+                __atomic_store_n(L + x, to, __ATOMIC_RELAXED);
                 mark(from);
                 mark(to);
-                __atomic_store_n(L + x, to, __ATOMIC_RELAXED);
                 enqueue(x);
                 for (uint32_t b = g.nbr_offsets[x]; b < g.nbr_offsets[x + 1]; ++b) enqueue(g.nbrs[b]);
                 ++ps.moves;
@@ -439,23 +461,36 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 break;
             }
         }
-        if (boundary) enqueue(i);
+        if (phase_edges > 0) {
+            const uint32_t li = load(i);
+            if (tested) {
+                enqueue(i);  // its clusters are changing: test again next pass
+            } else {
+                file_under(li);
+                uint32_t last = li;
+                for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a) {
+                    const uint32_t lj = load(g.nbrs[a]);
+                    if (lj == li || lj == kInvalid || lj == last || (part_of(li) != part_of(lj)) != phase_b)
+                        continue;
+                    file_under(lj);
+                    last = lj;
+                }
+            }
+        }
         if (iface && !phase_b) ps.iface.push_back(i);
     };
     auto run_part = [&](uint32_t p) {
         uint64_t* bits_of = &cur[size_t(p) * words];
-        for (uint32_t w = 0; w < words; ++w) {
-            for (;;) {
+        for (uint32_t w = 0; w < words; ++w)
+            while (bits_of[w]) {
                 const uint64_t bits = bits_of[w];
-                if (!bits) break;
-                const uint32_t i = w * 64 + static_cast<uint32_t>(__builtin_ctzll(bits));
                 bits_of[w] = bits & (bits - 1);
+                const uint32_t i = w * 64 + static_cast<uint32_t>(__builtin_ctzll(bits));
                 const uint32_t li = load(i);
                 // Moved to another part by phase B since it was flagged: that part has it too.
                 if (li == kInvalid || part_of(li) != p) continue;
                 visit(p, i, i, false);
             }
-        }
     };
 
     tbb::task_arena arena(opt.threads > 0 ? opt.threads : tbb::task_arena::automatic);
@@ -489,16 +524,28 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         res.passes = pass;
         res.moves += moves;
         // Clusters changed in this pass become the "changed in the previous pass" set.
-        if (pass == 1) std::fill(changed_prev.begin(), changed_prev.end(), 0);
-        for (uint32_t k : prev_list) changed_prev[k] = 0;
+        if (pass == 1) std::fill(changed_flags.begin(), changed_flags.end(), uint8_t(0));
+        for (uint32_t k : prev_list) changed[k] = 0;
         prev_list.clear();
         for (PartState& ps : parts) {
             for (uint32_t k : ps.changed) {
-                changed_prev[k] = 1;
-                changed_now[k] = 0;
+                changed[k] = kPrev;
                 prev_list.push_back(k);
             }
             ps.changed.clear();
+        }
+        // Bound the dormant lists: past n entries (stale ones pile up as items wake), wake everyone.
+        size_t filed = 0;
+        for (const PartState& ps : parts) filed += ps.dormant.size();
+        if (filed > n) {
+            for (PartState& ps : parts) {
+                for (const Dormant& d : ps.dormant) {
+                    const uint32_t ld = L[d.item];
+                    if (ld != kInvalid) own[size_t(part_of(ld)) * words + (d.item >> 6)] |= 1ull << (d.item & 63);
+                }
+                ps.dormant.clear();
+            }
+            std::fill(dormant_head.begin(), dormant_head.end(), kInvalid);
         }
         // Next pass: own | foreign flags; `cur` is all zero now (every flag was cleared when visited).
         for (size_t w = 0; w < cur.size(); ++w) {
@@ -527,7 +574,7 @@ uint64_t split_disconnected(const ItemGraph& g, std::vector<uint32_t>& labels, u
         while (!stack.empty()) {
             const uint32_t x = stack.back();
             stack.pop_back();
-            w += g.weight[x];
+            w += g.weight(x);
             for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
                 const uint32_t y = g.nbrs[a];
                 if (labels[y] == k && piece[y] == kInvalid) {
@@ -557,9 +604,9 @@ double energy(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t 
         const uint32_t k = labels[i];
         if (k == kInvalid) continue;
         const Sums::Centre& c = sums.centre[k];
-        const double* p = &g.point[3ull * i];
+        const float* p = g.point(i);
         const double dx = p[0] - c.x, dy = p[1] - c.y, dz = p[2] - c.z;
-        f += g.weight[i] * (dx * dx + dy * dy + dz * dz);
+        f += g.weight(i) * (dx * dx + dy * dy + dz * dz);
     }
     return f;
 }
@@ -583,14 +630,14 @@ Components find_components(const ItemGraph& g) {
     uint32_t tail = 0;
     c.offsets.push_back(0);
     for (uint32_t i = 0; i < n; ++i) {
-        if (c.of_item[i] != kInvalid || g.weight[i] <= 0) continue;
+        if (c.of_item[i] != kInvalid || g.weight(i) <= 0) continue;
         const uint32_t id = c.count++, start = tail;
         double w = 0;
         c.of_item[i] = id;
         c.items[tail++] = i;
         for (uint32_t head = start; head < tail; ++head) {
             const uint32_t x = c.items[head];
-            w += g.weight[x];
+            w += g.weight(x);
             for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
                 const uint32_t y = g.nbrs[a];
                 if (c.of_item[y] == kInvalid) {
@@ -703,7 +750,7 @@ void pick_seeds(const ItemGraph& g, const uint32_t* items, uint32_t size, uint32
     // Inverse transform sampling on the cumulative weight; a taken item passes to the next free one.
     std::vector<double> cum(size);
     double acc = 0;
-    for (uint32_t q = 0; q < size; ++q) cum[q] = (acc += g.weight[items[q]]);
+    for (uint32_t q = 0; q < size; ++q) cum[q] = (acc += g.weight(items[q]));
     for (uint32_t s = 0; s < count; ++s) {
         const double u = rng.unit() * acc;
         uint32_t q = static_cast<uint32_t>(std::upper_bound(cum.begin(), cum.end(), u) - cum.begin());
@@ -713,14 +760,19 @@ void pick_seeds(const ItemGraph& g, const uint32_t* items, uint32_t size, uint32
     }
 }
 
-// Morton code of a point quantized to 10 bits per axis inside the box [lo, lo + 1023/scale].
-uint64_t morton30(const double* p, const double* lo, double scale) {
-    uint64_t code = 0;
-    uint32_t q[3];
-    for (int k = 0; k < 3; ++k) q[k] = static_cast<uint32_t>(std::clamp((p[k] - lo[k]) * scale, 0.0, 1023.0));
-    for (int b = 9; b >= 0; --b)
-        for (int k = 0; k < 3; ++k) code = (code << 1) | ((q[k] >> b) & 1u);
-    return code;
+// Morton code of a point quantized to 10 bits per axis inside the box [lo, lo + 1023/scale]: bit b of
+// axis k at position 3b + 2 - k (x highest).
+uint64_t morton30(const float* p, const double* lo, double scale) {
+    auto spread = [](uint64_t x) {  // bit b of a 10-bit x to bit 3b
+        x = (x | (x << 16)) & 0x030000FFull;
+        x = (x | (x << 8)) & 0x0300F00Full;
+        x = (x | (x << 4)) & 0x030C30C3ull;
+        x = (x | (x << 2)) & 0x09249249ull;
+        return x;
+    };
+    uint64_t q[3];
+    for (int k = 0; k < 3; ++k) q[k] = static_cast<uint64_t>(std::clamp((p[k] - lo[k]) * scale, 0.0, 1023.0));
+    return (spread(q[0]) << 2) | (spread(q[1]) << 1) | spread(q[2]);
 }
 
 // Seeds spread evenly (5.4, improved): the component's items in Morton order, cut into `count` strata
@@ -728,40 +780,75 @@ uint64_t morton30(const double* p, const double* lo, double scale) {
 // surface, so seeds end up about one cluster diameter apart, each amid about its share of weight.
 void spread_seeds(const ItemGraph& g, const uint32_t* items, uint32_t size, uint32_t count, Rng& rng,
                   std::vector<uint32_t>& labels, uint32_t& next_label, std::vector<uint64_t>& keys,
-                  std::vector<uint64_t>& tmp) {
+                  std::vector<uint64_t>& tmp, tbb::task_arena& arena) {
     if (count == 0) return;
     if (count >= size) {
         for (uint32_t q = 0; q < size; ++q) labels[items[q]] = next_label++;
         return;
     }
+    // Bounding box and keys in fixed chunks on the arena (min / max are exact: any split gives the
+    // same box).
+    constexpr uint32_t kChunk = 65536;
+    const uint32_t chunks = (size + kChunk - 1) / kChunk;
+    std::vector<double> box(6ull * chunks);
+    auto for_chunks = [&](auto&& f) {
+        if (chunks == 1) return f(0u, 0u, size);
+        arena.execute([&] {
+            tbb::parallel_for(
+                tbb::blocked_range<uint32_t>(0, chunks, 1),
+                [&](const tbb::blocked_range<uint32_t>& r) {
+                    for (uint32_t c = r.begin(); c < r.end(); ++c) f(c, c * kChunk, std::min(size, (c + 1) * kChunk));
+                },
+                tbb::simple_partitioner());
+        });
+    };
+    for_chunks([&](uint32_t c, uint32_t b, uint32_t e) {
+        double* bx = &box[6ull * c];
+        for (int k = 0; k < 3; ++k) bx[k] = 1e300, bx[3 + k] = -1e300;
+        for (uint32_t q = b; q < e; ++q)
+            for (int k = 0; k < 3; ++k) {
+                bx[k] = std::min(bx[k], double(g.point(items[q])[k]));
+                bx[3 + k] = std::max(bx[3 + k], double(g.point(items[q])[k]));
+            }
+    });
     double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
-    for (uint32_t q = 0; q < size; ++q)
+    for (uint32_t c = 0; c < chunks; ++c)
         for (int k = 0; k < 3; ++k) {
-            lo[k] = std::min(lo[k], g.point[3ull * items[q] + k]);
-            hi[k] = std::max(hi[k], g.point[3ull * items[q] + k]);
+            lo[k] = std::min(lo[k], box[6ull * c + k]);
+            hi[k] = std::max(hi[k], box[6ull * c + 3 + k]);
         }
     const double ext = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
     const double scale = ext > 0 ? 1023.0 / ext : 0.0;
     // Key: 30-bit Morton code above the position in `items`; LSD radix sort on the code (3 x 10 bits),
-    // stable, so equal codes keep ascending positions: one fixed order.
+    // stable, so equal codes keep ascending positions: one fixed order. The three histograms are
+    // counted in one read.
     huge_assign(keys, size, uint64_t(0));
     huge_assign(tmp, size, uint64_t(0));
-    for (uint32_t q = 0; q < size; ++q) keys[q] = (morton30(&g.point[3ull * items[q]], lo, scale) << 32) | q;
-    for (int shift = 32; shift < 62; shift += 10) {
-        uint32_t bucket[1025] = {0};
-        for (uint32_t q = 0; q < size; ++q) ++bucket[((keys[q] >> shift) & 1023u) + 1];
-        for (int d = 0; d < 1024; ++d) bucket[d + 1] += bucket[d];
-        for (uint32_t q = 0; q < size; ++q) tmp[bucket[(keys[q] >> shift) & 1023u]++] = keys[q];
+    for_chunks([&](uint32_t, uint32_t b, uint32_t e) {
+        for (uint32_t q = b; q < e; ++q) keys[q] = (morton30(g.point(items[q]), lo, scale) << 32) | q;
+    });
+    std::vector<uint32_t> bucket(3 * 1025, 0);
+    for (uint32_t q = 0; q < size; ++q) {
+        const uint64_t key = keys[q];
+        ++bucket[((key >> 32) & 1023u) + 1];
+        ++bucket[1025 + ((key >> 42) & 1023u) + 1];
+        ++bucket[2050 + ((key >> 52) & 1023u) + 1];
+    }
+    for (int pass = 0; pass < 3; ++pass) {
+        uint32_t* bk = &bucket[1025 * pass];
+        const int shift = 32 + 10 * pass;
+        for (int d = 0; d < 1024; ++d) bk[d + 1] += bk[d];
+        for (uint32_t q = 0; q < size; ++q) tmp[bk[(keys[q] >> shift) & 1023u]++] = keys[q];
         keys.swap(tmp);
     }
     auto item_at = [&](uint32_t r) { return items[static_cast<uint32_t>(keys[r])]; };
     double total = 0;
-    for (uint32_t q = 0; q < size; ++q) total += g.weight[items[q]];
+    for (uint32_t q = 0; q < size; ++q) total += g.weight(items[q]);
     const double step = total / count;
     double acc = 0, target = rng.unit() * step;
     uint32_t made = 0;
     for (uint32_t q = 0; q < size && made < count; ++q) {
-        acc += g.weight[item_at(q)];
+        acc += g.weight(item_at(q));
         if (acc <= target) continue;
         // This item's weight covers the stratum's random point: take it (or the next free one).
         uint32_t r = q;
@@ -778,6 +865,56 @@ void spread_seeds(const ItemGraph& g, const uint32_t* items, uint32_t size, uint
         }
 }
 
+// True if every non-empty cluster is one connected piece (5.5's check, the common case: the local test
+// keeps clusters connected). One breadth-first search per cluster from its first item, clusters in
+// parallel: each search only marks items of its own cluster, so they never write the same byte.
+bool all_connected(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters,
+                   int threads) {
+    const uint32_t n = g.num_items();
+    std::vector<uint32_t> first(num_clusters, kInvalid), size(num_clusters, 0);
+    for (uint32_t i = 0; i < n; ++i) {
+        const uint32_t k = labels[i];
+        if (k == kInvalid) continue;
+        if (first[k] == kInvalid) first[k] = i;
+        ++size[k];
+    }
+    std::vector<uint8_t> seen;
+    huge_assign(seen, n, uint8_t(0));
+    constexpr uint32_t kChunk = 256;
+    const uint32_t chunks = (num_clusters + kChunk - 1) / kChunk;
+    std::vector<uint8_t> ok(chunks, 1);
+    tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+    arena.execute([&] {
+        tbb::parallel_for(
+            tbb::blocked_range<uint32_t>(0, chunks, 1),
+            [&](const tbb::blocked_range<uint32_t>& r) {
+                std::vector<uint32_t> queue;
+                for (uint32_t c = r.begin(); c < r.end(); ++c) {
+                    const uint32_t end = std::min(num_clusters, (c + 1) * kChunk);
+                    for (uint32_t k = c * kChunk; k < end && ok[c]; ++k) {
+                        if (first[k] == kInvalid) continue;
+                        queue.clear();
+                        queue.push_back(first[k]);
+                        seen[first[k]] = 1;
+                        for (size_t h = 0; h < queue.size(); ++h) {
+                            const uint32_t x = queue[h];
+                            for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
+                                const uint32_t y = g.nbrs[a];
+                                if (labels[y] == k && !seen[y]) {
+                                    seen[y] = 1;
+                                    queue.push_back(y);
+                                }
+                            }
+                        }
+                        if (queue.size() != size[k]) ok[c] = 0;
+                    }
+                }
+            },
+            tbb::simple_partitioner());
+    });
+    return std::find(ok.begin(), ok.end(), 0) == ok.end();
+}
+
 // Gives each empty cluster one item of the heaviest cluster (the one farthest from its centroid), so N
 // stays exact; the following minimization lets it grow.
 uint32_t reseed_empty(const ItemGraph& g, std::vector<uint32_t>& labels, uint32_t num_clusters) {
@@ -791,17 +928,17 @@ uint32_t reseed_empty(const ItemGraph& g, std::vector<uint32_t>& labels, uint32_
     sums.init(g, labels, num_clusters);
     uint32_t reseeded = 0;
     for (uint32_t e = 0; e < num_clusters; ++e) {
-        if (sums.count[e] != 0) continue;
+        if (sums.count(e) != 0) continue;
         uint32_t big = kInvalid;
         for (uint32_t k = 0; k < num_clusters; ++k)
-            if (sums.count[k] > 1 && (big == kInvalid || sums.centre[k].s > sums.centre[big].s)) big = k;
+            if (sums.count(k) > 1 && (big == kInvalid || sums.centre[k].s > sums.centre[big].s)) big = k;
         if (big == kInvalid) break;
         const double cx = sums.centre[big].x, cy = sums.centre[big].y, cz = sums.centre[big].z;
         uint32_t far = kInvalid;
         double best = -1;
         for (uint32_t i = 0; i < g.num_items(); ++i) {
             if (labels[i] != big) continue;
-            const double* p = &g.point[3ull * i];
+            const float* p = g.point(i);
             const double d =
                 (p[0] - cx) * (p[0] - cx) + (p[1] - cy) * (p[1] - cy) + (p[2] - cz) * (p[2] - cz);
             if (d > best) {
@@ -860,11 +997,12 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     uint32_t next_label = 0;
     std::vector<uint32_t> scratch;
     std::vector<uint64_t> keys, tmp;
+    tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
     for (uint32_t c = 0; c < comps.count; ++c) {
         if (alloc[c] == 0) ++st.components_without_cluster;
         if (options.init == ClusterOptions::Init::spread_seeds) {
             spread_seeds(g, comps.items.data() + comps.offsets[c], comps.offsets[c + 1] - comps.offsets[c],
-                         alloc[c], rng, labels, next_label, keys, tmp);
+                         alloc[c], rng, labels, next_label, keys, tmp, arena);
             continue;
         }
         pick_seeds(g, comps.items.data() + comps.offsets[c], comps.offsets[c + 1] - comps.offsets[c],
@@ -880,13 +1018,13 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
         for (uint32_t i = 0; i < g.num_items(); ++i)
             if (labels[i] != kInvalid)
                 for (int k = 0; k < 3; ++k) {
-                    lo[k] = std::min(lo[k], g.point[3ull * i + k]);
-                    hi[k] = std::max(hi[k], g.point[3ull * i + k]);
+                    lo[k] = std::min(lo[k], double(g.point(i)[k]));
+                    hi[k] = std::max(hi[k], double(g.point(i)[k]));
                 }
         const double ext = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
         for (uint32_t i = 0; i < g.num_items(); ++i)
             if (labels[i] != kInvalid)
-                key.push_back((morton30(&g.point[3ull * i], lo, ext > 0 ? 1023.0 / ext : 0.0) << 32) |
+                key.push_back((morton30(g.point(i), lo, ext > 0 ? 1023.0 / ext : 0.0) << 32) |
                               labels[i]);
         std::sort(key.begin(), key.end());
         std::vector<uint32_t> relabel(num_clusters);
@@ -911,7 +1049,8 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     // piece stays, the rest regrows), and re-seed any empty cluster so exactly N remain.
     t = Clock::now();
     for (uint32_t round = 0; round < 32; ++round) {
-        const uint64_t removed = split_disconnected(g, labels, num_clusters);
+        const uint64_t removed =
+            all_connected(g, labels, num_clusters, options.threads) ? 0 : split_disconnected(g, labels, num_clusters);
         const uint32_t reseeded = reseed_empty(g, labels, num_clusters);
         if (removed == 0 && reseeded == 0) break;
         ++st.connectivity_rounds;

@@ -18,8 +18,14 @@ namespace meshcvd {
 /// weight 0 and is never given a cluster (kInvalid).
 struct ItemGraph {
     ItemKind kind = ItemKind::triangles;
-    std::vector<double> weight;               ///< rho_j, one per item
-    std::vector<double> point;                ///< gamma_j, 3 per item
+    /// rho_j and gamma_j of one item, interleaved in 16 bytes so that one cache line serves the eq. 10
+    /// test of four items (the minimization is bound by memory, not arithmetic). Single precision is
+    /// what the input positions carry; every sum over items is kept in double.
+    struct Item {
+        float p[3];  ///< gamma_j
+        float w;     ///< rho_j
+    };
+    std::vector<Item> item;                   ///< one per item
     std::vector<uint32_t> nbr_offsets, nbrs;  ///< item -> neighbour items
     /// For the local connectivity test (5.5), vertex items: the one-ring of each vertex in fan order
     /// (consecutive entries share a mesh edge), kInvalid separating fans / closing open fans.
@@ -36,7 +42,9 @@ struct ItemGraph {
     /// for kInvalid first).
     static constexpr uint32_t kRingNeighbour = 0x80000000u;
 
-    uint32_t num_items() const { return static_cast<uint32_t>(weight.size()); }
+    uint32_t num_items() const { return static_cast<uint32_t>(item.size()); }
+    double weight(uint32_t i) const { return item[i].w; }
+    const float* point(uint32_t i) const { return item[i].p; }
 };
 
 /// gradation > 0: rho = area * (curvature + eps)^gradation (curvature from normal variation over the
@@ -61,7 +69,7 @@ struct MinimizeResult {
 /// that is all it does. Then passes over the boundary edges (eq. 10 test, 5.2/5.3); each move lowers F,
 /// so a pass never raises F. With keep_connected, a move is refused if it would empty its cluster or
 /// if the local test cannot prove the cluster stays connected (so connected clusters stay connected).
-/// Stops after a pass that moves at most num_items/1000 items or lowers F by less than 1e-4 of F, or
+/// Stops after a pass that moves at most num_items/1000 items or lowers F by less than 8e-5 of F, or
 /// after max_passes. Labels must be < num_clusters or kInvalid; items kInvalid that no cluster can
 /// reach (or frozen) stay kInvalid. Deterministic; identical for any opt.threads. Clusters are split
 /// into 8 parts by label range for the parallel phase: labels numbered along the surface (as

@@ -10,6 +10,7 @@
 
 #include "adjacency.hpp"
 #include "adjacency_components.hpp"
+#include "clean_detail.hpp"
 #include "closest_point.hpp"
 #include "clustering.hpp"
 #include "dual_internal.hpp"
@@ -107,13 +108,15 @@ uint64_t cut_non_orientable(Mesh& m, std::vector<uint32_t>& tri_origin, std::vec
 // vertices. Unless the topology is to be kept, close each boundary loop shorter than `max_perimeter`
 // with a fan around its centroid (oriented to match: every boundary edge a -> b gets the triangle
 // b, a, centre). Clean's output is manifold, so every loop is a simple cycle. Returns loops closed.
-uint64_t fill_small_holes(Mesh& m, double max_perimeter, std::vector<uint32_t>& tri_origin) {
-    const Adjacency adj = build_adjacency(m);
+// `boundary` flags the half-edges of m on an edge of one triangle (boundary_half_edges(); empty: none).
+uint64_t fill_small_holes(Mesh& m, double max_perimeter, std::vector<uint32_t>& tri_origin,
+                          const std::vector<uint8_t>& boundary) {
+    if (boundary.empty()) return 0;
     const uint32_t nt = static_cast<uint32_t>(m.num_triangles());
     // next[a] = b for the boundary half-edge a -> b (one per boundary vertex of a manifold mesh).
     std::vector<uint32_t> next(m.num_vertices(), kInvalid);
     for (uint32_t h = 0; h < 3 * nt; ++h) {
-        if (adj.edge_degree(adj.tri_edges[h]) != 1) continue;
+        if (!boundary[h]) continue;
         const uint32_t t = h / 3, i = h % 3;
         const uint32_t a = m.triangles[3 * t + i], b = m.triangles[3 * t + (i + 1) % 3];
         if (next[a] != kInvalid) return 0;  // not a simple boundary (should not happen after clean)
@@ -254,7 +257,10 @@ Result coarsen(const Mesh& input, const Options& options) {
         copt.split_nonmanifold = copt.orient = false;
     }
     copt.min_component_share = 0;
-    CleanResult cleaned = clean(input, copt);
+    // Clean hands out the adjacency of its output when it has it anyway (a manifold input).
+    Adjacency adj0;
+    Components comps;
+    CleanResult cleaned = detail::clean(input, copt, &adj0, &comps);
     st.clean = cleaned.report;
     Mesh work = std::move(cleaned.mesh);
     std::vector<uint32_t> tri_origin = std::move(cleaned.triangle_origin);   // work triangle -> input triangle
@@ -264,6 +270,8 @@ Result coarsen(const Mesh& input, const Options& options) {
     // would close), a bounded number of times.
     uint64_t non_orientable = st.clean.non_orientable_components;
     for (int round = 0; round < 4 && options.clean && copt.orient && non_orientable > 0; ++round) {
+        adj0 = Adjacency();
+        comps = Components();
         st.non_orientable_triangles_cut += cut_non_orientable(work, tri_origin, vert_of_input);
         CleanOptions again = copt;
         again.weld = false;
@@ -282,8 +290,11 @@ Result coarsen(const Mesh& input, const Options& options) {
     // (floating specks of scans), unless the user keeps them.
     // One adjacency gives the components and, when nothing is dropped, filled or refined, serves the
     // clustering too.
-    Adjacency adj0 = build_adjacency(work);
-    Components comps = triangle_components(work, adj0);
+    if (adj0.num_triangles == 0) adj0 = build_adjacency(work);
+    if (comps.count == 0) comps = triangle_components(work, adj0);
+    const bool fill_holes = options.clean && options.fill_small_holes && !options.preserve_topology;
+    std::vector<uint8_t> boundary;  // for fill_small_holes
+    if (fill_holes) boundary = boundary_half_edges(adj0);
     {
         double total = 0;
         for (double a : comps.area) total += a;
@@ -306,9 +317,27 @@ Result coarsen(const Mesh& input, const Options& options) {
                 keep[i] = !drop_comp[comps.of_triangle[i]];
                 dropped_tris += !keep[i];
             }
+            // Whole components go: with at most two triangles per edge (both in one component, as no
+            // triangle has a repeated index), the kept half-edges keep their edge degree, hence their
+            // boundary flag.
+            bool degree_kept = true;
+            for (uint32_t e = 0; e < adj0.num_edges && degree_kept; ++e) degree_kept = adj0.edge_degree(e) <= 2;
+            for (size_t i = 0; i < work.num_triangles() && degree_kept; ++i) {
+                const uint32_t* v = &work.triangles[3 * i];
+                degree_kept = v[0] != v[1] && v[1] != v[2] && v[0] != v[2];
+            }
+            if (degree_kept && !boundary.empty()) {
+                std::vector<uint8_t> kept_boundary;
+                kept_boundary.reserve(3 * (keep.size() - dropped_tris));
+                for (size_t i = 0; i < keep.size(); ++i)
+                    if (keep[i])
+                        for (int c = 0; c < 3; ++c) kept_boundary.push_back(boundary[3 * i + c]);
+                boundary.swap(kept_boundary);
+            }
             std::vector<uint32_t> vmap;
             work = keep_triangles(work, keep, tri_origin, vmap);
             adj0 = Adjacency();
+            if (!degree_kept && fill_holes) boundary = boundary_half_edges(build_adjacency(work));
             for (auto& v : vert_of_input)
                 if (v != kInvalid) v = vmap[v];
             st.small_components_dropped = dropped;
@@ -320,9 +349,9 @@ Result coarsen(const Mesh& input, const Options& options) {
         }
     }
     // Close holes too small to stay holes at this N (paper 6.3: the clustering filters small topology).
-    if (options.clean && options.fill_small_holes && !options.preserve_topology) {
+    if (fill_holes && !boundary.empty()) {
         const double edge = std::sqrt(2.0 * mesh_area(work) / (std::sqrt(3.0) * n));
-        st.holes_filled = fill_small_holes(work, 3.0 * edge, tri_origin);
+        st.holes_filled = fill_small_holes(work, 3.0 * edge, tri_origin, boundary);
         if (st.holes_filled > 0) adj0 = Adjacency();
     }
     st.cleaned_vertices = work.num_vertices();
@@ -356,7 +385,7 @@ Result coarsen(const Mesh& input, const Options& options) {
     t = Clock::now();
     report(options, "adjacency", 0);
     const bool reuse = adj0.num_triangles == work.num_triangles() && adj0.num_triangles > 0;
-    const Adjacency adj = reuse ? std::move(adj0) : build_adjacency(work);
+    Adjacency adj = reuse ? std::move(adj0) : build_adjacency(work);
     const double seconds_adjacency = since(t);
     ClusterOptions kopt;
     kopt.num_clusters = n;
@@ -380,6 +409,10 @@ Result coarsen(const Mesh& input, const Options& options) {
     dopt.placement = options.placement;
     DualResult dual = build_dual(work, adj, clustering, dopt);
     st.dual = dual.stats;
+    // Nothing after the dual reads the adjacency or the clustering: release them before the closest-point
+    // index is built, which would otherwise sit on top of them at the peak (about 60 B per input triangle).
+    adj = Adjacency();
+    clustering = Clustering();
     st.seconds_dual = since(t);
 
     // place vertices (6.1 or better)

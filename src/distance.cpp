@@ -1,24 +1,32 @@
 // Metro-style symmetric sampled distance between two surfaces ([CRS98], as used for the paper's Table 1).
 //
 // Each side is sampled with its vertices, points along its edges and area-uniform points on its faces
-// (stratified along the cumulative length / area, so samples come in mesh order and are spatially
-// coherent); every sample is matched with its exact closest point on the other surface.
+// (stratified along the cumulative length / area); every sample is matched with its exact closest point on the other surface.
 //
 // Closest points come from Embree 3's BVH point queries (rtcPointQuery with our own closest-point-on-
 // triangle callback, computed in double), with a warm start: the previous sample's closest point bounds
-// the search radius. Why Embree: a compact BVH of our own (LBVH over Morton-sorted centroids, 4-triangle
-// leaves, outward-rounded float boxes, nearest-child-first traversal, same warm start) was written and
-// compared on the Dragon (871k triangles) against a 20k-vertex mesh, 300k samples a side: bitwise the
-// same figures, but its queries took ~1.5x longer and its serial build saved only ~20% of Embree's
-// parallel build, so it lost overall (1.63 vs 1.54 s CPU on a loaded machine, before the box test in
-// the callback, which took Embree to ~1.2 s CPU on the same loaded machine). Embree's total there is
-// ~0.5 s wall on 2 idle cores (bench/bench_quality), within the one-second target. Surfaces far apart
-// (no pruning) cost more: the Dragon against an unrelated 40k-triangle mesh took ~4.5 s CPU.
+// the search radius. The samples are generated in index order, then visited in Morton order of their
+// positions (30-bit keys, a serial radix sort), so consecutive queries are close: the warm-start radius
+// is tight and the nodes and triangles a query touches are still in cache. Both BVHs are built with
+// Embree's low (Morton) build quality, set on the geometry as well as on the scene (the geometry's
+// setting is the one the builder uses): on the Dragon (871k triangles) against a 20k-vertex mesh that
+// cut the build from ~0.33 to ~0.09 s CPU for ~5% slower queries; medium or high quality never paid
+// back. The two sides run side by side (parallel_invoke), which overlaps their serial stretches.
+// Tried and dropped: batching a group of nearby samples into one "collect the candidate triangles"
+// query, then scanning the list per sample (no faster than the sorted single queries for 2 to 16
+// samples per group, much slower for larger groups).
+// Why Embree and not our own BVH: a compact LBVH of our own (Morton-sorted centroids, 4-triangle
+// leaves, nearest-child-first traversal, same warm start) gave bitwise the same figures with ~1.5x
+// slower queries. Surfaces far apart (no pruning) cost more: the Dragon against an unrelated
+// 40k-triangle mesh took ~4.5 s CPU (before the Morton order).
 //
 // Determinism: the sample set depends only on the mesh, `samples` and `seed` (one splitmix64 stream per
-// sample index, no std:: distributions); each sample's distance is an exact minimum over triangles, so
-// it does not depend on traversal order or on the warm start; sums are taken per fixed chunk of samples
-// and added in chunk order. Hence identical results at any thread count.
+// sample index, no std:: distributions; the stratified searches start where the chunk's previous
+// sample landed, which gives the same index as a search of the whole array); the visiting order is a
+// function of the sample positions; each sample's distance is an exact minimum over triangles, so it
+// does not depend on traversal order or on the warm start; sums are taken per fixed chunk of the
+// visiting order and added in chunk order; prefix sums of areas and lengths are taken per fixed chunk
+// of triangles. Hence identical results at any thread count.
 //
 // Robustness: both meshes are mapped to (p - center) / extent of their common bounding box before
 // anything is computed, so coordinates near 1e30 or 1e-30 neither overflow Embree's float arithmetic
@@ -26,6 +34,7 @@
 #include <embree3/rtcore.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 #include <tbb/partitioner.h>
 #include <tbb/task_arena.h>
 
@@ -34,6 +43,7 @@
 #include <limits>
 #include <string>
 
+#include "cluster_memory.hpp"
 #include "meshcvd/error.hpp"
 #include "meshcvd/quality.hpp"
 
@@ -151,39 +161,102 @@ void prepare(const Mesh& m, const double* center, double scale, Surface& s) {
     const uint32_t nv = static_cast<uint32_t>(m.num_vertices());
     s.T = m.triangles.data();
     s.nf = static_cast<uint32_t>(m.num_triangles());
-    s.X.resize(3ull * nv);
-    for (uint32_t v = 0; v < nv; ++v)
-        for (int k = 0; k < 3; ++k) s.X[3 * v + k] = (double(m.positions[3 * v + k]) - center[k]) / scale;
-    std::vector<uint8_t> used(nv, 0);
-    s.face_cum.resize(s.nf);
-    double area = 0;
-    for (uint32_t t = 0; t < s.nf; ++t) {
-        const uint32_t* c = s.T + 3 * t;
-        const double *a = &s.X[3 * c[0]], *b = &s.X[3 * c[1]], *d = &s.X[3 * c[2]];
-        if (finite3(a) && finite3(b) && finite3(d)) {
-            ++s.finite_triangles;
-            used[c[0]] = used[c[1]] = used[c[2]] = 1;
-            double ab[3], ad[3];
-            sub3(b, a, ab);
-            sub3(d, a, ad);
-            double n[3] = {ab[1] * ad[2] - ab[2] * ad[1], ab[2] * ad[0] - ab[0] * ad[2],
-                           ab[0] * ad[1] - ab[1] * ad[0]};
-            area += 0.5 * std::sqrt(dot3(n, n));
-            // Undirected edges once each on an oriented manifold: the half-edge from lower to higher
-            // index (a boundary edge running the other way is still covered by its end vertices).
-            for (int i = 0; i < 3; ++i) {
-                uint32_t u = c[i], w = c[(i + 1) % 3];
-                if (u < w) {
-                    double l = std::sqrt(dist2(&s.X[3 * u], &s.X[3 * w]));
-                    if (l > 0) {
-                        s.edges.push_back(3 * t + i);
-                        s.edge_cum.push_back((s.edge_cum.empty() ? 0.0 : s.edge_cum.back()) + l);
+    huge_assign(s.X, 3ull * nv, 0.0);
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nv, 1u << 14), [&](const tbb::blocked_range<uint32_t>& r) {
+        for (uint32_t v = r.begin(); v != r.end(); ++v)
+            for (int k = 0; k < 3; ++k) s.X[3 * v + k] = (double(m.positions[3 * v + k]) - center[k]) / scale;
+    });
+
+    // Two passes over fixed chunks of triangles: chunk-local prefix sums of areas and edge lengths (and
+    // the edge count), then the chunk offsets added in chunk order. Fixed chunks: the same sums at any
+    // thread count.
+    constexpr uint32_t kTri = 1u << 14;
+    const uint32_t nch = (s.nf + kTri - 1) / kTri;
+    struct ChunkSums {
+        double area = 0, length = 0;
+        uint32_t edges = 0, finite = 0;
+    };
+    std::vector<ChunkSums> sums(nch);
+    std::vector<uint8_t> finite;
+    huge_assign(finite, s.nf, uint8_t(0));
+    huge_assign(s.face_cum, s.nf, 0.0);
+    auto edge_length = [&](uint32_t u, uint32_t w) { return std::sqrt(dist2(&s.X[3 * u], &s.X[3 * w])); };
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nch, 1), [&](const tbb::blocked_range<uint32_t>& r) {
+        for (uint32_t ch = r.begin(); ch != r.end(); ++ch) {
+            ChunkSums cs;
+            for (uint32_t t = ch * kTri, end = std::min(s.nf, (ch + 1) * kTri); t < end; ++t) {
+                const uint32_t* c = s.T + 3 * t;
+                const double *a = &s.X[3 * c[0]], *b = &s.X[3 * c[1]], *d = &s.X[3 * c[2]];
+                finite[t] = finite3(a) && finite3(b) && finite3(d);
+                if (finite[t]) {
+                    ++cs.finite;
+                    double ab[3], ad[3];
+                    sub3(b, a, ab);
+                    sub3(d, a, ad);
+                    double n[3] = {ab[1] * ad[2] - ab[2] * ad[1], ab[2] * ad[0] - ab[0] * ad[2],
+                                   ab[0] * ad[1] - ab[1] * ad[0]};
+                    cs.area += 0.5 * std::sqrt(dot3(n, n));
+                    // Undirected edges once each on an oriented manifold: the half-edge from lower to
+                    // higher index (a boundary edge running the other way is still covered by its end
+                    // vertices).
+                    for (int i = 0; i < 3; ++i) {
+                        const uint32_t u = c[i], w = c[(i + 1) % 3];
+                        if (u < w) {
+                            const double l = edge_length(u, w);
+                            if (l > 0) {
+                                ++cs.edges;
+                                cs.length += l;
+                            }
+                        }
+                    }
+                }
+                s.face_cum[t] = cs.area;
+            }
+            sums[ch] = cs;
+        }
+    });
+    std::vector<double> area_base(nch), length_base(nch);
+    std::vector<uint32_t> edge_base(nch);
+    double area = 0, length = 0;
+    uint32_t edges = 0;
+    for (uint32_t ch = 0; ch < nch; ++ch) {
+        area_base[ch] = area;
+        length_base[ch] = length;
+        edge_base[ch] = edges;
+        area += sums[ch].area;
+        length += sums[ch].length;
+        edges += sums[ch].edges;
+        s.finite_triangles += sums[ch].finite;
+    }
+    huge_assign(s.edges, edges, 0u);
+    huge_assign(s.edge_cum, edges, 0.0);
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nch, 1), [&](const tbb::blocked_range<uint32_t>& r) {
+        for (uint32_t ch = r.begin(); ch != r.end(); ++ch) {
+            uint32_t e = edge_base[ch];
+            double local = 0;
+            for (uint32_t t = ch * kTri, end = std::min(s.nf, (ch + 1) * kTri); t < end; ++t) {
+                s.face_cum[t] += area_base[ch];
+                if (!finite[t]) continue;
+                const uint32_t* c = s.T + 3 * t;
+                for (int i = 0; i < 3; ++i) {
+                    const uint32_t u = c[i], w = c[(i + 1) % 3];
+                    if (u < w) {
+                        const double l = edge_length(u, w);
+                        if (l > 0) {
+                            local += l;
+                            s.edges[e] = 3 * t + i;
+                            s.edge_cum[e] = length_base[ch] + local;
+                            ++e;
+                        }
                     }
                 }
             }
         }
-        s.face_cum[t] = area;
-    }
+    });
+    std::vector<uint8_t> used;
+    huge_assign(used, nv, uint8_t(0));
+    for (uint32_t t = 0; t < s.nf; ++t)
+        if (finite[t]) used[s.T[3 * t]] = used[s.T[3 * t + 1]] = used[s.T[3 * t + 2]] = 1;
     for (uint32_t v = 0; v < nv; ++v)
         if (used[v]) s.vertices.push_back(v);
 }
@@ -212,7 +285,27 @@ Plan plan_samples(const Surface& s, uint64_t samples) {
     return p;
 }
 
-void sample_point(const Surface& s, const Plan& plan, uint64_t i, uint64_t seed, double* out) {
+// Where the previous sample of the same chunk landed. Within a chunk the stratified targets ascend, so
+// each search starts there; galloping forward then gives the same index as a search of the whole array.
+struct SampleCursor {
+    std::size_t edge = 0, face = 0;
+};
+
+// First k >= from with cum[k] > target, given cum[i] <= target for all i < from.
+std::size_t upper_from(const std::vector<double>& cum, std::size_t from, double target) {
+    const std::size_t n = cum.size();
+    std::size_t lo = from, hi = from, step = 1;
+    while (hi < n && !(cum[hi] > target)) {
+        lo = hi + 1;
+        hi += step;
+        step *= 2;
+    }
+    hi = std::min(hi, n);
+    return std::upper_bound(cum.begin() + lo, cum.begin() + hi, target) - cum.begin();
+}
+
+void sample_point(const Surface& s, const Plan& plan, uint64_t i, uint64_t seed, SampleCursor& cursor,
+                  double* out) {
     if (i < plan.n_vertex) {
         const uint64_t nv = s.vertices.size();
         const uint32_t v = s.vertices[static_cast<std::size_t>(i * nv / plan.n_vertex)];
@@ -225,10 +318,11 @@ void sample_point(const Surface& s, const Plan& plan, uint64_t i, uint64_t seed,
         const uint64_t j = i - plan.n_vertex;
         const double total = s.edge_cum.back();
         const double target = (double(j) + rng.uniform()) / double(plan.n_edge) * total;
-        std::size_t k = std::upper_bound(s.edge_cum.begin(), s.edge_cum.end(), target) - s.edge_cum.begin();
+        std::size_t k = cursor.edge = upper_from(s.edge_cum, cursor.edge, target);
         k = std::min(k, s.edge_cum.size() - 1);
         const double before = k ? s.edge_cum[k - 1] : 0.0, len = s.edge_cum[k] - before;
-        const double t = std::clamp((target - before) / len, 0.0, 1.0);
+        // len > 0 but for rounding at the very end of the array; never divide by zero (no NaN sample).
+        const double t = len > 0 ? std::clamp((target - before) / len, 0.0, 1.0) : 0.0;
         const uint32_t h = s.edges[k], u = s.T[h], w = s.T[3 * (h / 3) + (h % 3 + 1) % 3];
         for (int c = 0; c < 3; ++c) out[c] = s.X[3 * u + c] + t * (s.X[3 * w + c] - s.X[3 * u + c]);
         return;
@@ -236,7 +330,7 @@ void sample_point(const Surface& s, const Plan& plan, uint64_t i, uint64_t seed,
     const uint64_t j = i - plan.n_vertex - plan.n_edge;
     const double total = s.face_cum.back();
     const double target = (double(j) + rng.uniform()) / double(plan.n_face) * total;
-    std::size_t t = std::upper_bound(s.face_cum.begin(), s.face_cum.end(), target) - s.face_cum.begin();
+    std::size_t t = cursor.face = upper_from(s.face_cum, cursor.face, target);
     t = std::min<std::size_t>(t, s.nf - 1);
     // Skip back over zero-area triangles the clamp may have landed on.
     while (t > 0 && s.face_cum[t] == s.face_cum[t - 1]) --t;
@@ -290,20 +384,27 @@ public:
     Scene(RTCDevice device, const Surface& s) {
         scene_ = rtcNewScene(device);
         rtcSetSceneBuildQuality(scene_, RTC_BUILD_QUALITY_LOW);
+        // Compact leaves hold indices, not vertex copies: the callback reads the vertices itself anyway,
+        // and the Dragon's BVH takes ~48 MB instead of ~86 MB (fresh pages are slow on the target VM).
+        rtcSetSceneFlags(scene_, RTC_SCENE_FLAG_COMPACT);
         RTCGeometry g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
         const std::size_t nv = s.X.size() / 3;
         float* v = static_cast<float*>(
             rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
-        unsigned* t = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
-            g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), s.nf));
-        if (!v || !t) {
+        if (!v) {
             rtcReleaseGeometry(g);
             rtcReleaseScene(scene_);
             throw JobError("", "out of memory building the distance BVH");
         }
         // Embree drops triangles with non-finite corners itself, so they are never queried.
-        for (std::size_t i = 0; i < 3 * nv; ++i) v[i] = static_cast<float>(s.X[i]);
-        std::copy(s.T, s.T + 3ull * s.nf, t);  // a copy: Embree may pad or reorder its own buffer
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, 3 * nv, 1u << 16),
+                          [&](const tbb::blocked_range<std::size_t>& r) {
+                              for (std::size_t i = r.begin(); i != r.end(); ++i) v[i] = static_cast<float>(s.X[i]);
+                          });
+        // The mesh's own index array, shared (no copy; only vertex buffers need padding).
+        rtcSetSharedGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, s.T, 0, 3 * sizeof(uint32_t),
+                                   s.nf);
+        rtcSetGeometryBuildQuality(g, RTC_BUILD_QUALITY_LOW);
         rtcCommitGeometry(g);
         rtcAttachGeometry(scene_, g);
         rtcReleaseGeometry(g);
@@ -323,11 +424,73 @@ struct Side {
     uint64_t count = 0;
 };
 
-// Distances from the samples of `from` to the surface `to`.
+// Spatial sort key: 10 bits per axis of the normalized position (which lies in [-0.5, 0.5]: common box,
+// largest extent 1), interleaved along a Morton curve. 1024 cells a side is finer than the spacing of a
+// few hundred thousand samples on a surface, so consecutive samples in key order are near each other.
+uint32_t spread_bits(uint32_t x) {
+    x &= 0x3FF;
+    x = (x | x << 16) & 0x030000FF;
+    x = (x | x << 8) & 0x0300F00F;
+    x = (x | x << 4) & 0x030C30C3;
+    x = (x | x << 2) & 0x09249249;
+    return x;
+}
+uint32_t morton_key(const double* p) {
+    auto q = [](double x) { return uint32_t(std::clamp(x + 0.5, 0.0, 1.0) * 1023.0); };
+    return spread_bits(q(p[0])) | spread_bits(q(p[1])) << 1 | spread_bits(q(p[2])) << 2;
+}
+
+// Sample indices ordered by (key, index): stable LSD radix sort of the 30-bit keys, 3 passes of 10 bits.
+// Serial and a few milliseconds for a few hundred thousand samples; the order is a function of the keys.
+std::vector<uint32_t> sort_by_key(const std::vector<uint32_t>& keys) {
+    const std::size_t n = keys.size();
+    std::vector<uint64_t> a, b;
+    huge_assign(a, n, uint64_t(0));
+    huge_assign(b, n, uint64_t(0));
+    for (std::size_t i = 0; i < n; ++i) a[i] = uint64_t(keys[i]) << 32 | i;
+    for (int shift = 32; shift < 62; shift += 10) {
+        std::size_t count[1025] = {};
+        for (uint64_t x : a) ++count[((x >> shift) & 0x3FF) + 1];
+        for (int d = 0; d < 1024; ++d) count[d + 1] += count[d];
+        for (uint64_t x : a) b[count[(x >> shift) & 0x3FF]++] = x;
+        a.swap(b);
+    }
+    std::vector<uint32_t> order;
+    huge_assign(order, n, 0u);
+    for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<uint32_t>(a[i]);
+    return order;
+}
+
+// Distances from the samples of `from` to the surface `to`. The samples are generated in index order
+// (each one a function of its index alone), then visited along the Morton curve, so that the warm start
+// (the previous sample's closest point) is tight and the BVH nodes and triangles a query touches are
+// mostly still in cache from the previous one.
 Side one_side(const Surface& from, const Surface& to, RTCScene scene, uint64_t samples, uint64_t seed) {
     const Plan plan = plan_samples(from, samples);
     const uint64_t n = plan.total();
+    if (n == 0) return {};
+    if (n >= kInvalid) throw JobError("", "too many distance samples");
     const uint64_t nchunks = (n + kChunk - 1) / kChunk;
+
+    std::vector<double> points;
+    std::vector<uint32_t> keys;
+    huge_assign(points, 3 * n, 0.0);
+    huge_assign(keys, n, 0u);
+    tbb::parallel_for(
+        tbb::blocked_range<uint64_t>(0, nchunks, 1),
+        [&](const tbb::blocked_range<uint64_t>& range) {
+            for (uint64_t chunk = range.begin(); chunk != range.end(); ++chunk) {
+                SampleCursor cursor;
+                const uint64_t end = std::min(n, (chunk + 1) * kChunk);
+                for (uint64_t i = chunk * kChunk; i < end; ++i) {
+                    sample_point(from, plan, i, seed, cursor, &points[3 * i]);
+                    keys[i] = morton_key(&points[3 * i]);
+                }
+            }
+        },
+        tbb::simple_partitioner());
+    const std::vector<uint32_t> order = sort_by_key(keys);
+
     std::vector<Side> parts(nchunks);
     tbb::parallel_for(
         tbb::blocked_range<uint64_t>(0, nchunks, 1),
@@ -340,7 +503,7 @@ Side one_side(const Surface& from, const Surface& to, RTCScene scene, uint64_t s
                 double prev[3] = {0, 0, 0};
                 const uint64_t end = std::min(n, (chunk + 1) * kChunk);
                 for (uint64_t i = chunk * kChunk; i < end; ++i) {
-                    sample_point(from, plan, i, seed, q.p);
+                    std::copy(&points[3ull * order[i]], &points[3ull * order[i]] + 3, q.p);
                     RTCPointQuery pq;
                     pq.x = static_cast<float>(q.p[0]);
                     pq.y = static_cast<float>(q.p[1]);
@@ -380,6 +543,7 @@ Side one_side(const Surface& from, const Surface& to, RTCScene scene, uint64_t s
     }
     return all;
 }
+
 
 void finite_box(const Mesh& m, double* lo, double* hi) {
     for (std::size_t v = 0; v < m.num_vertices(); ++v) {
@@ -435,12 +599,20 @@ Distance measure_distance(const Mesh& a, const Mesh& b, const DistanceOptions& o
     auto run = [&] {
         // No "threads=" config: this Embree runs on TBB, so the arena below bounds its threads too,
         // without the process-wide global_control that config would install.
-        RTCDevice device = rtcNewDevice(nullptr);
+        RTCDevice device = rtcNewDevice("hugepages=1");
         if (!device) throw JobError("", "cannot start Embree for the distance measure");
         try {
-            Scene scene_a(device, sa), scene_b(device, sb);
-            ab = one_side(sa, sb, scene_b.get(), options.samples, options.seed);
-            ba = one_side(sb, sa, scene_a.get(), options.samples, options.seed ^ 0x5851F42D4C957F2Dull);
+            // The two sides are independent: side by side, one's serial stretches (Embree's setup,
+            // the radix sort) overlap the other's parallel queries.
+            tbb::parallel_invoke(
+                [&] {
+                    const Scene scene_b(device, sb);
+                    ab = one_side(sa, sb, scene_b.get(), options.samples, options.seed);
+                },
+                [&] {
+                    const Scene scene_a(device, sa);
+                    ba = one_side(sb, sa, scene_a.get(), options.samples, options.seed ^ 0x5851F42D4C957F2Dull);
+                });
         } catch (...) {
             rtcReleaseDevice(device);
             throw;

@@ -6,8 +6,14 @@
 #include <algorithm>
 #include <array>
 #include <chrono>
+#include <cstring>
+#include <numeric>
 #include <cmath>
 #include <string>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 
 #include "adjacency.hpp"
 #include "cluster_memory.hpp"
@@ -116,8 +122,36 @@ std::vector<float> closest_vertex_positions(const Mesh& mesh, const Adjacency& a
         }
     };
     if (tri_label) {
-        for (uint32_t t = 0; t < nt; ++t)
-            for (uint32_t i = 0; i < 3; ++i) offer((*tri_label)[t], T[3 * t + i]);
+        // Each vertex offered once to each cluster around it, in parallel: the best per cluster is the
+        // least (distance, vertex), kept by an atomic minimum of (distance as float bits, vertex), which
+        // does not depend on the order (distances are >= 0, so their float bits order like them).
+        std::vector<uint64_t> key(n, ~uint64_t(0));
+        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nv, 1u << 12), [&](const tbb::blocked_range<uint32_t>& r) {
+            for (uint32_t v = r.begin(); v != r.end(); ++v) {
+                uint32_t prev = kInvalid;
+                for (uint32_t i = adj.vt_offsets[v]; i < adj.vt_offsets[v + 1]; ++i) {
+                    const uint32_t g = (*tri_label)[adj.vt_tris[i]];
+                    if (g == prev || g >= n) continue;
+                    prev = g;
+                    if (has_boundary && touches_boundary[g] && !on_boundary[v]) continue;
+                    double d = 0;
+                    for (int k = 0; k < 3; ++k) {
+                        const double x = P[3 * v + k] - acc[4 * g + k];
+                        d += x * x;
+                    }
+                    const float df = static_cast<float>(d);
+                    uint32_t bits;
+                    std::memcpy(&bits, &df, 4);
+                    const uint64_t mine = uint64_t(bits) << 32 | v;
+                    uint64_t cur = __atomic_load_n(&key[g], __ATOMIC_RELAXED);
+                    while (mine < cur &&
+                           !__atomic_compare_exchange_n(&key[g], &cur, mine, true, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) {
+                    }
+                }
+            }
+        });
+        for (uint32_t g = 0; g < n; ++g)
+            if (key[g] != ~uint64_t(0)) best_v[g] = static_cast<uint32_t>(key[g]);
     } else {
         for (uint32_t v = 0; v < nv; ++v) offer((*vertex_group)[v], v);
     }
@@ -129,13 +163,280 @@ std::vector<float> closest_vertex_positions(const Mesh& mesh, const Adjacency& a
     return pos;
 }
 
-bool meets_promise(const DualCheck& c, const InputTopology& in, uint32_t n, bool preserve) {
-    if (!c.clean() || c.vertices != n) return false;
+/// Whether the topology of a checked dual matches the input's (genus too with preserve).
+bool topology_kept(const DualCheck& c, const InputTopology& in, bool preserve) {
     if (c.boundary_loops != in.boundary_loops) return false;
     if (in.boundary_loops == 0 && c.boundary_edges != 0) return false;
     if (c.components != in.components) return false;  // a component lost or split is never wanted
     if (preserve && c.genus != in.genus) return false;
     return true;
+}
+
+struct LocalRepair {
+    bool ok = false;
+    std::vector<uint32_t> triangles;
+    uint32_t rounds = 0;
+    uint64_t violations = 0;  ///< clusters at a violation or a defect of the scan's dual
+    uint64_t clusters_dissolved = 0;
+    uint64_t moved = 0;  ///< triangles of the dissolved clusters that end in another cluster
+};
+
+/// The local repair (Edelsbrunner and Shah's closed ball property, made to hold where it fails): every
+/// cluster with a violation, or at a defect of the dual, is dissolved into its triangles ("atoms": a
+/// triangle is a closed disk meeting each neighbour in one edge, so where the rest of the clustering is
+/// sound the dual is the input's own dual mesh there, a manifold). The dual is rebuilt only at the input
+/// vertices next to an atom (the other fans are kept from the scan) and checked; a cluster at a remaining
+/// defect is dissolved too, a bounded number of rounds. Then merge_dual merges the atoms back, with each
+/// other and with the clusters around, to N clusters under the link condition, so the dual stays a
+/// manifold of the same topology. The paper (6.3) drops repeated triangles and flips edges instead; peers
+/// split clusters and end above N. Atoms are not always single triangles: a notch of a sound cluster
+/// joins it, a triangle with every corner on the input boundary (no interior vertex, no dual triangle)
+/// joins the atoms next to it, and so do atoms at a defect among atoms alone. Measured on the Dragon at
+/// N = 20000: 19 clusters at a defect, 6 rounds, 30 clusters dissolved of 20000; the earlier
+/// repair rounds diverged there and the whole input was contracted.
+LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::vector<double>& tri_area,
+                           std::vector<uint32_t>& label, uint32_t n, const InputTopology& topo,
+                           bool preserve, const std::vector<uint8_t>& bad_cluster,
+                           const std::vector<uint32_t>& defects, const std::vector<uint32_t>& dual,
+                           const std::vector<uint32_t>& dual_vertex) {
+    (void)preserve;  // the topology is checked on the result (meets_promise)
+    LocalRepair lr;
+    const uint32_t nt = adj.num_triangles, nv = adj.num_vertices;
+    const auto& T = input.triangles;
+    const bool closed_input = topo.boundary_loops == 0;
+    // One triangle of each cluster: a dissolved cluster is collected by a flood from it (clusters are
+    // connected; a piece a flood misses keeps its label and stays a cluster of its own).
+    std::vector<uint32_t> first_tri(n, kInvalid);
+    for (uint32_t t = nt; t-- > 0;)
+        if (label[t] < n) first_tri[label[t]] = t;
+    std::vector<uint8_t> dissolve(n, 0);
+    std::vector<uint32_t> pending;
+    auto add = [&](uint32_t c) {
+        if (c < n && !dissolve[c] && first_tri[c] != kInvalid) {
+            dissolve[c] = 1;
+            pending.push_back(c);
+        }
+    };
+    for (uint32_t c = 0; c < n; ++c)
+        if (bad_cluster[c]) add(c);  // pinched, or not a disk where the topology is kept
+    for (uint32_t c : defects) add(c);
+    {
+        std::vector<uint8_t> used(n, 0);
+        for (uint32_t c : dual) used[c] = 1;
+        for (uint32_t c = 0; c < n; ++c)
+            if (!used[c]) add(c);
+    }
+    std::vector<uint8_t> on_boundary;
+    if (!closed_input) {
+        on_boundary.assign(nv, 0);
+        for (uint32_t e = 0; e < adj.num_edges; ++e)
+            if (adj.edge_degree(e) == 1)
+                on_boundary[adj.edge_verts[2 * e]] = on_boundary[adj.edge_verts[2 * e + 1]] = 1;
+    }
+    lr.violations = pending.size();
+    const uint32_t kMaxRounds = 8;
+    // The labels are changed in place: the region's triangles (t << 32 | original label, sorted) are
+    // reset at each round; the caller starts again from the clustering if the repair fails.
+    std::vector<uint64_t> region;
+    std::vector<uint32_t> atoms, verts, tris, tri_vertex, found, queue, root;
+    std::vector<uint8_t> vmark(nv, 0), focus, used;
+    auto& tl = label;
+    auto is_atom = [&](uint32_t t) { return label[t] < n && dissolve[label[t]]; };
+    const uint32_t kMark = kInvalid - 1;
+    uint32_t num_labels = n;
+    bool sound = false;
+    std::vector<uint32_t> sticky;  // atom triangles that join their atom neighbours (sorted)
+    bool pending_rounds_only = false;
+    for (uint32_t round = 0; round < kMaxRounds && (!pending.empty() || pending_rounds_only); ++round) {
+        pending_rounds_only = false;
+        lr.rounds = round + 1;
+        std::sort(pending.begin(), pending.end());
+        for (uint64_t x : region) label[x >> 32] = static_cast<uint32_t>(x);  // back to the clustering
+        for (uint32_t c : pending) {
+            queue.assign(1, first_tri[c]);
+            label[first_tri[c]] = kMark;
+            for (std::size_t q = 0; q < queue.size(); ++q) {
+                const uint32_t t = queue[q];
+                for (uint32_t k = 0; k < 3; ++k) {
+                    const uint32_t u = adj.tri_neighbors[3 * t + k];
+                    if (u != kInvalid && label[u] == c) label[u] = kMark, queue.push_back(u);
+                }
+            }
+            for (uint32_t t : queue) {
+                label[t] = c;
+                region.push_back(uint64_t(t) << 32 | c);
+                for (uint32_t k = 0; k < 3; ++k) {
+                    const uint32_t v = T[3 * t + k];
+                    if (!vmark[v]) vmark[v] = 1, verts.push_back(v);
+                }
+            }
+        }
+        lr.clusters_dissolved += pending.size();
+        pending.clear();
+        std::sort(region.begin(), region.end());
+        std::sort(verts.begin(), verts.end());
+        // A triangle with two edges on one sound cluster (a notch of its boundary) joins it: alone it
+        // would meet that cluster in two edges and, at the far ends of its third edge, in two more points
+        // (pieces apart), while the cluster with it stays a disk (the notch's apex becomes interior).
+        // Repeated, FIFO in triangle order (deterministic). Longer notches were tried: taking them
+        // leaves thinner strands of atoms that fail more (measured on the Dragon).
+        queue.clear();
+        for (uint64_t x : region) queue.push_back(static_cast<uint32_t>(x >> 32));
+        for (std::size_t q = 0; q < queue.size(); ++q) {
+            const uint32_t t = queue[q];
+            if (!is_atom(t)) continue;
+            uint32_t g[3];
+            for (uint32_t k = 0; k < 3; ++k) {
+                const uint32_t u = adj.tri_neighbors[3 * t + k];
+                g[k] = u != kInvalid && !is_atom(u) && tl[u] < n ? tl[u] : kInvalid;
+            }
+            uint32_t to = kInvalid;
+            for (uint32_t k = 0; k < 3 && to == kInvalid; ++k)
+                if (g[k] != kInvalid && (g[k] == g[(k + 1) % 3] || g[k] == g[(k + 2) % 3])) to = g[k];
+            if (to == kInvalid) continue;
+            tl[t] = to;
+            for (uint32_t k = 0; k < 3; ++k) {
+                const uint32_t u = adj.tri_neighbors[3 * t + k];
+                if (u != kInvalid && is_atom(u)) queue.push_back(u);
+            }
+        }
+        atoms.clear();
+        for (uint64_t x : region)
+            if (is_atom(static_cast<uint32_t>(x >> 32))) atoms.push_back(static_cast<uint32_t>(x >> 32));
+        // Atoms numbered from n in triangle order; one with every corner on the boundary joins its atom
+        // neighbours (union-find, smallest index as root).
+        const uint32_t na = static_cast<uint32_t>(atoms.size());
+        root.resize(na);
+        std::iota(root.begin(), root.end(), 0u);
+        auto find = [&](uint32_t x) {
+            while (root[x] != x) x = root[x] = root[root[x]];
+            return x;
+        };
+        {
+            for (uint32_t i = 0; i < na; ++i) {
+                const uint32_t t = atoms[i];
+                const bool ear = !closed_input && on_boundary[T[3 * t]] && on_boundary[T[3 * t + 1]] &&
+                                 on_boundary[T[3 * t + 2]];
+                if (!ear && !std::binary_search(sticky.begin(), sticky.end(), t)) continue;
+                for (uint32_t k = 0; k < 3; ++k) {
+                    const uint32_t u = adj.tri_neighbors[3 * t + k];
+                    if (u == kInvalid || !is_atom(u)) continue;
+                    const uint32_t j = static_cast<uint32_t>(std::lower_bound(atoms.begin(), atoms.end(), u) -
+                                                             atoms.begin());
+                    const uint32_t a = find(i), b = find(j);
+                    if (a != b) root[std::max(a, b)] = std::min(a, b);
+                }
+            }
+        }
+        num_labels = n;
+        for (uint32_t i = 0; i < na; ++i) {
+            const uint32_t r = find(i);
+            tl[atoms[i]] = r == i ? num_labels++ : tl[atoms[r]];
+        }
+        // The dual: the scan's fans away from the region, fresh fans at its vertices. Only the stars of
+        // the labels whose fans changed (focus) need checking: every other star is the scan's, which
+        // had no defect (each cluster at one was dissolved).
+        focus.assign(num_labels, 0);
+        tris.clear();
+        tri_vertex.clear();
+        for (std::size_t i = 0; i < dual_vertex.size(); ++i) {
+            if (vmark[dual_vertex[i]]) {
+                for (uint32_t k = 0; k < 3; ++k) focus[dual[3 * i + k]] = 1;
+                continue;
+            }
+            tris.insert(tris.end(), &dual[3 * i], &dual[3 * i + 3]);
+            tri_vertex.push_back(dual_vertex[i]);
+        }
+        const std::size_t kept = tris.size();
+        dual_fans(input, adj, verts, tl, num_labels, tris, tri_vertex);
+        for (std::size_t i = kept; i < tris.size(); ++i) focus[tris[i]] = 1;
+        for (uint32_t c = n; c < num_labels; ++c) focus[c] = 1;
+        Mesh dm;
+        for (std::size_t i = 0; i < tris.size(); i += 3)
+            if (focus[tris[i]] | focus[tris[i + 1]] | focus[tris[i + 2]])
+                dm.triangles.insert(dm.triangles.end(), &tris[i], &tris[i + 3]);
+        dm.positions.assign(3 * std::size_t(num_labels), 0.0f);
+        check_dual_mesh(dm, &found, closed_input);
+        std::size_t nf = 0;
+        for (uint32_t c : found)
+            if (focus[c]) found[nf++] = c;
+        found.resize(nf);
+        // Every live focus label must be used: the dissolved clusters are the only unused labels.
+        used.assign(num_labels, 0);
+        for (uint32_t c : dm.triangles) used[c] = 1;
+        bool atom_unused = false;
+        for (uint32_t c = 0; c < num_labels; ++c) {
+            if (!focus[c] || used[c]) continue;
+            if (c >= n) atom_unused = true;
+            else if (!dissolve[c]) found.push_back(c);
+        }
+        if (found.empty() && !atom_unused) {
+            sound = true;
+            break;
+        }
+        for (uint32_t c : found) add(c);
+        // A defect among atoms alone (no sound cluster left to dissolve there: a triangle at the boundary
+        // with no interior corner, a strip one triangle wide): its atoms join their atom neighbours next
+        // round (coarser atoms there).
+        if (pending.empty()) {
+            std::vector<uint8_t> bad_atom(num_labels - n, 0);
+            for (uint32_t c : found)
+                if (c >= n) bad_atom[c - n] = 1;
+            for (uint32_t c = n; c < num_labels; ++c)
+                if (focus[c] && !used[c]) bad_atom[c - n] = 1;
+            const std::size_t before = sticky.size();
+            for (uint32_t t : atoms)
+                if (bad_atom[tl[t] - n] && !std::binary_search(sticky.begin(), sticky.begin() + before, t))
+                    sticky.push_back(t);
+            std::sort(sticky.begin(), sticky.end());
+            pending_rounds_only = sticky.size() > before;
+        }
+    }
+    if (!sound) return lr;
+    // Merge back to n: candidate pairs from the input edges of the atoms.
+    std::vector<double> w(num_labels, 0.0);
+    std::vector<uint64_t> pairs;
+    for (uint32_t c = 0; c < n; ++c) w[c] = 0;
+    for (uint32_t t = 0; t < nt; ++t)
+        if (tl[t] < num_labels) w[tl[t]] += tri_area[t];
+    for (uint32_t t : atoms) {
+        for (uint32_t k = 0; k < 3; ++k) {
+            const uint32_t u = adj.tri_neighbors[3 * t + k];
+            if (u == kInvalid || tl[u] >= num_labels || tl[u] == tl[t]) continue;
+            const uint32_t a = std::min(tl[t], tl[u]), b = std::max(tl[t], tl[u]);
+            pairs.push_back(uint64_t(a) << 32 | b);
+        }
+    }
+    std::sort(pairs.begin(), pairs.end());
+    pairs.erase(std::unique(pairs.begin(), pairs.end()), pairs.end());
+    DualMerge m = merge_dual(tris, num_labels, n, w, std::move(pairs));
+    if (!m.ok) return lr;
+    // Sound clusters keep their ids (merge_dual keeps the lower id of two sound ones, and a sound one
+    // over an atom); only if one was renumbered is every triangle relabelled.
+    bool identity = true;
+    for (uint32_t c = 0; c < n && identity; ++c)
+        identity = dissolve[c] || first_tri[c] == kInvalid || m.final_of[c] == c;
+    for (uint64_t x : region) {
+        const uint32_t t = static_cast<uint32_t>(x >> 32);
+        if (label[t] < num_labels) label[t] = m.final_of[label[t]] + num_labels;  // marked as done
+        lr.moved += label[t] - num_labels != static_cast<uint32_t>(x) ? 1 : 0;
+    }
+    if (!identity) {
+        for (uint32_t t = 0; t < nt; ++t) {
+            if (label[t] >= num_labels) continue;  // unlabelled, or in the region (done)
+            const uint32_t f = m.final_of[label[t]];
+            lr.moved += f != label[t] ? 1 : 0;
+            label[t] = f;
+        }
+    }
+    for (uint64_t x : region) label[x >> 32] -= num_labels;
+    lr.triangles = std::move(m.triangles);
+    lr.ok = true;
+    return lr;
+}
+
+bool meets_promise(const DualCheck& c, const InputTopology& in, uint32_t n, bool preserve) {
+    return c.clean() && c.vertices == n && topology_kept(c, in, preserve);
 }
 
 std::string smallest_n_message(uint64_t n_min, uint32_t n) {
@@ -172,48 +473,54 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
     DualResult res;
     DualStats& st = res.stats;
     const auto t_repair = Clock::now();
-    const InputTopology topo_in = input_topology(input, adj);
+    std::vector<uint32_t> label = clustering.cluster_of_item;
+    // Step 1: one parallel scan builds the paper's dual (6.2) and finds the violations its check cannot
+    // see (pinches; with preserve_topology, clusters that are not disks); the input's topology and the
+    // triangle areas (sequential passes) alongside.
+    InputTopology topo_in;
+    std::vector<double> tri_area;
+    DualScan scan;
+    tbb::parallel_invoke([&] { topo_in = input_topology(input, adj); }, [&] { tri_area = triangle_areas(input); },
+                         [&] {
+                             if (tri_items) scan = scan_dual(input, adj, label, n, options.preserve_topology);
+                         });
     st.genus_in = topo_in.genus;
     st.components_in = topo_in.components;
     if (options.preserve_topology && n < topo_in.min_vertices)
         throw JobError("", smallest_n_message(topo_in.min_vertices, n));
-    const std::vector<double> tri_area = triangle_areas(input);
-
-    std::vector<uint32_t> label = clustering.cluster_of_item;
-    std::vector<uint32_t> dual_triangles, bad_vertices, unite;
-    std::vector<uint8_t> bad_cluster, first_bad;
+    std::vector<uint32_t> dual_triangles = std::move(scan.triangles), dual_vertex = std::move(scan.triangle_vertex);
+    std::vector<uint8_t> bad_cluster;
     if (tri_items) {
-        // Step 2: make the clustering dual-friendly, a bounded number of local rounds. Each scan also
-        // builds the paper's dual of the clustering scanned.
-        const uint32_t max_rounds = options.manifold ? 10 : 0;
-        uint64_t fewest = ~uint64_t(0);
-        for (uint32_t round = 0;; ++round) {
-            ViolationCounts vc = find_violations(input, adj, label, n, !options.preserve_topology,
-                                                 &bad_cluster, &bad_vertices, &dual_triangles, &unite);
-            if (round == 0) {
-                st.violations_found = vc.total();
-                first_bad = bad_cluster;
-            }
-            if (vc.total() == 0 || round == max_rounds) break;
-            // Diverging rounds (measured on the shared scans: once the count is 1.5 times its best it
-            // never came back to 0) end in the fallback below, which starts from the clustering as given.
-            fewest = std::min(fewest, vc.total());
-            if (2 * vc.total() > 3 * fewest) break;
-            // Not re-minimized afterwards: minimizing eq. 7 again mostly rebuilds the configuration that
-            // was just repaired (measured on the shared meshes: the rounds stop converging).
-            st.cells_moved += split_bad_regions(input, adj, tri_area, label, n, bad_cluster, unite);
-            st.cells_moved += repair_clustering(input, adj, label, n, bad_vertices);
-            restore_connected(adj, tri_area, label, n);
-            ++st.repair_rounds;
-        }
+        bad_cluster.assign(n, 0);
+        for (uint32_t c : scan.bad) bad_cluster[c] = 1;
     }
     st.seconds_repair = seconds_since(t_repair);
 
     const auto t_dual = Clock::now();
+    double seconds_local = 0;
     Mesh& out = res.mesh;
-    out.triangles = tri_items ? std::move(dual_triangles) : dual_of_vertex_clusters(input, label);
+    out.triangles = tri_items ? dual_triangles : dual_of_vertex_clusters(input, label);
     out.positions.assign(3 * std::size_t(n), 0.0f);
-    DualCheck chk = check_dual_mesh(out);
+    std::vector<uint32_t> defects;
+    const bool closed_input = topo_in.boundary_loops == 0;
+    DualCheck chk = check_dual_mesh(out, &defects, closed_input);
+    if (tri_items && options.manifold && !meets_promise(chk, topo_in, n, options.preserve_topology)) {
+        // Step 2: the local repair, where the violations and the dual's defects are.
+        const auto t_local = Clock::now();
+        LocalRepair lr = repair_locally(input, adj, tri_area, label, n, topo_in, options.preserve_topology,
+                                        bad_cluster, defects, dual_triangles, dual_vertex);
+        st.repair_rounds = lr.rounds;
+        st.violations_found = lr.violations;
+        st.clusters_dissolved = lr.clusters_dissolved;
+        seconds_local = seconds_since(t_local);
+        st.seconds_repair += seconds_local;
+        if (lr.ok) {
+            st.cells_moved = lr.moved;
+            out.triangles = std::move(lr.triangles);
+            chk = check_dual_mesh(out);
+            st.local_fixes = meets_promise(chk, topo_in, n, options.preserve_topology) ? 1 : 0;
+        }
+    }
     bool from_groups = false;
     std::vector<uint32_t> group;
     if (options.manifold && !meets_promise(chk, topo_in, n, options.preserve_topology)) {
@@ -225,8 +532,11 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
                 "the mesh is not an oriented manifold (clean it first): its coarse mesh cannot be "
                 "made manifold");
         const uint32_t nv = adj.num_vertices;
-        // From the clustering as given: the repair rounds that did not converge only moved cells around.
+        // From the clustering as given: the local repair that failed only moved cells around.
         label = clustering.cluster_of_item;
+        std::vector<uint8_t> first_bad;
+        if (tri_items)
+            find_violations(input, adj, label, n, !options.preserve_topology, &first_bad, nullptr);
         std::vector<uint32_t> vlabel(nv, kInvalid);
         std::vector<double> vweight(nv, 0.0);
         for (uint32_t v = 0; v < nv; ++v) {
@@ -292,7 +602,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
     st.components_out = chk.components;
     if (st.genus_in >= 0 && st.genus_out >= 0 && st.genus_out < st.genus_in)
         st.handles_closed = uint64_t(st.genus_in - st.genus_out);
-    st.seconds_dual = seconds_since(t_dual);
+    st.seconds_dual = seconds_since(t_dual) - seconds_local;
     res.cluster_of_item = std::move(label);
     return res;
 }

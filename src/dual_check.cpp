@@ -39,8 +39,12 @@ uint64_t min_vertices_of_component(int64_t genus, uint64_t loops) {
 
 }  // namespace
 
-DualCheck check_dual_mesh(const Mesh& mesh) {
+DualCheck check_dual_mesh(const Mesh& mesh, std::vector<uint32_t>* defect_vertices, bool boundary_is_defect) {
     DualCheck c;
+    std::vector<uint32_t> where;
+    auto mark = [&](uint32_t v) {
+        if (defect_vertices) where.push_back(v);
+    };
     const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
     const uint32_t nt = static_cast<uint32_t>(mesh.num_triangles());
     const auto& T = mesh.triangles;
@@ -51,30 +55,68 @@ DualCheck check_dual_mesh(const Mesh& mesh) {
     for (uint32_t x : T) used[x] = 1;
     for (uint32_t v = 0; v < nv; ++v) c.unreferenced_vertices += used[v] ? 0 : 1;
 
+    // Sorted in buckets of the smallest vertex (a counting sort, then tiny sorts): the same order as one
+    // sort of the whole array, in linear time.
+    std::vector<uint32_t> start(nv + 1, 0);
     std::vector<std::array<uint32_t, 3>> keys(nt);
     for (uint32_t t = 0; t < nt; ++t) {
         std::array<uint32_t, 3> k{T[3 * t], T[3 * t + 1], T[3 * t + 2]};
-        if (k[0] == k[1] || k[1] == k[2] || k[0] == k[2]) ++c.degenerate_triangles;
+        if (k[0] == k[1] || k[1] == k[2] || k[0] == k[2]) {
+            ++c.degenerate_triangles;
+            mark(k[0]), mark(k[1]), mark(k[2]);
+        }
         std::sort(k.begin(), k.end());
         keys[t] = k;
+        ++start[k[0] + 1];
     }
-    std::sort(keys.begin(), keys.end());
-    for (uint32_t t = 1; t < nt; ++t) c.duplicate_triangles += keys[t] == keys[t - 1] ? 1 : 0;
+    for (uint32_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+    {
+        std::vector<std::array<uint32_t, 3>> sorted(nt);
+        std::vector<uint32_t> at(start.begin(), start.end() - 1);
+        for (uint32_t t = 0; t < nt; ++t) sorted[at[keys[t][0]]++] = keys[t];
+        for (uint32_t v = 0; v < nv; ++v) {
+            if (start[v + 1] - start[v] > 1) std::sort(sorted.begin() + start[v], sorted.begin() + start[v + 1]);
+        }
+        for (uint32_t t = 1; t < nt; ++t) {
+            if (sorted[t] != sorted[t - 1]) continue;
+            ++c.duplicate_triangles;
+            mark(sorted[t][0]), mark(sorted[t][1]), mark(sorted[t][2]);
+        }
+    }
 
     // Half-edges sorted by undirected edge; corner union-find counts fans per vertex.
     struct Half {
         uint64_t key;
         uint32_t h;  // 3t + i: from corner i to corner (i+1)%3
     };
-    std::vector<Half> hs;
-    hs.reserve(3 * static_cast<std::size_t>(nt));
-    for (uint32_t h = 0; h < 3 * nt; ++h) {
-        uint32_t a = T[h], b = T[h - h % 3 + (h % 3 + 1) % 3];
-        if (a == b) continue;
-        hs.push_back({(uint64_t(std::min(a, b)) << 32) | std::max(a, b), h});
+    std::vector<Half> hs(3 * static_cast<std::size_t>(nt));
+    {
+        // Bucketed by the lower end (counting sort, stable so h ascends), then by key inside a bucket.
+        std::fill(start.begin(), start.end(), 0u);
+        for (uint32_t h = 0; h < 3 * nt; ++h) {
+            const uint32_t a = T[h], b = T[h - h % 3 + (h % 3 + 1) % 3];
+            if (a != b) ++start[std::min(a, b) + 1];
+        }
+        for (uint32_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+        hs.resize(start[nv]);
+        std::vector<uint32_t> at(start.begin(), start.end() - 1);
+        for (uint32_t h = 0; h < 3 * nt; ++h) {
+            const uint32_t a = T[h], b = T[h - h % 3 + (h % 3 + 1) % 3];
+            if (a == b) continue;
+            hs[at[std::min(a, b)]++] = {(uint64_t(std::min(a, b)) << 32) | std::max(a, b), h};
+        }
+        auto less = [](const Half& x, const Half& y) { return x.key != y.key ? x.key < y.key : x.h < y.h; };
+        for (uint32_t v = 0; v < nv; ++v) {
+            Half* lo = hs.data() + start[v];
+            Half* hi = hs.data() + start[v + 1];
+            for (Half* p = lo + 1; p < hi; ++p) {  // insertion sort: buckets hold a vertex's few edges
+                const Half x = *p;
+                Half* q = p;
+                for (; q > lo && less(x, *(q - 1)); --q) *q = *(q - 1);
+                *q = x;
+            }
+        }
     }
-    std::sort(hs.begin(), hs.end(),
-              [](const Half& x, const Half& y) { return x.key != y.key ? x.key < y.key : x.h < y.h; });
     UnionFind corners(3 * static_cast<std::size_t>(nt));
     UnionFind verts(nv);
     UnionFind bverts(nv);
@@ -89,12 +131,14 @@ DualCheck check_dual_mesh(const Mesh& mesh) {
         verts.unite(a, b);
         if (n == 1) {
             ++c.boundary_edges;
+            if (boundary_is_defect) mark(a), mark(b);
             bverts.unite(a, b);
             on_boundary[a] = on_boundary[b] = 1;
         } else if (n == 2) {
             uint32_t h0 = hs[i].h, h1 = hs[i + 1].h;
             if (T[h0] == T[h1]) {
                 ++c.inconsistent_edges;
+                mark(a), mark(b);
             } else {
                 // h0 goes p->q, h1 goes q->p: the corners at p are h0 and next(h1).
                 corners.unite(h0, next(h1));
@@ -102,6 +146,7 @@ DualCheck check_dual_mesh(const Mesh& mesh) {
             }
         } else {
             ++c.nonmanifold_edges;
+            mark(a), mark(b);
         }
         i = j;
     }
@@ -128,6 +173,12 @@ DualCheck check_dual_mesh(const Mesh& mesh) {
     for (uint32_t v = 0; v < nv; ++v) {
         if (bdeg[v] != 0 && bdeg[v] != 2) bad[v] = 1;
         c.nonmanifold_vertices += bad[v];
+        if (bad[v]) mark(v);
+    }
+    if (defect_vertices) {
+        std::sort(where.begin(), where.end());
+        where.erase(std::unique(where.begin(), where.end()), where.end());
+        *defect_vertices = std::move(where);
     }
     std::vector<uint8_t> seen(nv, 0);
     for (uint32_t v = 0; v < nv; ++v) {

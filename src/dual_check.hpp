@@ -3,6 +3,7 @@
 // of a cleaned input read off its adjacency. Sort-based, no hashing; the output is small (2N triangles).
 
 #include <cstdint>
+#include <vector>
 
 #include "adjacency.hpp"
 #include "meshcvd/mesh.hpp"
@@ -28,8 +29,12 @@ struct DualCheck {
     }
 };
 
-/// Full check of a (small) mesh: O(F log F).
-DualCheck check_dual_mesh(const Mesh& mesh);
+/// Full check of a (small) mesh: O(F log F). defect_vertices (optional) receives the vertices where it
+/// fails, sorted and unique: those of non-manifold and inconsistent edges, non-manifold vertices, degenerate
+/// and duplicate triangles, and with boundary_is_defect (a closed input) those of boundary edges.
+/// Unreferenced vertices are only counted (the caller knows which vertices should be used).
+DualCheck check_dual_mesh(const Mesh& mesh, std::vector<uint32_t>* defect_vertices = nullptr,
+                          bool boundary_is_defect = false);
 
 struct InputTopology {
     uint64_t components = 0, boundary_loops = 0;

@@ -192,15 +192,15 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
                             gradation);
         };
 
-        huge_assign(g.weight, n, 0.0);
-        huge_assign(g.point, 3ull * n, 0.0);
+        huge_assign(g.item, n, ItemGraph::Item{{0.f, 0.f, 0.f}, 0.f});
         if (kind == ItemKind::triangles) {
             parallel_items(nf, [&](uint32_t t) {
-                g.weight[t] = 0.5 * cross(t, nullptr) * density_tri(t);
+                ItemGraph::Item& it = g.item[t];
+                it.w = static_cast<float>(0.5 * cross(t, nullptr) * density_tri(t));
                 for (int k = 0; k < 3; ++k)
-                    g.point[3ull * t + k] = (double(P[3ull * T[3 * t] + k]) + P[3ull * T[3 * t + 1] + k] +
-                                             P[3ull * T[3 * t + 2] + k]) /
-                                            3.0;
+                    it.p[k] = static_cast<float>((double(P[3ull * T[3 * t] + k]) + P[3ull * T[3 * t + 1] + k] +
+                                                  P[3ull * T[3 * t + 2] + k]) /
+                                                 3.0);
             });
             // Neighbours across manifold edges only.
             huge_assign(g.nbr_offsets, size_t(nf) + 1, 0u);
@@ -222,8 +222,9 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
                 double a = 0;
                 for (uint32_t i = adj.vt_offsets[v]; i < adj.vt_offsets[v + 1]; ++i)
                     a += 0.5 * cross(adj.vt_tris[i], nullptr);
-                g.weight[v] = a / 3.0 * (curv.empty() ? 1.0 : std::pow(curv[v] + eps, gradation));
-                for (int k = 0; k < 3; ++k) g.point[3ull * v + k] = P[3ull * v + k];
+                ItemGraph::Item& it = g.item[v];
+                it.w = static_cast<float>(a / 3.0 * (curv.empty() ? 1.0 : std::pow(curv[v] + eps, gradation)));
+                for (int k = 0; k < 3; ++k) it.p[k] = P[3ull * v + k];
             });
             // Neighbours along mesh edges (edges are numbered by lower vertex, so this is a counting sort).
             huge_assign(g.nbr_offsets, size_t(nv) + 1, 0u);
@@ -277,14 +278,14 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
         // Clamp weights like ACVD: zero-area items still move, huge ones cannot dominate. Items with no
         // neighbour and no weight stay at 0 and are never given a cluster.
         double total = 0;
-        for (uint32_t i = 0; i < n; ++i) total += g.weight[i];
+        for (uint32_t i = 0; i < n; ++i) total += g.item[i].w;
         const double mean = n ? total / n : 0;
         if (mean > 0) {
             const double lo = mean * 1e-5, hi = mean * 1e5;
             parallel_items(n, [&](uint32_t i) {
-                const double w = g.weight[i];
+                const double w = g.item[i].w;
                 if (w == 0 && g.nbr_offsets[i] == g.nbr_offsets[i + 1]) return;
-                g.weight[i] = std::clamp(w, lo, hi);
+                g.item[i].w = static_cast<float>(std::clamp(w, lo, hi));
             });
         }
     });

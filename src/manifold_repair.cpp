@@ -6,6 +6,9 @@
 #include <cmath>
 #include <numeric>
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include "cluster_memory.hpp"
 
 namespace meshcvd {
@@ -16,28 +19,34 @@ bool ordered_fan(const Mesh& mesh, const Adjacency& adj, uint32_t v, std::vector
     if (b == e) return false;
     const auto& T = mesh.triangles;
     auto corner_of = [&](uint32_t t) { return T[3 * t] == v ? 0u : (T[3 * t + 1] == v ? 1u : 2u); };
-    // Clockwise neighbour: across the edge from v to the next corner; counter-clockwise: across the edge
-    // from the previous corner to v.
-    const uint32_t deg = e - b;
-    uint32_t start = adj.vt_tris[b], t = start;
-    bool closed = true;
-    for (uint32_t i = 0; i < deg; ++i) {
-        uint32_t cw = adj.tri_neighbors[3 * t + corner_of(t)];
-        if (cw == kInvalid) {
-            closed = false;
-            break;
-        }
-        t = cw;
-        if (t == start) break;
-    }
-    start = t;
+    // Counter-clockwise neighbour: across the edge from the previous corner to v; clockwise: across the
+    // edge from v to the next corner. One walk counter-clockwise from the first triangle: back at it, the
+    // fan is closed (the common case, one walk); at the boundary, the rest is walked clockwise and put in
+    // front, so an open fan starts at the boundary.
+    const uint32_t deg = e - b, start = adj.vt_tris[b];
+    uint32_t t = start;
     for (uint32_t i = 0; i < deg; ++i) {
         fan.push_back(t);
-        uint32_t ccw = adj.tri_neighbors[3 * t + (corner_of(t) + 2) % 3];
-        if (ccw == kInvalid || ccw == start) break;
+        const uint32_t ccw = adj.tri_neighbors[3 * t + (corner_of(t) + 2) % 3];
+        if (ccw == start) return true;
+        if (ccw == kInvalid) break;
         t = ccw;
     }
-    return closed;
+    if (fan.size() == deg && adj.tri_neighbors[3 * t + (corner_of(t) + 2) % 3] != kInvalid) {
+        // Not back at the start after deg steps (a fan that is not one cycle): as before, not closed.
+        return false;
+    }
+    const std::size_t forward = fan.size();
+    t = start;
+    for (uint32_t i = forward; i < deg; ++i) {
+        const uint32_t cw = adj.tri_neighbors[3 * t + corner_of(t)];
+        if (cw == kInvalid) break;
+        t = cw;
+        fan.push_back(t);
+    }
+    std::reverse(fan.begin() + forward, fan.end());
+    std::rotate(fan.begin(), fan.begin() + forward, fan.end());
+    return false;
 }
 
 namespace {
@@ -70,7 +79,7 @@ void cluster_sequence(const std::vector<uint32_t>& fan, bool closed, const std::
 ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& label,
                                 uint32_t num_clusters, bool allow_handles, std::vector<uint8_t>* bad_cluster,
                                 std::vector<uint32_t>* bad_vertices, std::vector<uint32_t>* dual_triangles,
-                                std::vector<uint32_t>* unite) {
+                                std::vector<uint32_t>* unite, std::vector<uint32_t>* dual_vertex) {
     ViolationCounts vc;
     const uint32_t nv = adj.num_vertices, nt = adj.num_triangles, omega = num_clusters;
     const auto& T = mesh.triangles;
@@ -81,6 +90,7 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
         if (c < num_clusters) bad[c] |= bits;
     };
     if (dual_triangles) dual_triangles->clear();
+    if (dual_vertex) dual_vertex->clear();
     if (unite) unite->clear();
     auto join = [&](uint32_t a, uint32_t b) {
         if (unite && a < num_clusters && b < num_clusters) unite->insert(unite->end(), {a, b});
@@ -157,8 +167,10 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
         for (std::size_t i = 1; i + 1 < n; ++i) {
             std::array<uint32_t, 3> k{seq[r], seq[(r + i) % n], seq[(r + i + 1) % n]};
             const bool labelled = k[0] < num_clusters && k[1] < num_clusters && k[2] < num_clusters;
-            if (dual_triangles && closed && labelled)
+            if (dual_triangles && closed && labelled) {
                 dual_triangles->insert(dual_triangles->end(), k.begin(), k.end());
+                if (dual_vertex) dual_vertex->push_back(v);
+            }
             std::sort(k.begin(), k.end());
             triples.push_back({k, v});
             if (i + 2 < n) {
@@ -231,311 +243,146 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
     return vc;
 }
 
-uint64_t repair_clustering(const Mesh& mesh, const Adjacency& adj, std::vector<uint32_t>& label,
-                           uint32_t num_clusters, const std::vector<uint32_t>& bad_vertices) {
-    std::vector<uint32_t> size(num_clusters, 0);
-    for (uint32_t c : label)
-        if (c < num_clusters) ++size[c];
-    uint64_t moved = 0;
-    auto move = [&](uint32_t t, uint32_t to) {
-        uint32_t from = label[t];
-        if (from == to || to >= num_clusters || (from < num_clusters && size[from] <= 1)) return;
-        if (from < num_clusters) --size[from];
-        ++size[to];
-        label[t] = to;
-        ++moved;
-    };
-    std::vector<uint32_t> fan, seq, runs, count;
-    for (uint32_t v : bad_vertices) {
-        const bool closed = ordered_fan(mesh, adj, v, fan);
-        cluster_sequence(fan, closed, label, seq, runs);
-        const std::size_t n = fan.size(), m = seq.size();
-        if (m < 2) continue;
-        auto run_end = [&](std::size_t r) { return r + 1 < m ? runs[r + 1] : (closed ? runs[0] + n : n); };
-        // Pinch: a cluster with several runs keeps its longest.
-        bool pinched = false;
-        for (std::size_t r = 0; r < m; ++r) {
-            uint32_t c = seq[r];
-            std::size_t best = r, best_len = 0, nruns = 0;
-            for (std::size_t q = 0; q < m; ++q) {
-                if (seq[q] != c) continue;
-                ++nruns;
-                std::size_t len = run_end(q) - runs[q];
-                if (len > best_len) {
-                    best_len = len;
-                    best = q;
-                }
-            }
-            if (nruns < 2 || best != r) continue;
-            pinched = true;
-            for (std::size_t q = 0; q < m; ++q) {
-                if (seq[q] != c || q == best) continue;
-                uint32_t to = q > 0 ? seq[q - 1] : (closed ? seq[m - 1] : seq[1]);
-                for (std::size_t i = runs[q]; i < run_end(q); ++i) move(fan[i % n], to);
-            }
-        }
-        if (pinched) continue;
-        // Other bad corner: the majority of its fan takes it.
-        uint32_t best = kInvalid, best_count = 0;
-        for (std::size_t r = 0; r < m; ++r) {
-            uint32_t c = seq[r], k = 0;
-            for (uint32_t t : fan) k += label[t] == c ? 1 : 0;
-            if (k > best_count || (k == best_count && c < best)) {
-                best_count = k;
-                best = c;
-            }
-        }
-        for (uint32_t t : fan) move(t, best);
-    }
-    return moved;
-}
-
-uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::vector<double>& tri_area,
-                           std::vector<uint32_t>& label, uint32_t num_clusters,
-                           const std::vector<uint8_t>& bad_cluster, const std::vector<uint32_t>& unite) {
-    if (unite.empty()) return 0;
-    const uint32_t nt = adj.num_triangles;
-    const auto& P = mesh.positions;
+DualScan scan_dual(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& label,
+                   uint32_t num_clusters, bool with_euler) {
+    DualScan res;
+    const uint32_t nv = adj.num_vertices, nt = adj.num_triangles;
     const auto& T = mesh.triangles;
-    // (c, c): c is not a disk and is cut in three; (c, N): c is dissolved into its neighbours.
-    std::vector<uint8_t> to_split(num_clusters, 0), to_dissolve(num_clusters, 0);
-    for (std::size_t i = 0; i + 1 < unite.size(); i += 2) {
-        if (unite[i] >= num_clusters) continue;
-        if (unite[i + 1] == unite[i])
-            to_split[unite[i]] = 1;
-        else
-            to_dissolve[unite[i]] = 1;
-    }
-    std::vector<uint32_t> tri_count(num_clusters, 0);
-    for (uint32_t t = 0; t < nt; ++t)
-        if (label[t] < num_clusters) ++tri_count[label[t]];
-    std::vector<uint32_t> region_of(num_clusters, kInvalid), freed_by_dissolve;
-    std::vector<std::vector<uint32_t>> labels_of;
-    for (uint32_t c = 0; c < num_clusters; ++c) {
-        if (to_split[c]) {
-            region_of[c] = static_cast<uint32_t>(labels_of.size());
-            labels_of.push_back({c});
-        } else if (to_dissolve[c] && tri_count[c] > 0) {
-            freed_by_dissolve.push_back(c);
-        }
-    }
-    std::vector<uint8_t> in_region(num_clusters, 0);
-    for (uint32_t c = 0; c < num_clusters; ++c) in_region[c] = to_split[c] | to_dissolve[c];
-    std::size_t need = 2 * labels_of.size();
-    std::size_t f = 0;
-    for (auto& l : labels_of)
-        while (l.size() < 3 && f < freed_by_dissolve.size()) l.push_back(freed_by_dissolve[f++]);
-    if (f < freed_by_dissolve.size()) {
-        // More labels freed than needed: halve the largest sound clusters (a disk cut once gives two disks).
-        std::vector<uint32_t> order;
-        for (uint32_t c = 0; c < num_clusters; ++c)
-            if (!bad_cluster[c] && !in_region[c]) order.push_back(c);
-        std::sort(order.begin(), order.end(), [&](uint32_t x, uint32_t y) {
-            return tri_count[x] != tri_count[y] ? tri_count[x] > tri_count[y] : x < y;
+    // Euler characteristic of each closed cluster, F - E in a pass over the triangles (an inner edge
+    // once, a cut or boundary edge once for its side), V in the pass over the vertices. Relaxed atomic
+    // adds of integers: the sums do not depend on the order.
+    std::vector<int64_t> chi;
+    if (with_euler) {
+        chi.assign(num_clusters, 0);
+        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nt, 1u << 14), [&](const tbb::blocked_range<uint32_t>& r) {
+            for (uint32_t t = r.begin(); t != r.end(); ++t) {
+                const uint32_t c = label[t];
+                if (c >= num_clusters) continue;
+                int64_t d = 1;
+                for (uint32_t i = 0; i < 3; ++i) {
+                    const uint32_t u = adj.tri_neighbors[3 * t + i];
+                    if (u == kInvalid || label[u] != c || t < u) --d;
+                }
+                __atomic_fetch_add(&chi[c], d, __ATOMIC_RELAXED);
+            }
         });
-        for (std::size_t i = 0; i < order.size() && f < freed_by_dissolve.size(); ++i) {
-            region_of[order[i]] = static_cast<uint32_t>(labels_of.size());
-            labels_of.push_back({order[i], freed_by_dissolve[f++]});
-            in_region[order[i]] = 1;
-        }
     }
-    need = 0;
-    for (auto& l : labels_of) need += l.size() < 3 && to_split[l[0]] ? 3 - l.size() : 0;
-    const std::size_t nreg = labels_of.size();
-
-    auto centroid = [&](uint32_t t, double out[3]) {
-        for (int k = 0; k < 3; ++k)
-            out[k] = (double(P[3 * T[3 * t] + k]) + P[3 * T[3 * t + 1] + k] + P[3 * T[3 * t + 2] + k]) / 3.0;
+    // The vertices in fixed chunks, each with its own output, joined in chunk order: the result is the
+    // sequential one at any thread count.
+    constexpr uint32_t kChunk = 1u << 13;
+    const uint32_t chunks = (nv + kChunk - 1) / kChunk;
+    struct Part {
+        std::vector<uint32_t> tris, where, pinched;
+        uint64_t wide = 0;
     };
-    std::vector<double> area(num_clusters, 0.0), mom(10 * nreg, 0.0);
-    for (uint32_t t = 0; t < nt; ++t) {
-        const uint32_t c = label[t];
-        if (c >= num_clusters) continue;
-        const double w = tri_area[t] + 1e-300;
-        area[c] += w;
-        if (region_of[c] == kInvalid) continue;
-        double p[3];
-        centroid(t, p);
-        double* m = &mom[10 * std::size_t(region_of[c])];
-        m[0] += w;
-        for (int k = 0; k < 3; ++k) m[1 + k] += w * p[k];
-        m[4] += w * p[0] * p[0], m[5] += w * p[0] * p[1], m[6] += w * p[0] * p[2];
-        m[7] += w * p[1] * p[1], m[8] += w * p[1] * p[2], m[9] += w * p[2] * p[2];
-    }
-    // Labels for regions of fewer than three clusters: merge the lightest sound cluster into its lightest
-    // sound neighbour (two disks sharing one arc make a disk), so N stays.
-    std::vector<uint32_t> remap(num_clusters);
-    std::iota(remap.begin(), remap.end(), 0u);
-    if (need > 0) {
-        std::vector<uint64_t> pairs;
-        for (uint32_t t = 0; t < nt; ++t) {
-            for (uint32_t i = 0; i < 3; ++i) {
-                const uint32_t u = adj.tri_neighbors[3 * t + i];
-                if (u == kInvalid || label[u] == label[t] || label[t] >= num_clusters ||
-                    label[u] >= num_clusters)
+    std::vector<Part> parts(chunks);
+    tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t ch) {
+        Part& part = parts[ch];
+        std::vector<uint32_t> fan, seq, runs, sorted;
+        const uint32_t v0 = ch * kChunk, v1 = std::min(nv, v0 + kChunk);
+        for (uint32_t v = v0; v < v1; ++v) {
+            const uint32_t b = adj.vt_offsets[v], e = adj.vt_offsets[v + 1];
+            if (b == e) continue;
+            const uint32_t c0 = label[adj.vt_tris[b]];
+            bool cut = false;
+            for (uint32_t i = b + 1; i < e && !cut; ++i) cut = label[adj.vt_tris[i]] != c0;
+            if (!cut) {
+                if (with_euler && c0 < num_clusters) __atomic_fetch_add(&chi[c0], int64_t(1), __ATOMIC_RELAXED);
+                continue;
+            }
+            // The cyclic cluster sequence, walked counter-clockwise straight from the triangles (as
+            // ordered_fan and cluster_sequence, without the fan); at a boundary, the general path.
+            bool closed = false;
+            {
+                seq.clear();
+                const uint32_t deg = e - b, start = adj.vt_tris[b];
+                uint32_t t = start;
+                for (uint32_t i = 0; i < deg; ++i) {
+                    const uint32_t c = label[t];
+                    if (seq.empty() || seq.back() != c) seq.push_back(c);
+                    const uint32_t* tv = &T[3 * t];
+                    const uint32_t k = tv[0] == v ? 0u : (tv[1] == v ? 1u : 2u);
+                    const uint32_t ccw = adj.tri_neighbors[3 * t + (k + 2) % 3];
+                    if (ccw == start) {
+                        closed = true;
+                        break;
+                    }
+                    if (ccw == kInvalid) break;
+                    t = ccw;
+                }
+                if (closed && seq.size() > 1 && seq.front() == seq.back()) seq.pop_back();
+            }
+            if (!closed) {
+                closed = ordered_fan(mesh, adj, v, fan);
+                cluster_sequence(fan, closed, label, seq, runs);
+            }
+            sorted = seq;
+            std::sort(sorted.begin(), sorted.end());
+            for (std::size_t i = 0; i < sorted.size(); ++i) {
+                if (i > 0 && sorted[i] == sorted[i - 1]) {
+                    part.pinched.push_back(sorted[i]);
                     continue;
-                pairs.push_back((uint64_t(label[t]) << 32) | label[u]);
-            }
-        }
-        std::sort(pairs.begin(), pairs.end());
-        pairs.erase(std::unique(pairs.begin(), pairs.end()), pairs.end());
-        std::vector<uint32_t> order(num_clusters);
-        std::iota(order.begin(), order.end(), 0u);
-        std::sort(order.begin(), order.end(),
-                  [&](uint32_t a, uint32_t b) { return area[a] != area[b] ? area[a] < area[b] : a < b; });
-        std::vector<uint8_t> used(num_clusters, 0);
-        std::vector<uint32_t> freed;
-        for (uint32_t a : order) {
-            if (freed.size() == need) break;
-            if (bad_cluster[a] || in_region[a] || used[a]) continue;
-            auto it = std::lower_bound(pairs.begin(), pairs.end(), uint64_t(a) << 32);
-            uint32_t best = kInvalid;
-            for (; it != pairs.end() && (*it >> 32) == a; ++it) {
-                const uint32_t b = static_cast<uint32_t>(*it);
-                if (bad_cluster[b] || in_region[b] || used[b]) continue;
-                if (best == kInvalid || area[b] < area[best]) best = b;
-            }
-            if (best == kInvalid) continue;
-            used[a] = used[best] = 1;
-            remap[a] = best;
-            freed.push_back(a);
-        }
-        std::size_t g = 0;
-        for (auto& l : labels_of)
-            while (to_split[l[0]] && l.size() < 3 && g < freed.size()) l.push_back(freed[g++]);
-    }
-    // Each region is cut into as many sectors of equal area as it has labels, around the axis of least
-    // spread (the normal of a ring): consecutive sectors meet along one arc, a ring cut in three or more
-    // gives disks (a cut in two would give two pieces meeting twice).
-    std::vector<double> frame(9 * nreg, 0.0);
-    for (std::size_t g = 0; g < nreg; ++g) {
-        const double* m = &mom[10 * g];
-        double mu[3] = {m[1] / m[0], m[2] / m[0], m[3] / m[0]};
-        double C[3][3] = {
-            {m[4] / m[0] - mu[0] * mu[0], m[5] / m[0] - mu[0] * mu[1], m[6] / m[0] - mu[0] * mu[2]},
-            {0, m[7] / m[0] - mu[1] * mu[1], m[8] / m[0] - mu[1] * mu[2]},
-            {0, 0, m[9] / m[0] - mu[2] * mu[2]}};
-        C[1][0] = C[0][1], C[2][0] = C[0][2], C[2][1] = C[1][2];
-        double axes[2][3] = {{1.0, 0.7, 0.3}, {-0.3, 1.0, 0.5}};
-        for (int a = 0; a < 2; ++a) {
-            double* v = axes[a];
-            for (int it = 0; it < 40; ++it) {
-                double w[3];
-                for (int r = 0; r < 3; ++r) w[r] = C[r][0] * v[0] + C[r][1] * v[1] + C[r][2] * v[2];
-                if (a == 1) {
-                    const double d = w[0] * axes[0][0] + w[1] * axes[0][1] + w[2] * axes[0][2];
-                    for (int r = 0; r < 3; ++r) w[r] -= d * axes[0][r];
                 }
-                const double len = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-                if (!(len > 0)) break;
-                for (int r = 0; r < 3; ++r) v[r] = w[r] / len;
+                if (with_euler && sorted[i] < num_clusters)
+                    __atomic_fetch_add(&chi[sorted[i]], int64_t(1), __ATOMIC_RELAXED);
+            }
+            const std::size_t n = seq.size();
+            if (!closed || n < 3) continue;  // boundary vertices give no triangle (see find_violations)
+            if (n >= 4) ++part.wide;
+            bool labelled = true;
+            for (uint32_t c : seq) labelled &= c < num_clusters;
+            if (!labelled) continue;
+            const std::size_t r = std::min_element(seq.begin(), seq.end()) - seq.begin();
+            for (std::size_t i = 1; i + 1 < n; ++i) {
+                part.tris.insert(part.tris.end(), {seq[r], seq[(r + i) % n], seq[(r + i + 1) % n]});
+                part.where.push_back(v);
             }
         }
-        double* fr = &frame[9 * g];
-        for (int r = 0; r < 3; ++r) fr[r] = mu[r], fr[3 + r] = axes[0][r], fr[6 + r] = axes[1][r];
-    }
-    struct Item {
-        uint32_t region;
-        double angle;
-        uint32_t t;
-    };
-    std::vector<Item> items;
-    std::vector<double> region_area(nreg, 0.0);
-    uint64_t moved = 0;
-    for (uint32_t t = 0; t < nt; ++t) {
-        const uint32_t c = label[t];
-        if (c >= num_clusters) continue;
-        if (region_of[c] == kInvalid) {
-            const uint32_t to = to_dissolve[c] ? kInvalid : remap[c];
-            if (to != c) {
-                label[t] = to;
-                ++moved;
-            }
-            continue;
-        }
-        const uint32_t g = region_of[c];
-        double p[3], x = 0, y = 0;
-        centroid(t, p);
-        const double* fr = &frame[9 * std::size_t(g)];
-        for (int r = 0; r < 3; ++r) {
-            x += (p[r] - fr[r]) * fr[3 + r];
-            y += (p[r] - fr[r]) * fr[6 + r];
-        }
-        items.push_back({g, std::atan2(y, x), t});
-        region_area[g] += tri_area[t];
-    }
-    std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {
-        return a.region != b.region ? a.region < b.region
-                                    : (a.angle != b.angle ? a.angle < b.angle : a.t < b.t);
     });
-    double acc = 0;
-    for (std::size_t i = 0; i < items.size(); ++i) {
-        if (i == 0 || items[i].region != items[i - 1].region) acc = 0;
-        const uint32_t g = items[i].region, t = items[i].t;
-        const auto& l = labels_of[g];
-        const double share = region_area[g] > 0 ? acc / region_area[g] : 0.0;
-        const uint32_t sector = std::min<uint32_t>(static_cast<uint32_t>(l.size()) - 1,
-                                                   static_cast<uint32_t>(share * double(l.size())));
-        acc += tri_area[t];
-        if (label[t] != l[sector]) {
-            label[t] = l[sector];
-            ++moved;
-        }
+    std::size_t total = 0;
+    for (const Part& p : parts) total += p.where.size();
+    res.triangles.reserve(3 * total);
+    res.triangle_vertex.reserve(total);
+    for (const Part& p : parts) {
+        res.triangles.insert(res.triangles.end(), p.tris.begin(), p.tris.end());
+        res.triangle_vertex.insert(res.triangle_vertex.end(), p.where.begin(), p.where.end());
+        res.wide_corners += p.wide;
+        res.pinched_vertices += p.pinched.size();
+        res.bad.insert(res.bad.end(), p.pinched.begin(), p.pinched.end());
     }
-    return moved;
+    if (with_euler) {
+        for (uint32_t c = 0; c < num_clusters; ++c)
+            if (chi[c] != 1) {
+                ++res.non_disk_clusters;
+                res.bad.push_back(c);
+            }
+    }
+    std::sort(res.bad.begin(), res.bad.end());
+    res.bad.erase(std::unique(res.bad.begin(), res.bad.end()), res.bad.end());
+    return res;
 }
 
-void restore_connected(const Adjacency& adj, const std::vector<double>& tri_area,
-                       std::vector<uint32_t>& label, uint32_t num_clusters) {
-    const uint32_t nt = adj.num_triangles;
-    // Pieces of each cluster over triangle neighbours; the heaviest piece keeps the label.
-    std::vector<uint32_t> piece, stack;
-    huge_assign(piece, nt, kInvalid);
-    std::vector<double> piece_w;
-    std::vector<uint32_t> piece_label;
-    for (uint32_t s = 0; s < nt; ++s) {
-        if (piece[s] != kInvalid || label[s] >= num_clusters) continue;
-        uint32_t p = static_cast<uint32_t>(piece_w.size());
-        piece_w.push_back(0);
-        piece_label.push_back(label[s]);
-        piece[s] = p;
-        stack.assign(1, s);
-        while (!stack.empty()) {
-            uint32_t t = stack.back();
-            stack.pop_back();
-            piece_w[p] += tri_area[t];
-            for (uint32_t i = 0; i < 3; ++i) {
-                uint32_t u = adj.tri_neighbors[3 * t + i];
-                if (u != kInvalid && piece[u] == kInvalid && label[u] == label[s]) {
-                    piece[u] = p;
-                    stack.push_back(u);
-                }
-            }
-        }
-    }
-    std::vector<uint32_t> keep(num_clusters, kInvalid);
-    for (uint32_t p = 0; p < piece_w.size(); ++p) {
-        uint32_t c = piece_label[p];
-        if (keep[c] == kInvalid || piece_w[p] > piece_w[keep[c]]) keep[c] = p;
-    }
-    std::vector<uint32_t> queue;
-    for (uint32_t t = 0; t < nt; ++t) {
-        if (label[t] < num_clusters && keep[label[t]] != piece[t]) label[t] = kInvalid;
-    }
-    // Regrow the freed triangles from their labelled neighbours, breadth first (deterministic).
-    for (uint32_t t = 0; t < nt; ++t)
-        if (label[t] != kInvalid) queue.push_back(t);
-    for (std::size_t q = 0; q < queue.size(); ++q) {
-        uint32_t t = queue[q];
-        for (uint32_t i = 0; i < 3; ++i) {
-            uint32_t u = adj.tri_neighbors[3 * t + i];
-            if (u != kInvalid && label[u] == kInvalid) {
-                label[u] = label[t];
-                queue.push_back(u);
-            }
+void dual_fans(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& vertices,
+               const std::vector<uint32_t>& label, uint32_t num_clusters, std::vector<uint32_t>& triangles,
+               std::vector<uint32_t>& triangle_vertex) {
+    std::vector<uint32_t> fan, seq, runs;
+    for (uint32_t v : vertices) {
+        // As find_violations: boundary vertices give no triangles, nor fans with a triangle unlabelled.
+        if (!ordered_fan(mesh, adj, v, fan)) continue;
+        cluster_sequence(fan, true, label, seq, runs);
+        const std::size_t n = seq.size();
+        if (n < 3) continue;
+        bool labelled = true;
+        for (uint32_t c : seq) labelled &= c < num_clusters;
+        if (!labelled) continue;
+        const std::size_t r = std::min_element(seq.begin(), seq.end()) - seq.begin();
+        for (std::size_t i = 1; i + 1 < n; ++i) {
+            triangles.insert(triangles.end(), {seq[r], seq[(r + i) % n], seq[(r + i + 1) % n]});
+            triangle_vertex.push_back(v);
         }
     }
 }
+
 // ---------------------------------------------------------------------------------------------------
 // Edge contraction under the link condition (Dey, Edelsbrunner, Guha, Nekhayev 1999): collapsing edge uv
 // keeps a 2-manifold (with boundary, through a virtual vertex coning each boundary loop) of the same
@@ -565,6 +412,41 @@ public:
                 if (corner_[g] == b && corner_[nxt(g)] == a) opp_[h] = g;
             }
         }
+        init();
+    }
+
+    /// From a triangle list that is an oriented manifold (checked by the caller): twins found by
+    /// bucketing the half-edges by their lower end, no adjacency needed.
+    Contractor(std::vector<uint32_t> triangles, uint32_t nv)
+        : nv_(nv), nt_(static_cast<uint32_t>(triangles.size() / 3)) {
+        corner_ = std::move(triangles);
+        opp_.assign(3 * std::size_t(nt_), kInvalid);
+        std::vector<uint32_t> start(nv_ + 1, 0), hs(3 * std::size_t(nt_));
+        for (uint32_t h = 0; h < 3 * nt_; ++h) ++start[std::min(corner_[h], corner_[nxt(h)]) + 1];
+        for (uint32_t v = 0; v < nv_; ++v) start[v + 1] += start[v];
+        {
+            std::vector<uint32_t> at(start.begin(), start.end() - 1);
+            for (uint32_t h = 0; h < 3 * nt_; ++h) hs[at[std::min(corner_[h], corner_[nxt(h)])]++] = h;
+        }
+        for (uint32_t v = 0; v < nv_; ++v) {
+            for (uint32_t i = start[v]; i < start[v + 1]; ++i) {
+                const uint32_t h = hs[i], a = corner_[h], b = corner_[nxt(h)];
+                if (opp_[h] != kInvalid) continue;
+                for (uint32_t j = i + 1; j < start[v + 1]; ++j) {
+                    const uint32_t g = hs[j];
+                    if (opp_[g] == kInvalid && corner_[g] == b && corner_[nxt(g)] == a) {
+                        opp_[h] = g;
+                        opp_[g] = h;
+                        break;
+                    }
+                }
+            }
+        }
+        init();
+    }
+
+private:
+    void init() {
         tri_alive_.assign(nt_, 1);
         alive_.assign(nv_, 0);
         vh_.assign(nv_, kInvalid);
@@ -605,6 +487,8 @@ public:
         }
     }
 
+public:
+
     uint32_t count() const { return count_; }
     uint32_t num_triangles() const { return nt_; }
     bool tri_alive(uint32_t t) const { return tri_alive_[t] != 0; }
@@ -628,6 +512,18 @@ public:
             }
             h = o;
             if (h == start) return;
+        }
+    }
+
+    /// A live half-edge from u to v, or kInvalid (also when uv is a boundary edge traversed v -> u only).
+    uint32_t find_halfedge(uint32_t u, uint32_t v) const {
+        if (!alive_[u]) return kInvalid;
+        uint32_t start = vh_[u], h = start;
+        for (;;) {
+            if (corner_[nxt(h)] == v) return h;
+            uint32_t o = opp_[prv(h)];
+            if (o == kInvalid || o == start) return kInvalid;
+            h = o;
         }
     }
 
@@ -866,6 +762,98 @@ ContractResult contract_labels(const Mesh& mesh, const Adjacency& adj,
         if (!k.tri_alive(t)) continue;
         for (uint32_t i = 0; i < 3; ++i) res.mesh.triangles.push_back(index[k.corner(3 * t + i)]);
     }
+    return res;
+}
+
+DualMerge merge_dual(const std::vector<uint32_t>& dual, uint32_t num_labels, uint32_t target,
+                     const std::vector<double>& label_weight, std::vector<uint64_t> pairs) {
+    DualMerge res;
+    Contractor k(dual, num_labels);
+    std::vector<double> w(label_weight);
+    w.resize(num_labels, 0.0);
+    std::vector<uint32_t> touched(num_labels, 0);
+    struct Cand {
+        double w;
+        uint32_t a, b;
+    };
+    std::vector<Cand> cands;
+    bool widened = false;
+    for (uint32_t round = 1; k.count() > target; ++round) {
+        cands.clear();
+        if (!widened) {
+            std::size_t kept = 0;
+            for (uint64_t p : pairs) {
+                uint32_t a = k.root(static_cast<uint32_t>(p >> 32)), b = k.root(static_cast<uint32_t>(p));
+                if (a == b) continue;  // merged already: never a candidate again
+                pairs[kept++] = p;
+                // Two sound clusters are not merged (a cluster of twice the size) until nothing else goes.
+                if (a < target && b < target) continue;
+                if (a > b) std::swap(a, b);
+                cands.push_back({w[a] + w[b], a, b});
+            }
+            pairs.resize(kept);
+        } else {
+            // Every edge of the dual (the region's own merges are all blocked): lightest first anywhere.
+            for (uint32_t t = 0; t < k.num_triangles(); ++t) {
+                if (!k.tri_alive(t)) continue;
+                for (uint32_t i = 0; i < 3; ++i) {
+                    uint32_t a = k.corner(3 * t + i), b = k.corner(3 * t + (i + 1) % 3);
+                    if (a > b) std::swap(a, b);
+                    cands.push_back({w[a] + w[b], a, b});
+                }
+            }
+        }
+        std::sort(cands.begin(), cands.end(), [](const Cand& x, const Cand& y) {
+            return x.w != y.w ? x.w < y.w : (x.a != y.a ? x.a < y.a : x.b < y.b);
+        });
+        bool progress = false;
+        for (std::size_t i = 0; i < cands.size() && k.count() > target; ++i) {
+            const Cand& c = cands[i];
+            if (i > 0 && c.a == cands[i - 1].a && c.b == cands[i - 1].b) continue;
+            if (touched[c.a] == round || touched[c.b] == round) continue;
+            // The survivor keeps its label: a sound cluster (< target) before an atom, else the lower id.
+            uint32_t keep = c.a, gone = c.b;
+            if (keep >= target && gone < target) std::swap(keep, gone);
+            uint32_t h = k.find_halfedge(gone, keep);
+            if (h == kInvalid || !k.try_collapse(h)) {
+                h = k.find_halfedge(keep, gone);  // a boundary edge is traversed one way only
+                if (h == kInvalid || !k.try_collapse(h)) continue;
+                std::swap(keep, gone);
+            }
+            w[keep] += w[gone];
+            touched[keep] = round;
+            ++res.merges;
+            progress = true;
+        }
+        if (!progress) {
+            if (widened) break;
+            widened = true;
+        }
+    }
+    if (k.count() != target) return res;
+    // Output numbering: surviving labels below target keep theirs; the others take the free ids in order.
+    std::vector<uint32_t> final_id(num_labels, kInvalid);
+    std::vector<uint8_t> taken(target, 0);
+    for (uint32_t v = 0; v < num_labels && v < target; ++v)
+        if (k.alive(v)) final_id[v] = v, taken[v] = 1;
+    uint32_t next_free = 0;
+    for (uint32_t v = target; v < num_labels; ++v) {
+        if (!k.alive(v)) continue;
+        while (next_free < target && taken[next_free]) ++next_free;
+        if (next_free == target) return res;
+        final_id[v] = next_free;
+        taken[next_free] = 1;
+    }
+    res.final_of.assign(num_labels, kInvalid);
+    for (uint32_t l = 0; l < num_labels; ++l) {
+        const uint32_t r = k.root(l);
+        if (k.alive(r)) res.final_of[l] = final_id[r];
+    }
+    for (uint32_t t = 0; t < k.num_triangles(); ++t) {
+        if (!k.tri_alive(t)) continue;
+        for (uint32_t i = 0; i < 3; ++i) res.triangles.push_back(final_id[k.corner(3 * t + i)]);
+    }
+    res.ok = true;
     return res;
 }
 

@@ -1,9 +1,12 @@
 #pragma once
 // Internal: making the coarse mesh manifold (paper, section 6, plus the closed ball property of
-// Edelsbrunner and Shah). Two tools:
-//  - find_violations / repair_clustering: detect, in one pass over the cluster-boundary vertices, the
-//    configurations whose paper dual is not a manifold, and move cells between clusters (N unchanged);
-//  - contract_labels: the construction that is manifold by design. Edges of the input are collapsed,
+// Edelsbrunner and Shah). The tools:
+//  - scan_dual / find_violations: the paper's dual of a clustering and the configurations whose dual is
+//    not a manifold, in one pass over the cluster-boundary vertices (scan_dual: parallel, what the
+//    pipeline needs; find_violations: every kind counted, for diagnosis and the fallback);
+//  - dual_fans / merge_dual: the local repair (src/dual.cpp): fans rebuilt where clusters were dissolved,
+//    then merges back to N by edge collapses in the dual under the link condition (N unchanged);
+//  - contract_labels: the construction that is manifold by design, the last resort. Edges of the input are collapsed,
 //    each collapse only when the link condition holds, so every intermediate mesh is a manifold of the
 //    input's topology; first inside clusters, then (if some cluster cannot shrink to one vertex) between
 //    the lightest neighbouring groups, until exactly `target` vertices remain.
@@ -46,36 +49,58 @@ struct ViolationCounts {
 /// - 2 triangles fanned from its smallest cluster id in the fan's counter-clockwise order (oriented like the
 /// input); boundary vertices give none (the cap of the loop would be the apex of their fan, and the output
 /// boundary is the link of that cap). One sequential pass over the triangles, then fan walks only at
-/// vertices on a cluster boundary. `unite` receives pairs of clusters to repair together (see
-/// split_bad_regions). Every output may be null.
+/// vertices on a cluster boundary. `unite` receives pairs of clusters that would have to be repaired
+/// together (a cluster against itself: not a disk; against num_clusters: to dissolve). dual_vertex
+/// receives, for each dual triangle, the input vertex whose fan gave it. Every output may be null.
 ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& label,
                                 uint32_t num_clusters, bool allow_handles, std::vector<uint8_t>* bad_cluster,
                                 std::vector<uint32_t>* bad_vertices,
                                 std::vector<uint32_t>* dual_triangles = nullptr,
-                                std::vector<uint32_t>* unite = nullptr);
+                                std::vector<uint32_t>* unite = nullptr,
+                                std::vector<uint32_t>* dual_vertex = nullptr);
 
-/// One round of local repair of a triangle clustering at the vertices find_violations reported: the runs
-/// of a pinched cluster other than its longest go to the cluster before them in the fan; any other bad
-/// corner is absorbed by the cluster holding most of its fan (so the corner disappears). Never empties a
-/// cluster; may disconnect one (the caller restores connectivity). Returns the number of triangles moved.
-uint64_t repair_clustering(const Mesh& mesh, const Adjacency& adj, std::vector<uint32_t>& label,
-                           uint32_t num_clusters, const std::vector<uint32_t>& bad_vertices);
+struct DualScan {
+    std::vector<uint32_t> triangles;        ///< the paper's dual (6.2), as find_violations builds it
+    std::vector<uint32_t> triangle_vertex;  ///< the input vertex whose fan gave each triangle
+    /// Clusters pinched at a vertex (twice in its fan) and, with_euler, those whose closed cluster has an
+    /// Euler characteristic other than 1 (not a disk); sorted, unique.
+    std::vector<uint32_t> bad;
+    uint64_t pinched_vertices = 0, non_disk_clusters = 0, wide_corners = 0;
+};
 
-/// Repairs the regions where violations are: clusters that are not disks (annuli around thin parts), pairs
-/// meeting along several arcs and triples meeting at several corners are joined (`unite` from
-/// find_violations), and each joined region is cut again into as many sectors of equal area as it has
-/// clusters, at least three, around its axis of least spread (consecutive sectors meet along one arc; a
-/// ring cut in three or more gives disks). Missing labels come from merging the lightest sound cluster into
-/// its lightest sound neighbour, so N stays. Returns the triangles relabelled; the caller restores
-/// connectivity.
-uint64_t split_bad_regions(const Mesh& mesh, const Adjacency& adj, const std::vector<double>& tri_area,
-                           std::vector<uint32_t>& label, uint32_t num_clusters,
-                           const std::vector<uint8_t>& bad_cluster, const std::vector<uint32_t>& unite);
+/// The pipeline's scan: the paper's dual of a triangle clustering and the cluster-level violations that
+/// the dual's own check cannot see (a cluster with handles inside dualizes to a manifold of lower genus:
+/// with_euler, for preserve_topology). Every other violation (pairs meeting in several arcs, triples at
+/// several corners, annuli, clusters with fewer than three neighbours) shows as a defect of the dual, which
+/// check_dual_mesh locates. Parallel over fixed chunks of vertices; the result does not depend on the
+/// thread count and equals find_violations' dual.
+DualScan scan_dual(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& label,
+                   uint32_t num_clusters, bool with_euler);
 
-/// Relabels pieces of disconnected clusters (over triangle neighbours) with the label of an adjacent
-/// cluster and re-seeds clusters left empty so that there are exactly N connected non-empty clusters.
-void restore_connected(const Adjacency& adj, const std::vector<double>& tri_area,
-                       std::vector<uint32_t>& label, uint32_t num_clusters);
+/// The paper's fans (6.2) at the given input vertices under `label` (as find_violations builds them: n - 2
+/// triangles from the smallest id where n >= 3 clusters meet; none at boundary vertices or next to an
+/// unlabelled triangle), appended to triangles, with the vertex of each appended to triangle_vertex.
+void dual_fans(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& vertices,
+               const std::vector<uint32_t>& label, uint32_t num_clusters, std::vector<uint32_t>& triangles,
+               std::vector<uint32_t>& triangle_vertex);
+
+struct DualMerge {
+    bool ok = false;                  ///< exactly `target` vertices reached
+    std::vector<uint32_t> triangles;  ///< the merged dual; vertex = final cluster id in [0, target)
+    std::vector<uint32_t> final_of;   ///< label -> final cluster id (kInvalid for a label the dual lacks)
+    uint64_t merges = 0;
+};
+
+/// The local repair's second half: `dual` is the checked (manifold, oriented, no duplicates) dual of a
+/// clustering whose labels [0, target) are sound clusters kept as they were and [target, num_labels) are
+/// the triangles (atoms) of the clusters dissolved; unused labels are unreferenced. Pairs of labels whose
+/// triangles share an input edge (`pairs`, a << 32 | b) are merged, lightest pair (label_weight summed)
+/// first and each group once a round, by edge collapses in the dual under the link condition, so the dual
+/// stays a manifold of the same topology at every step (Dey et al. 1999) and each merged cluster stays
+/// connected; two sound clusters are not merged with each other. Only when every such pair is blocked,
+/// any edge of the dual is considered. Stops at `target`.
+DualMerge merge_dual(const std::vector<uint32_t>& dual, uint32_t num_labels, uint32_t target,
+                     const std::vector<double>& label_weight, std::vector<uint64_t> pairs);
 
 struct ContractResult {
     Mesh mesh;                    ///< triangles only (positions empty); vertex i = group i

@@ -5,10 +5,10 @@
 #include <tbb/task_arena.h>
 
 // Eigen3 is not yet a CMake dependency (find_package(Eigen3)); its headers include each other relatively.
+#include <Eigen/Dense>
 #include <algorithm>
 #include <cassert>
 #include <cmath>
-#include <Eigen/Dense>
 #include <memory>
 
 #include "adjacency.hpp"
@@ -144,12 +144,17 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
                 for (uint32_t i = voff[c]; i < voff[c + 1]; ++i) f(vlist[i]);
             }
         };
-        // Area-weighted centroid (eq. 6 with uniform density).
+        // Area-weighted centroid (eq. 6 with uniform density) and, in the same pass over the triangles
+        // (one cross product each: the second pass was a third of the placement's time), the quadric of
+        // their planes: sum w (n.x - n.p0)^2 = x^T A x - 2 b.x + c, A = sum w n n^T, b = sum w n (n.p0).
         double sw = 0, s[3] = {0, 0, 0};
+        Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+        Eigen::Vector3d bq = Eigen::Vector3d::Zero();
         for (uint32_t i = b; i < e; ++i) {
             uint32_t code = codes[i];
             uint32_t t = tri_items ? code : code / 3;
-            double w = tri_geom(input, t).area;
+            TriGeom g = tri_geom(input, t);
+            double w = g.area;
             const uint32_t* tv = T + 3 * std::size_t(t);
             if (tri_items) {
                 for (int k = 0; k < 3; ++k)
@@ -162,6 +167,12 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
                 for (int k = 0; k < 3; ++k) s[k] += w * P[3 * std::size_t(T[code]) + k];
             }
             sw += w;
+            if (placement == Placement::qem) {
+                Eigen::Vector3d n(g.normal[0], g.normal[1], g.normal[2]);
+                const float* p0 = P + 3 * std::size_t(tv[0]);
+                A += w * n * n.transpose();
+                bq += (w * (n[0] * p0[0] + n[1] * p0[1] + n[2] * p0[2])) * n;
+            }
         }
         double cen[3] = {0, 0, 0};
         if (sw > 0) {
@@ -202,22 +213,8 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
                 for (int k = 0; k < 3; ++k) pos[k] = P[3 * std::size_t(best) + k];
         } else {
             if (placement == Placement::qem && sw > 0) {
-                // Quadric of the cluster's planes about the centroid: sum w (n.(x - p0))^2 with x = cen + y
-                // gives A y = r, A = sum w n n^T, r = -sum w n (n.(cen - p0)).
-                Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
-                Eigen::Vector3d r = Eigen::Vector3d::Zero();
-                for (uint32_t i = b; i < e; ++i) {
-                    uint32_t code = codes[i];
-                    uint32_t t = tri_items ? code : code / 3;
-                    TriGeom g = tri_geom(input, t);
-                    double w = tri_items ? g.area : g.area / 3.0;
-                    Eigen::Vector3d n(g.normal[0], g.normal[1], g.normal[2]);
-                    const float* p0 = P + 3 * std::size_t(T[3 * std::size_t(t)]);
-                    double off_c =
-                        n[0] * (cen[0] - p0[0]) + n[1] * (cen[1] - p0[1]) + n[2] * (cen[2] - p0[2]);
-                    A += w * n * n.transpose();
-                    r -= w * off_c * n;
-                }
+                // About the centroid, x = cen + y: A y = r with r = b - A cen.
+                const Eigen::Vector3d r = bq - A * Eigen::Vector3d(cen[0], cen[1], cen[2]);
                 Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(A);
                 const Eigen::Vector3d& lam = es.eigenvalues();  // ascending
                 const double lmax = lam[2];

@@ -26,6 +26,7 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kDeg = 180.0 / kPi;
+constexpr double kInfD = std::numeric_limits<double>::infinity();
 constexpr std::size_t kValenceBins = 21;  // 0 .. 19, and 20 meaning ">= 20"
 constexpr uint32_t kChunk = 1u << 15;     // fixed chunking keeps sums identical at any thread count
 
@@ -39,15 +40,11 @@ struct Frame {
     double scale = 1;  // positions are used as (p - center) / scale: O(1), so no overflow/underflow
 };
 
-// Angle between u and v, robust for nearly parallel vectors (unlike acos of a normalized dot).
-double angle(const double* u, const double* v) {
-    double cx = u[1] * v[2] - u[2] * v[1], cy = u[2] * v[0] - u[0] * v[2], cz = u[0] * v[1] - u[1] * v[0];
-    return std::atan2(std::sqrt(cx * cx + cy * cy + cz * cz), u[0] * v[0] + u[1] * v[1] + u[2] * v[2]);
-}
-
 }  // namespace
 
-Quality measure_quality(const Mesh& mesh) {
+Quality measure_quality(const Mesh& mesh) { return measure_quality(mesh, QualityOptions{}); }
+
+Quality measure_quality(const Mesh& mesh, const QualityOptions& options) {
     Quality q;
     const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
     const uint32_t nf = static_cast<uint32_t>(mesh.num_triangles());
@@ -88,7 +85,10 @@ Quality measure_quality(const Mesh& mesh) {
         q.bbox_diagonal = f.scale * std::sqrt(d2);
     }
     if (nf == 0) {
-        q.valence_histogram[0] = nv;
+        if (options.valence)
+            q.valence_histogram[0] = nv;
+        else
+            q.valence_histogram.clear();
         return q;
     }
 
@@ -121,15 +121,20 @@ Quality measure_quality(const Mesh& mesh) {
                     const double area2 = std::sqrt(cx * cx + cy * cy + cz * cz);  // twice the area
                     double amin = 0, amax = 180, qt = 0;
                     if (finite && area2 > 0) {
-                        // Corner i lies between e[i] (outgoing) and -e[i-1] (incoming, reversed).
-                        double a[3];
+                        // Corner i lies between e[i] (outgoing) and -e[i-1] (incoming, reversed). The
+                        // cross product of the two sides at any corner has the same length, area2, so
+                        // the angle there is atan2(area2, dot) and falls as the dot product grows: the
+                        // smallest angle is at the largest dot, the largest at the smallest one. (Two
+                        // atan2 instead of three, and the one robust formula for thin triangles.)
+                        double dmin = kInfD, dmax = -kInfD;
                         for (int i = 0; i < 3; ++i) {
                             const double* prev = e[(i + 2) % 3];
-                            double back[3] = {-prev[0], -prev[1], -prev[2]};
-                            a[i] = angle(e[i], back) * kDeg;
+                            const double d = -(e[i][0] * prev[0] + e[i][1] * prev[1] + e[i][2] * prev[2]);
+                            dmin = std::min(dmin, d);
+                            dmax = std::max(dmax, d);
                         }
-                        amin = std::min({a[0], a[1], a[2]});
-                        amax = std::max({a[0], a[1], a[2]});
+                        amin = std::atan2(area2, dmax) * kDeg;
+                        amax = std::atan2(area2, dmin) * kDeg;
                         const double half_perimeter = 0.5 * (len[0] + len[1] + len[2]);
                         const double longest = std::max({len[0], len[1], len[2]});
                         const double denom = half_perimeter * longest;
@@ -170,6 +175,10 @@ Quality measure_quality(const Mesh& mesh) {
     q.area = area * f.scale * f.scale;
     if (!std::isfinite(q.area)) q.area = std::numeric_limits<double>::max();
 
+    if (!options.valence) {
+        q.valence_histogram.clear();
+        return q;
+    }
     // Valence = number of distinct neighbours, from the vertex -> triangles lists, in fixed chunks.
     std::vector<uint32_t> vt_off, vt_tris;
     build_vertex_triangles(mesh, vt_off, vt_tris);

@@ -1,6 +1,9 @@
 // Text and JSON accounts of a run (report.hpp). Formatting only: every figure comes from a stage.
 #include "meshcvd/report.hpp"
 
+#include <tbb/parallel_invoke.h>
+#include <tbb/task_arena.h>
+
 #include <cmath>
 #include <cstdio>
 #include <string>
@@ -43,7 +46,35 @@ struct Obj {
 
 std::string json_quote(const std::string& s) { return json_string(s); }
 
-MeshReport measure_mesh(const Mesh& mesh) { return {check_topology(mesh), measure_quality(mesh)}; }
+// Topology and triangle quality at once (independent, both deterministic); the valence histogram comes
+// from the topology checker's pass over the vertex stars, so the stars are built only once.
+MeshReport measure_mesh(const Mesh& mesh) {
+    MeshReport r;
+    std::vector<uint64_t> valence;
+    QualityOptions no_valence;
+    no_valence.valence = false;
+    tbb::parallel_invoke([&] { r.topology = check_topology(mesh, &valence); },
+                         [&] { r.quality = measure_quality(mesh, no_valence); });
+    r.quality.valence_histogram = std::move(valence);
+    return r;
+}
+
+Comparison compare_meshes(const Mesh& input, const Mesh& output, const DistanceOptions& options) {
+    Comparison c;
+    // Each measure has serial stretches (union-finds, sorts, Embree's setup); side by side they fill
+    // each other's idle cores. The distance keeps its own arena bound (options.threads) inside.
+    auto run = [&] {
+        tbb::parallel_invoke([&] { c.distance = measure_distance(input, output, options); },
+                             [&] { c.input = measure_mesh(input); }, [&] { c.output = measure_mesh(output); });
+    };
+    if (options.threads > 0) {
+        tbb::task_arena arena(options.threads);
+        arena.execute(run);
+    } else {
+        run();
+    }
+    return c;
+}
 
 std::string comparison_json(const MeshReport* input, const MeshReport& output, const Distance* distance) {
     auto mesh_json = [](const MeshReport& r) {
@@ -96,6 +127,8 @@ std::string stats_json(const Stats& s) {
         .add("repair_rounds", d.repair_rounds)
         .add("violations_found", d.violations_found)
         .add("fallback_fixes", d.fallback_fixes)
+        .add("local_fixes", d.local_fixes)
+        .add("clusters_dissolved", d.clusters_dissolved)
         .add("genus_in", d.genus_in)
         .add("genus_out", d.genus_out)
         .add("components_in", d.components_in)
@@ -167,8 +200,9 @@ std::string stats_text(const Stats& s) {
     t += b;
     const DualStats& d = s.dual;
     std::snprintf(b, sizeof b,
-                  "dual       %llu violations found, %llu cells moved in %u rounds, %llu fallback fixes (%.3f s)\n",
-                  (unsigned long long)d.violations_found, (unsigned long long)d.cells_moved, d.repair_rounds,
+                  "dual       %llu clusters at a violation, %llu dissolved and merged back in %u rounds, "
+                  "%llu whole-mesh fallbacks (%.3f s)\n",
+                  (unsigned long long)d.violations_found, (unsigned long long)d.clusters_dissolved, d.repair_rounds,
                   (unsigned long long)d.fallback_fixes, s.seconds_dual);
     t += b;
     if (d.genus_in >= 0 || d.genus_out >= 0) {

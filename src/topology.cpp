@@ -22,11 +22,16 @@
 // - genus = sum over components of (2 - chi_c) / 2 when closed, manifold and orientable (so a torus with
 //   one flipped triangle still has genus 1, though it is not oriented); otherwise -1.
 // - An empty mesh (no triangles) is neither closed, manifold nor oriented; its genus is -1.
-// Edges and fans come from one parallel pass over the vertices (fixed chunks, results merged in chunk
-// order), without building the full edge adjacency: the Dragon (871k triangles) takes ~0.26 s CPU.
+// Edges, fans, duplicates and valences come from one parallel pass over the vertex stars (fixed
+// chunks, results merged in chunk order), without building the full edge adjacency. Duplicates are
+// found at each triangle's smallest corner, whose star holds every triangle with the same three
+// vertices (no global sort). Orientability needs the parity union-find only when some manifold edge is
+// inconsistent (otherwise the mesh is oriented, hence orientable); the stars are then visited again to
+// list the relations. The component union-find (serial) runs beside the two parallel passes. The
+// Dragon (871k triangles) takes ~0.16 s CPU (was ~0.26 s with the sort and the parity pass).
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
-#include <tbb/parallel_sort.h>
+#include <tbb/parallel_invoke.h>
 #include <tbb/partitioner.h>
 
 #include <algorithm>
@@ -37,6 +42,7 @@
 #include <string>
 
 #include "adjacency.hpp"
+#include "cluster_memory.hpp"
 #include "meshcvd/error.hpp"
 #include "meshcvd/quality.hpp"
 
@@ -46,7 +52,10 @@ namespace {
 // Union-find with path halving; deterministic (the smaller index becomes the root).
 struct DisjointSets {
     std::vector<uint32_t> parent;
-    explicit DisjointSets(uint32_t n) : parent(n) { std::iota(parent.begin(), parent.end(), 0u); }
+    explicit DisjointSets(uint32_t n) {
+        huge_assign(parent, n, 0u);
+        std::iota(parent.begin(), parent.end(), 0u);
+    }
     uint32_t find(uint32_t x) {
         while (parent[x] != x) x = parent[x] = parent[parent[x]];
         return x;
@@ -103,13 +112,147 @@ struct ParitySets {
     }
 };
 
+constexpr std::size_t kValenceBins = 21;  // as Quality::valence_histogram
+
 bool has_repeated_index(const uint32_t* t) {
     return t[0] == t[1] || t[1] == t[2] || t[0] == t[2];
 }
 
 }  // namespace
 
-Topology check_topology(const Mesh& mesh) {
+namespace {
+
+// One pass over the vertex stars: edges, fans, duplicates, valences (see the header comment).
+struct VertexChunk {
+    uint64_t edges = 0, boundary = 0, nonmanifold_edges = 0, nonmanifold_vertices = 0, inconsistent = 0;
+    uint64_t duplicates = 0;
+    std::array<uint64_t, kValenceBins> valence{};
+    std::vector<uint32_t> boundary_edges;  // pairs (v, w)
+    std::vector<uint32_t> relations;       // pairs (t0, t1 | kSameWay), only when asked for
+};
+constexpr uint32_t kSameWay = 1u << 31;  // triangle indices are < 2^31 (checked by the caller)
+constexpr uint32_t kVertexChunk = 1u << 13;
+
+void vertex_pass(const uint32_t* T, uint32_t nv, const std::vector<uint32_t>& vt_off,
+                 const std::vector<uint32_t>& vt_tris, bool collect_relations, std::vector<uint32_t>& edges_at,
+                 std::vector<VertexChunk>& chunks) {
+    const uint32_t nvc = (nv + kVertexChunk - 1) / kVertexChunk;
+    chunks.assign(nvc, VertexChunk{});
+    tbb::parallel_for(
+        tbb::blocked_range<uint32_t>(0, nvc, 1),
+        [&](const tbb::blocked_range<uint32_t>& range) {
+            // A spoke (w, t) of v: w << 32 | local << 1 | forward, where local is t's position in v's
+            // star and forward says t runs v -> w. Sorting the packed words groups the spokes by w.
+            std::vector<uint64_t> spokes, keys;
+            std::vector<uint32_t> local;
+            std::vector<uint8_t> repeated;  // per local triangle, only filled when the star has one
+            for (uint32_t chunk = range.begin(); chunk != range.end(); ++chunk) {
+                VertexChunk& out = chunks[chunk];
+                const uint32_t v_end = std::min(nv, (chunk + 1) * kVertexChunk);
+                for (uint32_t v = chunk * kVertexChunk; v < v_end; ++v) {
+                    const uint32_t b = vt_off[v], k = vt_off[v + 1] - b;
+                    if (k == 0) {
+                        ++out.valence[0];
+                        continue;
+                    }
+                    spokes.clear();
+                    keys.clear();
+                    local.resize(k);
+                    std::iota(local.begin(), local.end(), 0u);
+                    bool any_repeated = false;
+                    for (uint32_t i = 0; i < k; ++i) {
+                        const uint32_t* c = T + 3ull * vt_tris[b + i];
+                        // Duplicates are found at the smallest corner, whose star holds them all.
+                        const uint32_t lo = std::min({c[0], c[1], c[2]});
+                        if (lo == v) {
+                            const uint32_t hi = std::max({c[0], c[1], c[2]});
+                            const uint32_t mid = c[0] ^ c[1] ^ c[2] ^ lo ^ hi;
+                            keys.push_back(uint64_t(mid) << 32 | hi);
+                        }
+                        if (has_repeated_index(c)) {
+                            if (!any_repeated) repeated.assign(k, 0);
+                            any_repeated = true;
+                            repeated[i] = 1;
+                            // The distinct other corners, once each.
+                            for (int j = 0; j < 3; ++j) {
+                                bool seen = c[j] == v;
+                                for (int q = 0; q < j && !seen; ++q) seen = c[q] == c[j];
+                                if (!seen) spokes.push_back(uint64_t(c[j]) << 32 | uint64_t(i) << 1);
+                            }
+                            continue;
+                        }
+                        const int j = c[0] == v ? 0 : c[1] == v ? 1 : 2;
+                        spokes.push_back(uint64_t(c[(j + 1) % 3]) << 32 | uint64_t(i) << 1 | 1u);
+                        spokes.push_back(uint64_t(c[(j + 2) % 3]) << 32 | uint64_t(i) << 1);
+                    }
+                    if (keys.size() > 1) {
+                        std::sort(keys.begin(), keys.end());
+                        for (std::size_t q = 1; q < keys.size(); ++q) out.duplicates += keys[q] == keys[q - 1];
+                    }
+                    std::sort(spokes.begin(), spokes.end());
+                    auto root = [&](uint32_t x) {
+                        while (local[x] != x) x = local[x] = local[local[x]];
+                        return x;
+                    };
+                    auto tri_of = [](uint64_t sp) { return static_cast<uint32_t>(sp) >> 1; };
+                    auto is_repeated = [&](uint64_t sp) { return any_repeated && repeated[tri_of(sp)]; };
+                    uint32_t groups = 0;
+                    for (std::size_t g = 0; g < spokes.size();) {
+                        const uint32_t w = static_cast<uint32_t>(spokes[g] >> 32);
+                        std::size_t h = g + 1;
+                        while (h < spokes.size() && static_cast<uint32_t>(spokes[h] >> 32) == w) ++h;
+                        const uint32_t degree = static_cast<uint32_t>(h - g);
+                        ++groups;
+                        // Fan links through this spoke (triangles with a repeated index take no part).
+                        uint32_t first = kInvalid;
+                        for (std::size_t q = g; q < h; ++q) {
+                            if (is_repeated(spokes[q])) continue;
+                            if (first == kInvalid) {
+                                first = tri_of(spokes[q]);
+                                continue;
+                            }
+                            uint32_t x = root(first), y = root(tri_of(spokes[q]));
+                            if (x != y) local[std::max(x, y)] = std::min(x, y);
+                        }
+                        if (w > v) {
+                            ++out.edges;
+                            ++edges_at[v];
+                            if (degree == 1) {
+                                ++out.boundary;
+                                out.boundary_edges.push_back(v);
+                                out.boundary_edges.push_back(w);
+                            } else if (degree > 2) {
+                                ++out.nonmanifold_edges;
+                            } else if (!is_repeated(spokes[g]) && !is_repeated(spokes[g + 1])) {
+                                const bool same = (spokes[g] & 1) == (spokes[g + 1] & 1);
+                                out.inconsistent += same;
+                                if (collect_relations) {
+                                    out.relations.push_back(vt_tris[b + tri_of(spokes[g])]);
+                                    out.relations.push_back(vt_tris[b + tri_of(spokes[g + 1])] |
+                                                            (same ? kSameWay : 0u));
+                                }
+                            }
+                        }
+                        g = h;
+                    }
+                    ++out.valence[std::min<std::size_t>(groups, kValenceBins - 1)];
+                    uint32_t fans = 0;
+                    for (uint32_t i = 0; i < k; ++i) {
+                        if (any_repeated && repeated[i]) continue;
+                        fans += root(i) == i;
+                    }
+                    if (fans > 1) ++out.nonmanifold_vertices;
+                }
+            }
+        },
+        tbb::simple_partitioner());
+}
+
+}  // namespace
+
+Topology check_topology(const Mesh& mesh) { return check_topology(mesh, nullptr); }
+
+Topology check_topology(const Mesh& mesh, std::vector<uint64_t>* valence_histogram) {
     Topology r;
     const uint64_t nv64 = mesh.num_vertices(), nf64 = mesh.num_triangles();
     if (nv64 >= kInvalid || nf64 >= kInvalid / 3) throw InputError("", "mesh too large for 32-bit indices");
@@ -123,40 +266,45 @@ Topology check_topology(const Mesh& mesh) {
     r.vertices = nv;
     r.triangles = nf;
 
-    // Components through shared vertices (serial union-find, then flattened for read-only use).
-    std::vector<uint8_t> referenced(nv, 0);
-    DisjointSets vsets(nv);
-    for (uint32_t t = 0; t < nf; ++t) {
-        referenced[T[3 * t]] = referenced[T[3 * t + 1]] = referenced[T[3 * t + 2]] = 1;
-        vsets.unite(T[3 * t], T[3 * t + 1]);
-        vsets.unite(T[3 * t], T[3 * t + 2]);
-    }
-    std::vector<uint32_t> comp(nv);
+    // Three independent jobs at once: components (a serial union-find over the vertices), the triangle
+    // checks, and the pass over the vertex stars.
+    std::vector<uint8_t> referenced;
+    std::vector<uint32_t> comp;
+    huge_assign(referenced, nv, uint8_t(0));
+    huge_assign(comp, nv, 0u);
     uint64_t nref = 0;
-    for (uint32_t v = 0; v < nv; ++v) {
-        comp[v] = vsets.find(v);
-        nref += referenced[v];
-        if (referenced[v] && comp[v] == v) ++r.components;
-    }
-    r.unreferenced_vertices = nv - nref;
+    auto components = [&] {
+        DisjointSets vsets(nv);
+        for (uint32_t t = 0; t < nf; ++t) {
+            referenced[T[3 * t]] = referenced[T[3 * t + 1]] = referenced[T[3 * t + 2]] = 1;
+            vsets.unite(T[3 * t], T[3 * t + 1]);
+            vsets.unite(T[3 * t], T[3 * t + 2]);
+        }
+        for (uint32_t v = 0; v < nv; ++v) {
+            comp[v] = vsets.find(v);
+            nref += referenced[v];
+            if (referenced[v] && comp[v] == v) ++r.components;
+        }
+    };
 
     // Triangle checks in fixed chunks: repeated indices, zero area (exact test in double; float
-    // differences are exact in double, so collinear float corners give an exact zero), sorted keys.
+    // differences are exact in double, so collinear float corners give an exact zero).
     constexpr uint32_t kTriChunk = 1u << 14;
     const uint32_t ntc = (nf + kTriChunk - 1) / kTriChunk;
     std::vector<uint64_t> repeated_in(ntc, 0), degenerate_in(ntc, 0);
-    std::vector<std::array<uint32_t, 3>> keys(nf);
-    tbb::parallel_for(
-        tbb::blocked_range<uint32_t>(0, ntc, 1),
-        [&](const tbb::blocked_range<uint32_t>& range) {
-            for (uint32_t chunk = range.begin(); chunk != range.end(); ++chunk) {
-                const uint32_t end = std::min(nf, (chunk + 1) * kTriChunk);
-                for (uint32_t t = chunk * kTriChunk; t < end; ++t) {
-                    const uint32_t* c = T + 3 * t;
-                    if (has_repeated_index(c)) {
-                        ++repeated_in[chunk];
-                        ++degenerate_in[chunk];
-                    } else {
+    auto triangle_checks = [&] {
+        tbb::parallel_for(
+            tbb::blocked_range<uint32_t>(0, ntc, 1),
+            [&](const tbb::blocked_range<uint32_t>& range) {
+                for (uint32_t chunk = range.begin(); chunk != range.end(); ++chunk) {
+                    const uint32_t end = std::min(nf, (chunk + 1) * kTriChunk);
+                    for (uint32_t t = chunk * kTriChunk; t < end; ++t) {
+                        const uint32_t* c = T + 3 * t;
+                        if (has_repeated_index(c)) {
+                            ++repeated_in[chunk];
+                            ++degenerate_in[chunk];
+                            continue;
+                        }
                         double e1[3], e2[3];
                         for (int k = 0; k < 3; ++k) {
                             e1[k] = double(P[3 * c[1] + k]) - double(P[3 * c[0] + k]);
@@ -167,151 +315,53 @@ Topology check_topology(const Mesh& mesh) {
                         double nz = e1[0] * e2[1] - e1[1] * e2[0];
                         if (!(nx != 0 || ny != 0 || nz != 0)) ++degenerate_in[chunk];
                     }
-                    std::array<uint32_t, 3> k{c[0], c[1], c[2]};
-                    std::sort(k.begin(), k.end());
-                    keys[t] = k;
                 }
-            }
-        },
-        tbb::simple_partitioner());
-    uint64_t repeated = 0;
-    for (uint32_t c = 0; c < ntc; ++c) {
-        repeated += repeated_in[c];
-        r.degenerate_triangles += degenerate_in[c];
-    }
-    // Equal keys are indistinguishable, so the sorted array (and the count) cannot depend on scheduling.
-    tbb::parallel_sort(keys.begin(), keys.end());
-    for (uint32_t i = 1; i < nf; ++i) r.duplicate_triangles += keys[i] == keys[i - 1];
-    keys.clear();
-    keys.shrink_to_fit();
+            },
+            tbb::simple_partitioner());
+    };
 
     // Everything about edges and fans from one pass over the vertices. At vertex v, every triangle t
     // around it gives "spokes" (w, t) to its other corners w; the spokes to one w are the triangles of
     // edge (v, w). The edge is counted at its lower end; fans link triangles with a common spoke.
     std::vector<uint32_t> vt_off, vt_tris;
-    build_vertex_triangles(mesh, vt_off, vt_tris);
-    struct VertexChunk {
-        uint64_t edges = 0, boundary = 0, nonmanifold_edges = 0, nonmanifold_vertices = 0, inconsistent = 0;
-        std::vector<uint32_t> boundary_edges;  // pairs (v, w)
-        std::vector<uint32_t> relations;       // pairs (t0, t1 | kSameWay if both run the edge the same way)
+    std::vector<uint32_t> edges_at;
+    huge_assign(edges_at, nv, 0u);  // edges counted at their lower end, for chi per component
+    std::vector<VertexChunk> chunks;
+    auto stars = [&] {
+        build_vertex_triangles(mesh, vt_off, vt_tris);
+        vertex_pass(T, nv, vt_off, vt_tris, false, edges_at, chunks);
     };
-    struct Spoke {
-        uint32_t w, local;
-        uint8_t forward;   // the triangle runs v -> w
-        uint8_t repeated;  // the triangle has a repeated index (no fan, no direction)
-        bool operator<(const Spoke& o) const { return w != o.w ? w < o.w : local < o.local; }
-    };
-    constexpr uint32_t kVertexChunk = 1u << 13;
-    constexpr uint32_t kSameWay = 1u << 31;  // triangle indices are < 2^31 (checked above)
-    const uint32_t nvc = (nv + kVertexChunk - 1) / kVertexChunk;
-    std::vector<VertexChunk> chunks(nvc);
-    std::vector<uint32_t> edges_at(nv, 0);  // edges counted at their lower end, for chi per component
-    tbb::parallel_for(
-        tbb::blocked_range<uint32_t>(0, nvc, 1),
-        [&](const tbb::blocked_range<uint32_t>& range) {
-            std::vector<Spoke> spokes;
-            std::vector<uint32_t> local;
-            for (uint32_t chunk = range.begin(); chunk != range.end(); ++chunk) {
-                VertexChunk& out = chunks[chunk];
-                const uint32_t v_end = std::min(nv, (chunk + 1) * kVertexChunk);
-                for (uint32_t v = chunk * kVertexChunk; v < v_end; ++v) {
-                    const uint32_t b = vt_off[v], k = vt_off[v + 1] - b;
-                    if (k == 0) continue;
-                    spokes.clear();
-                    local.resize(k);
-                    std::iota(local.begin(), local.end(), 0u);
-                    bool any_repeated = false;
-                    for (uint32_t i = 0; i < k; ++i) {
-                        const uint32_t* c = T + 3ull * vt_tris[b + i];
-                        if (has_repeated_index(c)) {
-                            any_repeated = true;
-                            // The distinct other corners, once each.
-                            for (int j = 0; j < 3; ++j) {
-                                bool seen = c[j] == v;
-                                for (int q = 0; q < j && !seen; ++q) seen = c[q] == c[j];
-                                if (!seen) spokes.push_back({c[j], i, 0, 1});
-                            }
-                            continue;
-                        }
-                        const int j = c[0] == v ? 0 : c[1] == v ? 1 : 2;
-                        spokes.push_back({c[(j + 1) % 3], i, 1, 0});
-                        spokes.push_back({c[(j + 2) % 3], i, 0, 0});
-                    }
-                    std::sort(spokes.begin(), spokes.end());
-                    auto root = [&](uint32_t x) {
-                        while (local[x] != x) x = local[x] = local[local[x]];
-                        return x;
-                    };
-                    for (std::size_t g = 0; g < spokes.size();) {
-                        std::size_t h = g + 1;
-                        while (h < spokes.size() && spokes[h].w == spokes[g].w) ++h;
-                        const uint32_t w = spokes[g].w, degree = static_cast<uint32_t>(h - g);
-                        // Fan links through this spoke (triangles with a repeated index take no part).
-                        uint32_t first = kInvalid;
-                        for (std::size_t q = g; q < h; ++q) {
-                            if (spokes[q].repeated) continue;
-                            if (first == kInvalid) {
-                                first = spokes[q].local;
-                                continue;
-                            }
-                            uint32_t x = root(first), y = root(spokes[q].local);
-                            if (x != y) local[std::max(x, y)] = std::min(x, y);
-                        }
-                        if (w > v) {
-                            ++out.edges;
-                            ++edges_at[v];
-                            if (degree == 1) {
-                                ++out.boundary;
-                                out.boundary_edges.push_back(v);
-                                out.boundary_edges.push_back(w);
-                            } else if (degree > 2) {
-                                ++out.nonmanifold_edges;
-                            } else if (!spokes[g].repeated && !spokes[g + 1].repeated) {
-                                const uint8_t same = spokes[g].forward == spokes[g + 1].forward;
-                                out.inconsistent += same;
-                                out.relations.push_back(vt_tris[b + spokes[g].local]);
-                                out.relations.push_back(vt_tris[b + spokes[g + 1].local] |
-                                                        (same ? kSameWay : 0u));
-                            }
-                        }
-                        g = h;
-                    }
-                    uint32_t fans = 0;
-                    for (uint32_t i = 0; i < k; ++i) {
-                        if (any_repeated && has_repeated_index(T + 3ull * vt_tris[b + i])) continue;
-                        fans += root(i) == i;
-                    }
-                    if (fans > 1) ++out.nonmanifold_vertices;
-                }
-            }
-        },
-        tbb::simple_partitioner());
+    tbb::parallel_invoke(components, triangle_checks, stars);
 
-    // Ordered reduction; orientability and boundary loops by serial union-finds over the chunk lists.
-    ParitySets tsets(nf);
-    bool orientable = true;
+    uint64_t repeated = 0;
+    for (uint32_t c = 0; c < ntc; ++c) {
+        repeated += repeated_in[c];
+        r.degenerate_triangles += degenerate_in[c];
+    }
+    r.unreferenced_vertices = nv - nref;
+
+    // Ordered reduction; boundary loops by a serial union-find over the chunk lists.
     DisjointSets bsets(nv);
-    std::vector<uint8_t> on_boundary(nv, 0);
+    std::vector<uint8_t> on_boundary;
+    huge_assign(on_boundary, nv, uint8_t(0));
     uint64_t num_edges = 0;
+    if (valence_histogram) valence_histogram->assign(kValenceBins, 0);
     for (VertexChunk& c : chunks) {
         num_edges += c.edges;
         r.boundary_edges += c.boundary;
         r.nonmanifold_edges += c.nonmanifold_edges;
         r.nonmanifold_vertices += c.nonmanifold_vertices;
         r.inconsistent_edges += c.inconsistent;
-        // Consistent neighbours keep equal orientation; a same-way edge asks for a flip of one of them.
-        for (std::size_t i = 0; i < c.relations.size(); i += 2) {
-            const uint32_t t1 = c.relations[i + 1] & ~kSameWay;
-            const uint8_t same = (c.relations[i + 1] & kSameWay) != 0;
-            if (!tsets.relate(c.relations[i], t1, same)) orientable = false;
-        }
+        r.duplicate_triangles += c.duplicates;
+        if (valence_histogram)
+            for (std::size_t k = 0; k < kValenceBins; ++k) (*valence_histogram)[k] += c.valence[k];
         // Boundary loops: connected pieces of the graph of boundary edges.
         for (std::size_t i = 0; i < c.boundary_edges.size(); i += 2) {
             const uint32_t u = c.boundary_edges[i], w = c.boundary_edges[i + 1];
             on_boundary[u] = on_boundary[w] = 1;
             bsets.unite(u, w);
         }
-        c = VertexChunk{};
+        c.boundary_edges = {};
     }
     for (uint32_t v = 0; v < nv; ++v) r.boundary_loops += on_boundary[v] && bsets.find(v) == v;
     r.edges = num_edges;
@@ -320,6 +370,21 @@ Topology check_topology(const Mesh& mesh) {
     r.closed = nf > 0 && r.boundary_edges == 0;
     r.manifold = nf > 0 && r.nonmanifold_edges == 0 && r.nonmanifold_vertices == 0 && repeated == 0;
     r.oriented = r.manifold && r.inconsistent_edges == 0;
+    // A manifold without inconsistent edges is oriented, hence orientable. Otherwise the stars are
+    // visited again for the relations between neighbouring triangles (rare: dirty input only).
+    bool orientable = true;
+    if (r.manifold && r.inconsistent_edges > 0) {
+        std::vector<uint32_t> unused(nv, 0);
+        vertex_pass(T, nv, vt_off, vt_tris, true, unused, chunks);
+        ParitySets tsets(nf);
+        // Consistent neighbours keep equal orientation; a same-way edge asks for a flip of one of them.
+        for (const VertexChunk& c : chunks)
+            for (std::size_t i = 0; i < c.relations.size() && orientable; i += 2) {
+                const uint32_t t1 = c.relations[i + 1] & ~kSameWay;
+                const uint8_t same = (c.relations[i + 1] & kSameWay) != 0;
+                if (!tsets.relate(c.relations[i], t1, same)) orientable = false;
+            }
+    }
     r.orientable = r.manifold && orientable;
 
     // Genus: per component chi_c = V_c - E_c + F_c, genus_c = (2 - chi_c) / 2.

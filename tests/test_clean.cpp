@@ -14,6 +14,9 @@
 #include <string>
 #include <vector>
 
+#include "adjacency.hpp"
+#include "adjacency_components.hpp"
+#include "clean_detail.hpp"
 #include "meshcvd/clean.hpp"
 #include "meshcvd/error.hpp"
 #include "meshcvd/generate.hpp"
@@ -574,6 +577,103 @@ TEST(Clean, SameResultAtAnyThreadCount) {
     const Check c = check(many.mesh);
     EXPECT_TRUE(c.ok());
     EXPECT_EQ(c.inconsistent_edges, 0u);
+}
+
+void expect_same_clean(const CleanResult& a, const CleanResult& b) {
+    EXPECT_EQ(a.mesh.triangles, b.mesh.triangles);
+    EXPECT_EQ(a.mesh.positions, b.mesh.positions);
+    EXPECT_EQ(a.triangle_origin, b.triangle_origin);
+    EXPECT_EQ(a.vertex_of_input_vertex, b.vertex_of_input_vertex);
+    const CleanReport &x = a.report, &y = b.report;
+    EXPECT_EQ(x.welded_vertices, y.welded_vertices);
+    EXPECT_EQ(x.unreferenced_vertices, y.unreferenced_vertices);
+    EXPECT_EQ(x.degenerate_triangles, y.degenerate_triangles);
+    EXPECT_EQ(x.duplicate_triangles, y.duplicate_triangles);
+    EXPECT_EQ(x.flipped_triangles, y.flipped_triangles);
+    EXPECT_EQ(x.non_orientable_components, y.non_orientable_components);
+    EXPECT_EQ(x.components, y.components);
+    EXPECT_EQ(x.dropped_triangles, y.dropped_triangles);
+}
+
+void expect_same_adjacency(const Adjacency& a, const Adjacency& b) {
+    EXPECT_EQ(a.num_vertices, b.num_vertices);
+    EXPECT_EQ(a.num_triangles, b.num_triangles);
+    EXPECT_EQ(a.num_edges, b.num_edges);
+    EXPECT_EQ(a.vt_offsets, b.vt_offsets);
+    EXPECT_EQ(a.vt_tris, b.vt_tris);
+    EXPECT_EQ(a.edge_verts, b.edge_verts);
+    EXPECT_EQ(a.tri_edges, b.tri_edges);
+    EXPECT_EQ(a.et_offsets, b.et_offsets);
+    EXPECT_EQ(a.et_tris, b.et_tris);
+    EXPECT_EQ(a.tri_neighbors, b.tri_neighbors);
+}
+
+// Manifold inputs take clean's fast path (one adjacency for everything, handed out to the pipeline).
+// It must give what the general path gives, and what it hands out must be the output's own adjacency
+// and components.
+TEST(Clean, FastPathMatchesGeneralPath) {
+    std::vector<std::pair<const char*, Mesh>> cases;
+    cases.emplace_back("torus", make_torus(6000, 0.35, 0.8));
+    {
+        // Welded soup, zero-area triangles, an unreferenced vertex, a flipped triangle, a second open
+        // component turned inside out, and a duplicate-free boundary.
+        Mesh m = soup(make_torus(4000, 0.3, 0.9, 2));
+        std::swap(m.triangles[4], m.triangles[5]);
+        add_vertex(m, 7, 7, 7);
+        const uint32_t a = add_vertex(m, 3, 0, 0), b = add_vertex(m, 4, 0, 0), c = add_vertex(m, 3, 1, 0),
+                       d = add_vertex(m, 4, 1, 0), e = add_vertex(m, 5, 0, 0);
+        add_triangle(m, a, c, b);
+        add_triangle(m, b, c, d);
+        add_triangle(m, a, b, e);  // collinear: zero area
+        cases.emplace_back("dirty", m);
+    }
+    {
+        Mesh m = make_torus(3000, 0.35, 0.8, 4);
+        for (std::size_t t = 0; t < m.num_triangles(); ++t) std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
+        cases.emplace_back("inside out", m);
+    }
+    for (auto& [name, m] : cases) {
+        SCOPED_TRACE(name);
+        for (int threads : {1, 2}) {
+            tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+            Adjacency adj;
+            Components comps;
+            const CleanResult fast = detail::clean(m, {}, &adj, &comps);
+            const CleanResult general = detail::clean(m, {}, nullptr, nullptr, false);
+            expect_same_clean(fast, general);
+            expect_same_clean(fast, clean(m));
+            if (std::string(name) == "dirty") {  // every renumbering the hand-out has to follow
+                EXPECT_GT(fast.report.welded_vertices, 0u);
+                EXPECT_GT(fast.report.degenerate_triangles, 0u);
+                EXPECT_GT(fast.report.unreferenced_vertices, 0u);
+                EXPECT_GT(fast.report.flipped_triangles, 0u);
+            }
+            if (std::string(name) == "inside out") {
+                EXPECT_EQ(fast.report.flipped_triangles, m.num_triangles());
+            }
+            ASSERT_EQ(adj.num_triangles, fast.mesh.num_triangles());  // handed out
+            expect_same_adjacency(adj, build_adjacency(fast.mesh));
+            if (fast.report.flipped_triangles == 0) {
+                ASSERT_GT(comps.count, 0u);
+                const Components want = triangle_components(fast.mesh, adj);
+                EXPECT_EQ(comps.count, want.count);
+                EXPECT_EQ(comps.of_triangle, want.of_triangle);
+                EXPECT_EQ(comps.area, want.area);  // same order of summation, so exactly equal
+            } else {
+                EXPECT_EQ(comps.count, 0u);
+            }
+        }
+    }
+    // A non-manifold edge: the general path, nothing handed out.
+    Mesh f = make_torus(2000, 0.35, 0.8);
+    const uint32_t p = add_vertex(f, 5, 5, 5);
+    add_triangle(f, f.triangles[0], f.triangles[1], p);
+    Adjacency adj;
+    Components comps;
+    const CleanResult r = detail::clean(f, {}, &adj, &comps);
+    EXPECT_EQ(r.report.nonmanifold_edges_cut, 1u);
+    EXPECT_EQ(adj.num_triangles, 0u);
+    EXPECT_EQ(comps.count, 0u);
 }
 
 TEST(Refine, SubdividesToMinimum) {

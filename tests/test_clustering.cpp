@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <vector>
 
 #include "adjacency.hpp"
@@ -122,6 +123,54 @@ TEST(Clustering, EnergyNeverRisesAcrossAPass) {
         std::vector<uint32_t> p = pieces_per_cluster(g, labels, n);
         for (uint32_t k = 0; k < n; ++k) EXPECT_EQ(p[k], 1u);
     }
+}
+
+// The null-cluster growth (5.4, max_passes = 0) is the unique fixpoint of
+// key(y) = min over neighbours x of (float(dist(x) + |x y|), label(x)): checked against a plain
+// label-correcting FIFO, on an irregular mesh where item order and distance order disagree.
+TEST(Clustering, GrowthIsTheShortestPathFixpoint) {
+    Mesh m = make_sphere(30000);
+    Adjacency adj = build_adjacency(m);
+    ItemGraph g = build_item_graph(m, adj, ItemKind::triangles, 0.0, 1);
+    const uint32_t n = g.num_items(), k = 37;
+    std::vector<uint32_t> labels(n, kInvalid);
+    for (uint32_t c = 0; c < k; ++c) labels[(uint64_t(c) * 7919u * 131u) % n] = c;
+    std::vector<uint32_t> ref = labels;
+    std::vector<float> dist(n, std::numeric_limits<float>::infinity());
+    std::vector<uint32_t> queue;
+    std::vector<uint8_t> fixed(n, 0), queued(n, 0);
+    for (uint32_t i = 0; i < n; ++i)
+        if (ref[i] != kInvalid) {
+            fixed[i] = 1;
+            dist[i] = 0;
+            queue.push_back(i);
+        }
+    for (size_t h = 0; h < queue.size(); ++h) {
+        const uint32_t x = queue[h];
+        queued[x] = 0;
+        for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
+            const uint32_t y = g.nbrs[a];
+            if (fixed[y]) continue;
+            const float* p = g.point(x);
+            const float* q = g.point(y);
+            const double ex = double(p[0]) - q[0], ey = double(p[1]) - q[1], ez = double(p[2]) - q[2];
+            const float d = static_cast<float>(double(dist[x]) + std::sqrt(ex * ex + ey * ey + ez * ez));
+            if (d < dist[y] || (d == dist[y] && ref[x] < ref[y])) {
+                dist[y] = d;
+                ref[y] = ref[x];
+                if (!queued[y]) {
+                    queued[y] = 1;
+                    queue.push_back(y);
+                }
+            }
+        }
+    }
+    MinimizeOptions mo;
+    mo.max_passes = 0;
+    minimize(g, labels, k, mo);
+    EXPECT_EQ(labels, ref);
+    std::vector<uint32_t> p = pieces_per_cluster(g, labels, k);
+    for (uint32_t c = 0; c < k; ++c) EXPECT_EQ(p[c], 1u);
 }
 
 TEST(Clustering, IdenticalForThreadCountsAndRuns) {

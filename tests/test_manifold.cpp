@@ -5,6 +5,8 @@
 #include <cmath>
 #include <filesystem>
 
+#include <tbb/task_arena.h>
+
 #include "dual_test_util.hpp"
 #include "generate_detail.hpp"
 #include "manifold_repair.hpp"
@@ -240,8 +242,126 @@ TEST(Manifold, ViolationsAreFoundAndCounted) {
     EXPECT_GT(v.total(), 0u);
     EXPECT_FALSE(where.empty());
     DualResult r = build_dual(m, c);
-    EXPECT_EQ(r.stats.violations_found, v.total());
+    // The pipeline counts the clusters at a violation or at a defect of the dual (at most all of them).
+    EXPECT_GT(r.stats.violations_found, 0u);
+    EXPECT_LE(r.stats.violations_found, 10u);
     expect_promise(r.mesh, 10, "thin torus 10");
+}
+
+// ---- local repair (dissolve where the closed ball property fails, merge back under the link condition)
+
+TEST(LocalRepair, ThinToriConvergeWhereTheRepairRoundsDiverged) {
+    // A torus of minor radius 0.05 at N <= 100: most clusters wrap around the tube (annuli). The earlier
+    // repair (split into sectors, move corners, 10 rounds) diverged on every one of these and fell back to
+    // contracting the whole input; the local repair converges in one or two rounds.
+    Mesh m = make_torus(40000, 0.05, 0.5, 2);
+    for (uint32_t n : {10u, 20u, 50u, 100u}) {
+        for (bool keep : {false, true}) {
+            std::string what = "torus r 0.05 N " + std::to_string(n) + (keep ? " preserve" : "");
+            DualOptions o;
+            o.preserve_topology = keep;
+            DualResult r = build_dual(m, library_clustering(m, n), o);
+            // At N = 10 the closest-vertex placement cannot embed the thin torus (signed volume off).
+            expect_promise(r.mesh, n, what, 1, 1, n >= 20);
+            EXPECT_GT(r.stats.violations_found, 0u) << what;
+            EXPECT_EQ(r.stats.local_fixes, 1u) << what;
+            EXPECT_EQ(r.stats.fallback_fixes, 0u) << what;
+            EXPECT_LE(r.stats.repair_rounds, 3u) << what;
+        }
+    }
+}
+
+TEST(LocalRepair, TheClusteringThatGoesWithTheMeshHasNConnectedClusters) {
+    Mesh m = make_torus(40000, 0.05, 0.5, 2);
+    Adjacency adj = build_adjacency(m);
+    for (uint32_t n : {20u, 100u}) {
+        DualResult r = build_dual(m, library_clustering(m, n));
+        ASSERT_EQ(r.stats.fallback_fixes, 0u);
+        const auto& label = r.cluster_of_item;
+        ASSERT_EQ(label.size(), m.num_triangles());
+        // Every cluster non-empty and connected (over triangle neighbours): merges only join clusters
+        // that share an input edge.
+        std::vector<uint32_t> seen(n, 0), pieces(n, 0), stack;
+        std::vector<uint8_t> done(m.num_triangles(), 0);
+        for (uint32_t s = 0; s < m.num_triangles(); ++s) {
+            ASSERT_LT(label[s], n);
+            if (done[s]) continue;
+            ++pieces[label[s]];
+            stack.assign(1, s);
+            done[s] = 1;
+            while (!stack.empty()) {
+                uint32_t t = stack.back();
+                stack.pop_back();
+                for (uint32_t i = 0; i < 3; ++i) {
+                    uint32_t u = adj.tri_neighbors[3 * t + i];
+                    if (u != kInvalid && !done[u] && label[u] == label[s]) done[u] = 1, stack.push_back(u);
+                }
+            }
+        }
+        for (uint32_t c = 0; c < n; ++c) EXPECT_EQ(pieces[c], 1u) << "cluster " << c << " N " << n;
+    }
+}
+
+TEST(LocalRepair, OnlyTheBadPlacesAreTouched) {
+    // A sphere with a tiny handle at N = 300: a few clusters around the handle fail; the rest of the
+    // clustering, and its dual, stay as they were.
+    Mesh m = sphere_with_tiny_handle();
+    Clustering c = library_clustering(m, 300);
+    DualResult r = build_dual(m, c);
+    expect_promise(r.mesh, 300, "tiny handle N 300", -1, 1);
+    ASSERT_EQ(r.stats.local_fixes, 1u);
+    EXPECT_GT(r.stats.clusters_dissolved, 0u);
+    EXPECT_LT(r.stats.clusters_dissolved, 30u);
+    uint64_t changed = 0;
+    for (std::size_t t = 0; t < m.num_triangles(); ++t) changed += r.cluster_of_item[t] != c.cluster_of_item[t];
+    EXPECT_EQ(changed, r.stats.cells_moved);
+    EXPECT_LT(changed, m.num_triangles() / 10);
+}
+
+TEST(LocalRepair, SameResultAtAnyThreadCount) {
+    Mesh m = sphere_with_tiny_handle();
+    Clustering c = library_clustering(m, 300);
+    DualResult one, two;
+    tbb::task_arena(1).execute([&] { one = build_dual(m, c); });
+    tbb::task_arena(2).execute([&] { two = build_dual(m, c); });
+    EXPECT_EQ(one.mesh.triangles, two.mesh.triangles);
+    EXPECT_EQ(one.mesh.positions, two.mesh.positions);
+    EXPECT_EQ(one.cluster_of_item, two.cluster_of_item);
+    EXPECT_EQ(one.stats.local_fixes, 1u);
+}
+
+TEST(LocalRepair, MergingUnderTheLinkConditionKeepsTheTopology) {
+    // merge_dual alone, on a genus-2 surface standing for a dual: labels [0, 40) are "sound clusters",
+    // the rest atoms; pairs from the surface's own edges. It reaches exactly 40 vertices, manifold, genus 2.
+    Mesh d = make_double_torus(4000);
+    const uint32_t nv = static_cast<uint32_t>(d.num_vertices()), target = 40;
+    // Sound labels spread over the surface (every nv / target-th vertex), atoms between them.
+    std::vector<uint32_t> id(nv);
+    uint32_t next_sound = 0, next_atom = target;
+    for (uint32_t v = 0; v < nv; ++v)
+        id[v] = v % (nv / target) == 0 && next_sound < target ? next_sound++ : next_atom++;
+    ASSERT_EQ(next_sound, target);
+    for (auto& x : d.triangles) x = id[x];
+    std::vector<uint64_t> pairs;
+    for (std::size_t t = 0; t < d.num_triangles(); ++t)
+        for (uint32_t i = 0; i < 3; ++i) {
+            uint32_t a = d.triangles[3 * t + i], b = d.triangles[3 * t + (i + 1) % 3];
+            if (a >= target || b >= target) pairs.push_back(uint64_t(std::min(a, b)) << 32 | std::max(a, b));
+        }
+    std::sort(pairs.begin(), pairs.end());
+    pairs.erase(std::unique(pairs.begin(), pairs.end()), pairs.end());
+    std::vector<double> w(nv, 1.0);
+    DualMerge r = merge_dual(d.triangles, nv, target, w, pairs);
+    ASSERT_TRUE(r.ok);
+    Mesh out;
+    out.triangles = r.triangles;
+    out.positions.assign(3 * target, 0.0f);
+    Topology t = check_topology(out);
+    EXPECT_TRUE(t.manifold && t.closed && t.oriented);
+    EXPECT_EQ(t.genus, 2);
+    EXPECT_EQ(t.unreferenced_vertices, 0u);
+    EXPECT_EQ(dualtest::duplicates_by_index(out), 0u);
+    for (uint32_t v = 0; v < target; ++v) EXPECT_EQ(r.final_of[v], v) << "a sound label was renumbered";
 }
 
 // ---- shared real meshes -------------------------------------------------------------------------

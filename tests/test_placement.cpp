@@ -349,3 +349,24 @@ TEST(Placement, FandiskCreasesSurviveQemAndImprove) {
     EXPECT_LT(qem, 0.75 * closest);
     EXPECT_LT(qem_improved, 1.15 * qem);
 }
+
+TEST(ClosestPointIndex, ClosestOnBoundary) {
+    // Unit grid in z = 0: the boundary is the square's outline; a closed torus has none.
+    Mesh grid = make_grid(8, 8);
+    ClosestPointIndex index(grid);
+    const double p[3] = {0.3, 0.1, 0.2};
+    ClosestPointIndex::HitD h = index.closest_on_boundary(p, 1.0);
+    ASSERT_NE(h.triangle, kInvalid);
+    EXPECT_NEAR(h.point[0], 0.3, 1e-6);
+    EXPECT_NEAR(h.point[1], 0.0, 1e-6);
+    EXPECT_NEAR(h.point[2], 0.0, 1e-6);
+    EXPECT_NEAR(h.distance2, 0.01 + 0.04, 1e-9);
+    EXPECT_EQ(index.closest_on_boundary(p, 0.1).triangle, kInvalid);  // farther than the radius
+    const double q[3] = {1.2, 0.5, 0.0};
+    h = index.closest_on_boundary(q, 1.0);
+    EXPECT_NEAR(h.point[0], 1.0, 1e-6);
+    EXPECT_NEAR(h.point[1], 0.5, 1e-6);
+    Mesh torus = make_torus(2000);
+    ClosestPointIndex closed(torus);
+    EXPECT_EQ(closed.closest_on_boundary(p, 10.0).triangle, kInvalid);
+}

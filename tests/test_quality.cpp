@@ -15,6 +15,7 @@
 #include "meshcvd/error.hpp"
 #include "meshcvd/generate.hpp"
 #include "meshcvd/quality.hpp"
+#include "meshcvd/report.hpp"
 #include "quality_test_ply.hpp"
 #include "report_json.hpp"
 
@@ -74,6 +75,34 @@ Mesh append(const Mesh& a, const Mesh& b) {
 
 Mesh square(float z, float x0 = 0, float y0 = 0, float s = 1) {
     return make({x0, y0, z, x0 + s, y0, z, x0 + s, y0 + s, z, x0, y0 + s, z}, {0, 1, 2, 0, 2, 3});
+}
+
+// n x n grid of the unit square (u, v) in [0,1]^2, placed in space by `at`, consistently oriented.
+template <class F>
+Mesh grid(int n, F at) {
+    Mesh m;
+    for (int j = 0; j <= n; ++j)
+        for (int i = 0; i <= n; ++i) {
+            const std::array<float, 3> p = at(float(i) / float(n), float(j) / float(n));
+            m.positions.insert(m.positions.end(), p.begin(), p.end());
+        }
+    auto id = [n](int i, int j) { return uint32_t(j * (n + 1) + i); };
+    for (int j = 0; j < n; ++j)
+        for (int i = 0; i < n; ++i)
+            m.triangles.insert(m.triangles.end(), {id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j),
+                                                   id(i + 1, j + 1), id(i, j + 1)});
+    return m;
+}
+
+bool same_topology(const Topology& a, const Topology& b) {
+    return a.vertices == b.vertices && a.triangles == b.triangles && a.edges == b.edges &&
+           a.unreferenced_vertices == b.unreferenced_vertices && a.components == b.components &&
+           a.boundary_edges == b.boundary_edges && a.boundary_loops == b.boundary_loops &&
+           a.nonmanifold_edges == b.nonmanifold_edges && a.nonmanifold_vertices == b.nonmanifold_vertices &&
+           a.degenerate_triangles == b.degenerate_triangles && a.duplicate_triangles == b.duplicate_triangles &&
+           a.inconsistent_edges == b.inconsistent_edges && a.euler == b.euler && a.genus == b.genus &&
+           a.closed == b.closed && a.manifold == b.manifold && a.oriented == b.oriented &&
+           a.orientable == b.orientable;
 }
 
 void expect_all_finite(const Quality& q) {
@@ -536,6 +565,41 @@ TEST(Topology, IndexOutOfRangeThrows) {
 // Brute-force reference for the counts, straight from the definitions (sets and quadratic loops), on
 // many small random triangle soups over few vertices: repeated indices, duplicates, non-manifold edges
 // and pinched vertices all occur often.
+TEST(Topology, ValenceFromTheStarsMatchesMeasureQuality) {
+    // check_topology(mesh, &histogram) fills the valence histogram from its own pass (measure_mesh
+    // relies on it): the same as measure_quality's on clean, dirty (repeated indices, duplicates,
+    // non-manifold) and non-orientable meshes, with the same topology as the plain call.
+    uint64_t state = 777;
+    auto next = [&state](uint32_t n) {
+        state = state * 6364136223846793005ull + 1442695040888963407ull;
+        return static_cast<uint32_t>((state >> 33) % n);
+    };
+    std::vector<Mesh> meshes = {make_torus(5000), cube(), tetra(0), append(cube(), cube()), Mesh{}};
+    for (int iter = 0; iter < 300; ++iter) {
+        Mesh m;
+        const uint32_t nv = 3 + next(25), nf = 1 + next(40);
+        for (uint32_t v = 0; v < nv; ++v)
+            for (int k = 0; k < 3; ++k) m.positions.push_back(float(next(100)) + float(k * v));
+        for (uint32_t t = 0; t < nf; ++t) m.triangles.insert(m.triangles.end(), {next(nv), next(nv), next(nv)});
+        meshes.push_back(m);
+    }
+    for (const Mesh& m : meshes) {
+        std::vector<uint64_t> h;
+        const Topology t = check_topology(m, &h);
+        EXPECT_TRUE(same_topology(t, check_topology(m)));
+        const Quality q = measure_quality(m);
+        EXPECT_EQ(h, q.valence_histogram);
+        const MeshReport r = measure_mesh(m);
+        EXPECT_TRUE(same_topology(r.topology, t));
+        EXPECT_EQ(r.quality.valence_histogram, q.valence_histogram);
+        EXPECT_EQ(r.quality.avg_min_angle_deg, q.avg_min_angle_deg);
+        EXPECT_EQ(r.quality.q_avg, q.q_avg);
+        QualityOptions no_valence;
+        no_valence.valence = false;
+        EXPECT_TRUE(measure_quality(m, no_valence).valence_histogram.empty());
+    }
+}
+
 TEST(Topology, MatchesBruteForceOnRandomSoups) {
     uint64_t state = 12345;
     auto next = [&state](uint32_t n) {
@@ -770,6 +834,30 @@ TEST(Distance, CubeAgainstSubdividedCube) {
     EXPECT_NEAR(m.b_to_a_max, 0.1, 1e-6);
 }
 
+TEST(Distance, AreaUniformSamplesOnATiltedSquare) {
+    // a: the unit square z = 0; b: the square tilted to z = x over it. From a point (x, y, 0) of a the
+    // closest point of b is the foot (x/2, y, x/2), at distance x / sqrt2; from (u, v, u) on b the closest
+    // point of a is (u, v, 0), at distance u. Both sides get the same sample plan (same grid), and x, u
+    // are spread evenly over [0, 1] by vertices, edges and area-uniform face points alike, so the mean
+    // is (0.5 / sqrt2 + 0.5) / 2; E[x^2] is 1/3 (a little more on the grid lines: (2n+1)/(6n) at n = 40),
+    // so the RMS is sqrt((1/6 + 1/3) / 2) = 0.5, slightly above. The maxima are at x = 1 and u = 1.
+    // One known bias, of the edge sampling: each edge is taken as its low -> high index half-edge, so
+    // the boundary edges that only run high -> low (here the column x = 0 and the row v = 1) get no edge
+    // points. That lifts E[x] over the edge points by 0.5 / (n + 1) * 0.29 and the mean by ~7e-4.
+    const double expected_mean = (0.5 / kSqrt2 + 0.5) / 2 + 7e-4;
+    const Mesh a = grid(40, [](float u, float v) { return std::array<float, 3>{u, v, 0}; });
+    const Mesh b = grid(40, [](float u, float v) { return std::array<float, 3>{u, v, u}; });
+    for (uint64_t samples : {20000ull, 60000ull}) {
+        Distance r = measure_distance(a, b, few(samples));
+        EXPECT_NEAR(r.a_to_b_max, 1 / kSqrt2, 1e-6);
+        EXPECT_NEAR(r.b_to_a_max, 1, 1e-6);
+        EXPECT_NEAR(r.hausdorff_pct_diag, 100 / kSqrt2, 1e-4);
+        EXPECT_NEAR(r.mean, expected_mean, 3e-4) << samples;
+        EXPECT_GT(r.rms, 0.5 - 1e-3);
+        EXPECT_LT(r.rms, 0.5 * std::sqrt(81.0 / 80.0) + 1e-3);
+    }
+}
+
 TEST(Distance, IdenticalAtAnyThreadCount) {
     Mesh a = make_torus(20000, 0.35, 0.5, 1), b = make_torus(3000, 0.3, 0.2, 2);
     DistanceOptions o;
@@ -835,6 +923,21 @@ TEST(Report, JsonNumbersAndStrings) {
     EXPECT_EQ(std::strtod(json_number(1.0 / 3).c_str(), nullptr), 1.0 / 3);
     EXPECT_EQ(std::strtod(json_number(1e-300).c_str(), nullptr), 1e-300);
     EXPECT_EQ(json_string("a\"b\\c\n\x01"), "\"a\\\"b\\\\c\\n\\u0001\"");
+}
+
+TEST(Report, CompareMeshesMatchesTheSeparateMeasures) {
+    const Mesh a = make_torus(20000, 0.35, 0.5, 1), b = make_torus(3000, 0.3, 0.2, 2);
+    DistanceOptions o = few(30000);
+    o.threads = 1;
+    const MeshReport ra = measure_mesh(a), rb = measure_mesh(b);
+    const Distance d = measure_distance(a, b, o);
+    const std::string expected = comparison_json(&ra, rb, &d);
+    for (int threads : {1, 2, 0}) {
+        o.threads = threads;
+        const Comparison c = compare_meshes(a, b, o);
+        EXPECT_EQ(comparison_json(&c.input, c.output, &c.distance), expected) << threads;
+    }
+    EXPECT_EQ(expected.find("nan"), std::string::npos);
 }
 
 TEST(Report, JsonKeys) {

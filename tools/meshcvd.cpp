@@ -6,6 +6,8 @@
 #include <CLI/CLI.hpp>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <iostream>
 #include <map>
 #include <string>
@@ -59,6 +61,28 @@ void cluster_colour(uint32_t id, uint8_t* rgb) {
     rgb[2] = static_cast<uint8_t>(64 + ((h >> 16) & 0xbf));
 }
 
+// Large arrays on transparent huge pages. Faulting in fresh 4 KiB pages is slow on virtual machines
+// (about 6 us each on the target VM), and a run touches a few hundred MB of new arrays. glibc's malloc
+// backs large blocks with huge pages under the glibc.malloc.hugetlb=1 tunable (glibc >= 2.35; older
+// versions ignore it), but tunables are read only at process start, so the command re-executes itself
+// once with it set. Measured on the 1M-triangle torus -> 10 000: 22 500 -> 7 200 page faults,
+// 0.93 -> 0.80 s, same peak memory. MESHCVD_HUGE_PAGES=0 turns this off.
+void reexec_with_huge_pages(char** argv) {
+    const char* off = std::getenv("MESHCVD_HUGE_PAGES");
+    if (off && std::string(off) == "0") return;
+    std::string tunables = std::getenv("GLIBC_TUNABLES") ? std::getenv("GLIBC_TUNABLES") : "";
+    if (tunables.find("glibc.malloc.hugetlb") != std::string::npos) return;  // set (maybe by us): go on
+    FILE* f = std::fopen("/sys/kernel/mm/transparent_hugepage/enabled", "r");
+    if (!f) return;
+    char mode[128] = {0};
+    const bool read = std::fgets(mode, sizeof mode, f) != nullptr;
+    std::fclose(f);
+    if (!read || std::strstr(mode, "[never]")) return;
+    tunables = tunables.empty() ? "glibc.malloc.hugetlb=1" : tunables + ":glibc.malloc.hugetlb=1";
+    if (setenv("GLIBC_TUNABLES", tunables.c_str(), 1) != 0) return;
+    execv("/proc/self/exe", argv);  // returns only on failure: then run as we are
+}
+
 int fail(const std::string& message) {
     std::fprintf(stderr, "meshcvd: error: %s\n", message.c_str());
     return 1;
@@ -67,6 +91,7 @@ int fail(const std::string& message) {
 }  // namespace
 
 int main(int argc, char** argv) {
+    reexec_with_huge_pages(argv);
     CLI::App app{"meshcvd " MESHCVD_VERSION
                  ": uniform coarsening and remeshing of triangle meshes with Approximated Centroidal Voronoi "
                  "Diagrams (Valette & Chassery 2004).\n"
@@ -156,15 +181,14 @@ int main(int argc, char** argv) {
         if (*stats_cmd) {
             meshcvd::Mesh a = meshcvd::read_mesh(stats_in);
             meshcvd::Mesh b = meshcvd::read_mesh(stats_out);
-            meshcvd::MeshReport ra = meshcvd::measure_mesh(a), rb = meshcvd::measure_mesh(b);
             meshcvd::DistanceOptions dopt;
             dopt.samples = samples;
             dopt.threads = threads;
-            meshcvd::Distance d = meshcvd::measure_distance(a, b, dopt);
+            const meshcvd::Comparison c = meshcvd::compare_meshes(a, b, dopt);
             if (json)
-                std::printf("%s\n", meshcvd::comparison_json(&ra, rb, &d).c_str());
+                std::printf("%s\n", meshcvd::comparison_json(&c.input, c.output, &c.distance).c_str());
             else
-                std::printf("%s", meshcvd::comparison_text(&ra, rb, &d).c_str());
+                std::printf("%s", meshcvd::comparison_text(&c.input, c.output, &c.distance).c_str());
             return 0;
         }
 
@@ -275,12 +299,13 @@ int main(int argc, char** argv) {
         bool have_quality = stats;
         if (have_quality) {
             progress("measure", 0.0);
-            rin = meshcvd::measure_mesh(mesh);
-            rout = meshcvd::measure_mesh(result.mesh);
             meshcvd::DistanceOptions dopt;
             dopt.samples = samples;
             dopt.threads = threads;
-            dist = meshcvd::measure_distance(mesh, result.mesh, dopt);
+            meshcvd::Comparison c = meshcvd::compare_meshes(mesh, result.mesh, dopt);
+            rin = std::move(c.input);
+            rout = std::move(c.output);
+            dist = c.distance;
             progress.clear();
         }
         if (json) {

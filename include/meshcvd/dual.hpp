@@ -28,11 +28,18 @@ struct DualOptions {
 
 struct DualStats {
     uint64_t cells_moved = 0;        ///< items moved between clusters by the dual-friendly repair
-    uint32_t repair_rounds = 0;
-    uint64_t violations_found = 0;   ///< closed-ball violations found before repair
+    uint32_t repair_rounds = 0;      ///< rounds of the local repair (dissolve, rebuild the fans, check)
+    /// clusters at a closed-ball violation (pinched; with preserve_topology, not a disk) or at a defect of
+    /// the paper's dual of the clustering as given, before repair
+    uint64_t violations_found = 0;
     /// 1 when the repaired clustering's dual still failed its check and the coarse mesh was built by the
     /// link-condition contraction instead (manifold, same topology as the input, by construction)
     uint64_t fallback_fixes = 0;
+    /// 1 when the local repair made the coarse mesh: the clusters where the closed ball property fails (and
+    /// where the dual shows a defect) are dissolved into their triangles, which are merged back to N
+    /// clusters by edge collapses in the dual under the link condition (manifold at every step)
+    uint64_t local_fixes = 0;
+    uint64_t clusters_dissolved = 0;  ///< clusters the local repair dissolved
     int64_t genus_in = -1, genus_out = -1;
     uint64_t components_in = 0, components_out = 0;
     uint64_t handles_closed = 0;     ///< genus_in - genus_out when both are known

@@ -32,6 +32,9 @@ struct Topology {
 /// vertices, fans, boundary loops at pinched vertices): see src/topology.cpp. Throws InputError for an
 /// index out of range.
 Topology check_topology(const Mesh& mesh);
+/// The same, and also fills `valence_histogram` exactly as measure_quality does (its pass over the
+/// vertex stars counts the neighbours anyway); measure_mesh uses it to build those stars only once.
+Topology check_topology(const Mesh& mesh, std::vector<uint64_t>* valence_histogram);
 
 struct Quality {
     // Angles in degrees; Q = 6/sqrt(3) * area / (half-perimeter * longest edge) (Frey & Borouchaki).
@@ -49,6 +52,11 @@ struct Quality {
 
 /// Degenerate triangles count as angle 0 and Q 0; an empty mesh gives all zeros (never NaN).
 Quality measure_quality(const Mesh& mesh);
+
+struct QualityOptions {
+    bool valence = true;  ///< false: leave valence_histogram empty (for callers that get it elsewhere)
+};
+Quality measure_quality(const Mesh& mesh, const QualityOptions& options);
 
 struct DistanceOptions {
     uint64_t samples = 300000;  ///< points sampled on each surface (vertices, edge points, face points)

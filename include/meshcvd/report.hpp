@@ -16,6 +16,15 @@ struct MeshReport {
 };
 MeshReport measure_mesh(const Mesh& mesh);
 
+/// Everything `meshcvd stats` shows: both meshes' reports and the distance from `input` to `output`.
+struct Comparison {
+    MeshReport input, output;
+    Distance distance;
+};
+/// The three measures run concurrently on at most `options.threads` threads (0 = all cores); the figures
+/// are those of measure_mesh and measure_distance run one after the other, at any thread count.
+Comparison compare_meshes(const Mesh& input, const Mesh& output, const DistanceOptions& options = {});
+
 /// Aligned table: input column (if given), output column, and the distance block (if given).
 std::string comparison_text(const MeshReport* input, const MeshReport& output, const Distance* distance);
 
