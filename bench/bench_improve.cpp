@@ -1,22 +1,33 @@
 // Closest-point index (Embree point queries, against a small hand-written BVH) and coarse-mesh
 // improvement timings. Usage: bench_improve [triangles=1000000] [queries=1000000] [threads=2]
+// Stages after the dual on a real input: bench_improve stages IN N [threads=2] [reps=3] [OUT]
+//   runs the pipeline to the dual once, then index build, placement (qem) and improve `reps` times,
+//   printing per stage the minimum wall and process CPU time (this VM has no instruction counters),
+//   the output's quality and a hash of its positions (compare --threads 1 and 2).
+// Where the worst triangles of a mesh are: bench_improve diag OUT [k=15].
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <ctime>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "closest_point.hpp"
 #include "improve.hpp"
+#include "meshcvd/coarsen.hpp"
 #include "meshcvd/generate.hpp"
+#include "meshcvd/io.hpp"
+#include "meshcvd/quality.hpp"
+#include "placement.hpp"
 
 using namespace meshcvd;
 
@@ -133,6 +144,156 @@ private:
     std::vector<Node> nodes_;
 };
 
+uint64_t fnv(const std::vector<float>& v) {
+    uint64_t h = 1469598103934665603ull;
+    const unsigned char* p = reinterpret_cast<const unsigned char*>(v.data());
+    for (size_t i = 0; i < v.size() * sizeof(float); ++i) h = (h ^ p[i]) * 1099511628211ull;
+    return h;
+}
+
+int stages(int argc, char** argv) {
+    if (argc < 4) {
+        std::fprintf(stderr, "usage: bench_improve stages IN N [threads=2] [reps=3] [OUT]\n");
+        return 2;
+    }
+    const std::string in_path = argv[2];
+    const uint32_t n = uint32_t(std::atol(argv[3]));
+    const int threads = argc > 4 ? std::atoi(argv[4]) : 2;
+    const int reps = argc > 5 ? std::atoi(argv[5]) : 3;
+    Mesh input = read_mesh(in_path);
+    Options opt;
+    opt.num_vertices = n;
+    opt.threads = threads;
+    opt.flip_passes = 0;
+    opt.smoothing_steps = 0;
+    Result r = coarsen(input, opt);
+    std::vector<uint8_t> has_items(n, 0);
+    for (uint32_t c : r.cluster_of_item)
+        if (c != kInvalid) has_items[c] = 1;
+    double best[3] = {HUGE_VAL, HUGE_VAL, HUGE_VAL};
+    double ins[3] = {HUGE_VAL, HUGE_VAL, HUGE_VAL};
+    Mesh out;
+    ImproveStats ist;
+    for (int rep = 0; rep < reps; ++rep) {
+        out = r.mesh;
+        double i0 = cpu();
+        double t0 = now();
+        ClosestPointIndex index(input, IndexQuality::low);
+        double i1 = cpu();
+        double t1 = now();
+        std::vector<float> placed =
+            place_vertices(input, ItemKind::triangles, r.cluster_of_item, n, Placement::qem, &index, threads);
+        for (uint32_t c = 0; c < n; ++c)
+            if (!has_items[c])
+                std::copy(&out.positions[3ull * c], &out.positions[3ull * c] + 3, &placed[3ull * c]);
+        out.positions = std::move(placed);
+        double i2 = cpu();
+        double t2 = now();
+        ist = improve_mesh(out, index, ImproveOptions{}, threads);
+        double i3 = cpu();
+        double t3 = now();
+        best[0] = std::min(best[0], t1 - t0), best[1] = std::min(best[1], t2 - t1),
+        best[2] = std::min(best[2], t3 - t2);
+        ins[0] = std::min(ins[0], i1 - i0), ins[1] = std::min(ins[1], i2 - i1),
+        ins[2] = std::min(ins[2], i3 - i2);
+    }
+    Quality q = measure_quality(out);
+    std::printf(
+        "%s -> %u, %d thread(s): index %.3f s (cpu %.3f) | place %.3f s (cpu %.3f) | improve %.3f s "
+        "(cpu %.3f) | flips %llu reverted %llu\n",
+        in_path.c_str(), n, threads, best[0], ins[0], best[1], ins[1], best[2], ins[2],
+        (unsigned long long)ist.flips, (unsigned long long)ist.reverted_moves);
+    std::printf("improve phases (last run, wall): creases %.3f flips %.3f smooth %.3f polish %.3f\n",
+                ist.seconds_creases, ist.seconds_flips, ist.seconds_smooth, ist.seconds_polish);
+    std::printf(
+        "quality: min %.2f avg min %.2f <30 %.2f%% Qmin %.3f Qavg %.3f | positions hash %016llx\n",
+        q.min_angle_deg, q.avg_min_angle_deg, q.pct_min_angle_below_30, q.q_min, q.q_avg,
+        (unsigned long long)(fnv(out.positions) ^
+                             (fnv(std::vector<float>(reinterpret_cast<const float*>(out.triangles.data()),
+                                                     reinterpret_cast<const float*>(out.triangles.data()) +
+                                                         out.triangles.size())) *
+                              31)));
+    if (argc > 6) write_mesh(argv[6], out);
+    return 0;
+}
+
+// Where the worst triangles of OUT are: bench_improve diag OUT [k=15]. For each of the k triangles with
+// the smallest angle: that angle, and per vertex its valence, whether it is on a boundary, and the
+// largest dihedral angle (between triangle normals) of the edges at it.
+int diag(int argc, char** argv) {
+    Mesh m = read_mesh(argv[2]);
+    const size_t k = argc > 3 ? size_t(std::atol(argv[3])) : 15;
+    const size_t nf = m.num_triangles(), nv = m.num_vertices();
+    auto P = [&](uint32_t v) { return m.positions.data() + 3 * size_t(v); };
+    std::vector<double> tn(3 * nf), amin(nf);
+    for (size_t t = 0; t < nf; ++t) {
+        const float *a = P(m.triangles[3 * t]), *b = P(m.triangles[3 * t + 1]),
+                    *c = P(m.triangles[3 * t + 2]);
+        double u[3], w[3];
+        for (int i = 0; i < 3; ++i) u[i] = b[i] - a[i], w[i] = c[i] - a[i];
+        double n[3] = {u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]};
+        double l = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+        for (int i = 0; i < 3; ++i) tn[3 * t + i] = l > 0 ? n[i] / l : 0;
+        double mn = 180;
+        const float* v[3] = {a, b, c};
+        for (int i = 0; i < 3; ++i) {
+            double x[3], y[3];
+            for (int j = 0; j < 3; ++j)
+                x[j] = v[(i + 1) % 3][j] - v[i][j], y[j] = v[(i + 2) % 3][j] - v[i][j];
+            double d = x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+            double lx = std::sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]),
+                   ly = std::sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
+            mn = std::min(mn,
+                          std::acos(std::max(-1.0, std::min(1.0, d / (lx * ly)))) * 180 / 3.14159265358979);
+        }
+        amin[t] = mn;
+    }
+    // Edges: sorted (min, max, triangle).
+    std::vector<std::array<uint32_t, 3>> e;
+    for (size_t t = 0; t < nf; ++t)
+        for (int i = 0; i < 3; ++i) {
+            uint32_t a = m.triangles[3 * t + i], b = m.triangles[3 * t + (i + 1) % 3];
+            e.push_back({std::min(a, b), std::max(a, b), uint32_t(t)});
+        }
+    std::sort(e.begin(), e.end());
+    std::vector<uint32_t> val(nv, 0);
+    std::vector<uint8_t> bnd(nv, 0);
+    std::vector<double> dih(nv, 0);
+    for (size_t i = 0; i < e.size();) {
+        size_t j = i;
+        while (j < e.size() && e[j][0] == e[i][0] && e[j][1] == e[i][1]) ++j;
+        ++val[e[i][0]], ++val[e[i][1]];
+        if (j - i == 1) bnd[e[i][0]] = bnd[e[i][1]] = 1;
+        if (j - i == 2) {
+            const double *n0 = &tn[3 * e[i][2]], *n1 = &tn[3 * e[i + 1][2]];
+            double d =
+                std::acos(std::max(-1.0, std::min(1.0, n0[0] * n1[0] + n0[1] * n1[1] + n0[2] * n1[2]))) *
+                180 / 3.14159265358979;
+            dih[e[i][0]] = std::max(dih[e[i][0]], d), dih[e[i][1]] = std::max(dih[e[i][1]], d);
+        }
+        i = j;
+    }
+    std::vector<uint32_t> order(nf);
+    for (size_t t = 0; t < nf; ++t) order[t] = uint32_t(t);
+    std::sort(order.begin(), order.end(), [&](uint32_t x, uint32_t y) { return amin[x] < amin[y]; });
+    for (size_t i = 0; i < std::min(k, nf); ++i) {
+        uint32_t t = order[i];
+        std::printf("tri %6u min %6.2f |", t, amin[t]);
+        for (int c = 0; c < 3; ++c) {
+            uint32_t v = m.triangles[3 * t + c];
+            std::printf(" v%-6u val %2u%s dih %5.1f |", v, val[v], bnd[v] ? " B" : "  ", dih[v]);
+        }
+        std::printf("\n");
+    }
+    std::vector<uint32_t> hist(16, 0);
+    for (size_t v = 0; v < nv; ++v) ++hist[std::min<uint32_t>(val[v], 15)];
+    std::printf("valence histogram:");
+    for (int i = 0; i < 16; ++i)
+        if (hist[i]) std::printf(" %d:%u", i, hist[i]);
+    std::printf("\n");
+    return 0;
+}
+
 template <class F>
 void in_arena(int threads, F&& f) {
     tbb::task_arena arena(threads);
@@ -142,6 +303,8 @@ void in_arena(int threads, F&& f) {
 }  // namespace
 
 int main(int argc, char** argv) {
+    if (argc > 1 && std::string(argv[1]) == "stages") return stages(argc, argv);
+    if (argc > 2 && std::string(argv[1]) == "diag") return diag(argc, argv);
     const uint32_t nt = argc > 1 ? uint32_t(std::atol(argv[1])) : 1000000;
     const size_t nq = argc > 2 ? size_t(std::atol(argv[2])) : 1000000;
     const int threads = argc > 3 ? std::atoi(argv[3]) : 2;

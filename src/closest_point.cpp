@@ -148,6 +148,42 @@ struct ClosestPointIndex::Impl {
         });
     }
 
+    // Vertex -> triangle lists (CSR), gathered on the first walk.
+    std::once_flag vt_once;
+    std::vector<uint32_t> vt_off, vt;
+
+    // In parallel (the other threads wait on the once_flag) over fixed vertex ranges: each range scans
+    // all corners and writes only its own vertices' slots, so no two threads share a counter (atomic
+    // counters were slower than a serial pass: cache lines bounced between the cores), and the lists
+    // come out in triangle order whatever the thread count.
+    void gather_vertex_triangles() {
+        const std::size_t nc = 3 * nf;
+        vt_off.assign(nv + 1, 0);
+        vt.resize(nc);
+        const std::size_t parts = std::max(1, std::min(8, tbb::this_task_arena::max_concurrency()));
+        const std::size_t span = (nv + parts - 1) / parts;
+        tbb::parallel_for(std::size_t(0), parts, [&](std::size_t k) {
+            const uint32_t lo = uint32_t(k * span), hi = uint32_t(std::min(nv, (k + 1) * span));
+            for (std::size_t i = 0; i < nc; ++i)
+                if (tris[i] >= lo && tris[i] < hi) ++vt_off[tris[i] + 1];
+        });
+        for (std::size_t v = 0; v < nv; ++v) vt_off[v + 1] += vt_off[v];
+        std::vector<uint32_t> fill(vt_off.begin(), vt_off.end() - 1);
+        tbb::parallel_for(std::size_t(0), parts, [&](std::size_t k) {
+            const uint32_t lo = uint32_t(k * span), hi = uint32_t(std::min(nv, (k + 1) * span));
+            for (std::size_t i = 0; i < nc; ++i)
+                if (tris[i] >= lo && tris[i] < hi) vt[fill[tris[i]]++] = uint32_t(i / 3);
+        });
+    }
+
+    double to_triangle(const double p[3], uint32_t t, double out[3], double bary[3]) const {
+        const uint32_t* T = tris + 3 * std::size_t(t);
+        double v[3][3];
+        for (int i = 0; i < 3; ++i)
+            for (int k = 0; k < 3; ++k) v[i][k] = verts[3 * std::size_t(T[i]) + k];
+        return closest_point_on_triangle(p, v[0], v[1], v[2], out, bary);
+    }
+
     ~Impl() {
         if (scene) rtcReleaseScene(scene);
         if (device) rtcReleaseDevice(device);
@@ -355,6 +391,56 @@ ClosestPointIndex::HitD ClosestPointIndex::closest_within(const double p[3], dou
     hit.triangle = q.best_tri;
     hit.distance2 = q.best_d2;
     return hit;
+}
+
+ClosestPointIndex::HitD ClosestPointIndex::closest_walk(const double p[3], uint32_t start,
+                                                        double radius) const {
+    Impl& m = *impl_;
+    if (start >= m.nf || !(radius >= 0)) return closest_within(p, radius);
+    std::call_once(m.vt_once, [&] { m.gather_vertex_triangles(); });
+    double best[3], bary[3];
+    uint32_t cur = start;
+    double d2 = m.to_triangle(p, cur, best, bary);
+    // A step moves to a strictly nearer triangle, so the walk ends; 64 steps is far more than a vertex
+    // moves between two projections (a few input triangles), a longer walk goes to Embree.
+    int step = 0;
+    for (; step < 64; ++step) {
+        if (bary[0] > 0 && bary[1] > 0 && bary[2] > 0) break;  // inside the face: a local minimum
+        const uint32_t* T = m.tris + 3 * std::size_t(cur);
+        uint32_t next = kInvalid;
+        double nd2 = d2, nb[3] = {0, 0, 0}, nbary[3] = {0, 0, 0};
+        // On an edge, only the triangles across it (usually one) are candidates: on this side the
+        // distance grows away from the edge. At a vertex: its whole fan.
+        const int on = (bary[0] > 0) + (bary[1] > 0) + (bary[2] > 0);
+        // On an edge (on == 2), the fan of its first vertex holds the triangles across it: those that
+        // also have the edge's second vertex ("other").
+        uint32_t other = kInvalid;
+        if (on == 2) other = bary[2] > 0 ? T[2] : T[1];
+        for (int i = 0; i < 3; ++i) {
+            if (!(bary[i] > 0)) continue;  // the nearest point is on the edge or vertex of the others
+            const uint32_t v = T[i];
+            if (v == other) break;
+            for (uint32_t j = m.vt_off[v]; j < m.vt_off[v + 1]; ++j) {
+                const uint32_t u = m.vt[j];
+                if (u == cur) continue;
+                if (other != kInvalid) {
+                    const uint32_t* U = m.tris + 3 * std::size_t(u);
+                    if (U[0] != other && U[1] != other && U[2] != other) continue;
+                }
+                double q[3], qb[3];
+                double e2 = m.to_triangle(p, u, q, qb);
+                if (e2 < nd2 || (e2 == nd2 && next != kInvalid && u < next)) {
+                    nd2 = e2, next = u;
+                    for (int k = 0; k < 3; ++k) nb[k] = q[k], nbary[k] = qb[k];
+                }
+            }
+        }
+        if (next == kInvalid) break;
+        cur = next, d2 = nd2;
+        for (int k = 0; k < 3; ++k) best[k] = nb[k], bary[k] = nbary[k];
+    }
+    if (step == 64 || d2 > radius * radius) return closest_within(p, radius);
+    return HitD{{best[0], best[1], best[2]}, cur, d2};
 }
 
 ClosestPointIndex::HitD ClosestPointIndex::closest_on_boundary(const double p[3], double radius) const {

@@ -54,6 +54,16 @@ public:
     /// all cores. Each result is independent of the thread count.
     void closest_batch(const float* points, std::size_t n, Hit* hits, int threads = 0) const;
 
+    /// Nearest point found by a walk over the indexed mesh from triangle `start` (a warm start: the
+    /// triangle p was last projected onto): while the nearest point of the current triangle is on
+    /// one of its edges or vertices, move to the nearest triangle around those vertices if it is
+    /// strictly nearer. The answer is a local minimum of the distance along the surface (the global
+    /// one when p moved little, and the one on p's own sheet in thin parts); the walk is deterministic
+    /// (ties: lower triangle index). Falls back to closest_within(p, radius) when start is kInvalid,
+    /// the walk is long, or its point is farther than radius. Thread-safe; the vertex -> triangle
+    /// lists are built on the first call.
+    HitD closest_walk(const double p[3], uint32_t start, double radius) const;
+
     /// Nearest point within `radius` of p on the boundary of the indexed mesh (its edges with one
     /// triangle); triangle == kInvalid if there is none, else the boundary edge's triangle. Thread-safe;
     /// the boundary is gathered on the first call (a sort of the edges), so closed meshes never pay.

@@ -55,18 +55,8 @@ struct Sums {
 
     void init(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters) {
         centre.assign(num_clusters, Centre{});
-        for (uint32_t i = 0; i < g.num_items(); ++i) {
-            const uint32_t k = labels[i];
-            if (k == kInvalid) continue;
-            const double w = g.weight(i);
-            const float* p = g.point(i);
-            Centre& c = centre[k];
-            c.s += w;
-            c.gx += w * p[0];
-            c.gy += w * p[1];
-            c.gz += w * p[2];
-            ++c.count;
-        }
+        for (uint32_t i = 0; i < g.num_items(); ++i)
+            if (labels[i] != kInvalid) accumulate(g, i, centre[labels[i]]);
         for (uint32_t k = 0; k < num_clusters; ++k) update(centre[k]);
     }
     uint32_t count(uint32_t k) const { return centre[k].count; }
@@ -76,16 +66,18 @@ struct Sums {
         c.y = c.gy * inv;
         c.z = c.gz * inv;
     }
-    void add(const ItemGraph& g, uint32_t i, uint32_t k) {
+    static void accumulate(const ItemGraph& g, uint32_t i, Centre& c) {
         const double w = g.weight(i);
         const float* p = g.point(i);
-        Centre& c = centre[k];
         c.s += w;
         c.gx += w * p[0];
         c.gy += w * p[1];
         c.gz += w * p[2];
         ++c.count;
-        update(c);
+    }
+    void add(const ItemGraph& g, uint32_t i, uint32_t k) {
+        accumulate(g, i, centre[k]);
+        update(centre[k]);
     }
     void remove(const ItemGraph& g, uint32_t i, uint32_t k) {
         Centre& c = centre[k];

@@ -233,7 +233,9 @@ uint64_t fix_zero_area(Mesh& out, const std::vector<float>& projected) {
 
 }  // namespace
 
-Result coarsen(const Mesh& input, const Options& options) {
+// `owned`, when given, is `input` itself, handed over by the caller: it is released once the clean-up has
+// made its own copy, so it does not sit under the clustering's peak (16 B per triangle and 12 per vertex).
+Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     const auto t_start = Clock::now();
     Result result;
     Stats& st = result.stats;
@@ -261,6 +263,7 @@ Result coarsen(const Mesh& input, const Options& options) {
     Adjacency adj0;
     Components comps;
     CleanResult cleaned = detail::clean(input, copt, &adj0, &comps);
+    if (owned) *owned = Mesh();  // from here on only st.input_* describe the input
     st.clean = cleaned.report;
     Mesh work = std::move(cleaned.mesh);
     std::vector<uint32_t> tri_origin = std::move(cleaned.triangle_origin);   // work triangle -> input triangle
@@ -478,7 +481,7 @@ Result coarsen(const Mesh& input, const Options& options) {
 
     // Cluster of every input item.
     if (options.items == ItemKind::triangles) {
-        result.cluster_of_item.assign(input.num_triangles(), kInvalid);
+        result.cluster_of_item.assign(st.input_triangles, kInvalid);
         // An input triangle refined into several takes the cluster of its first piece.
         for (size_t w = 0; w < tri_origin.size(); ++w) {
             uint32_t o = tri_origin[w];
@@ -486,14 +489,21 @@ Result coarsen(const Mesh& input, const Options& options) {
             if (result.cluster_of_item[o] == kInvalid) result.cluster_of_item[o] = dual.cluster_of_item[w];
         }
     } else {
-        result.cluster_of_item.assign(input.num_vertices(), kInvalid);
-        for (size_t v = 0; v < input.num_vertices(); ++v)
+        result.cluster_of_item.assign(st.input_vertices, kInvalid);
+        for (size_t v = 0; v < st.input_vertices; ++v)
             if (vert_of_input[v] != kInvalid) result.cluster_of_item[v] = dual.cluster_of_item[vert_of_input[v]];
     }
     result.mesh = std::move(out);
     st.seconds_total = since(t_start);
     report(options, "done", 1);
     return result;
+}
+
+Result coarsen(const Mesh& mesh, const Options& options) { return coarsen_impl(mesh, nullptr, options); }
+
+Result coarsen(Mesh&& mesh, const Options& options) {
+    Mesh owned = std::move(mesh);
+    return coarsen_impl(owned, &owned, options);
 }
 
 }  // namespace meshcvd

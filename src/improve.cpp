@@ -5,8 +5,12 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cassert>
+#include <chrono>
 #include <cmath>
+#include <cstring>
+#include <memory>
 #include <vector>
 
 #include "adjacency.hpp"
@@ -74,19 +78,23 @@ int valence_error(int va, int vb, int vc, int vd) {
 // Sine of the smallest angle of triangle (a, b, c); 0 when degenerate. The smallest angle is at most 60
 // degrees, where the sine is increasing, so sines compare as the angles do (and asin was a third of the
 // flip passes' time).
-double min_angle(V3 a, V3 b, V3 c) {
-    double la = norm(b - c), lb = norm(c - a), lc = norm(a - b);
-    double area2 = norm(cross(b - a, c - a));
-    if (!(area2 > 0) || la == 0 || lb == 0 || lc == 0) return 0;
+inline double min_angle(V3 a, V3 b, V3 c) {
+    // Squared lengths and the squared doubled area: one square root instead of four (min_angle was
+    // among the top of the profile: flips, smoothing checks and the polish all call it).
+    V3 ab = b - a, ac = c - a, bc = c - b;
+    const double la2 = dot(bc, bc), lb2 = dot(ac, ac), lc2 = dot(ab, ab);
+    V3 n = cross(ab, ac);
+    const double area2_sq = dot(n, n);
+    if (!(area2_sq > 0) || la2 == 0 || lb2 == 0 || lc2 == 0) return 0;
     // The smallest angle is opposite the shortest edge; its sine is area2 / (product of the two others).
-    double s;
-    if (la <= lb && la <= lc)
-        s = area2 / (lb * lc);
-    else if (lb <= lc)
-        s = area2 / (la * lc);
+    double s2;
+    if (la2 <= lb2 && la2 <= lc2)
+        s2 = area2_sq / (lb2 * lc2);
+    else if (lb2 <= lc2)
+        s2 = area2_sq / (la2 * lc2);
     else
-        s = area2 / (la * lb);
-    return std::min(1.0, s);
+        s2 = area2_sq / (la2 * lb2);
+    return s2 >= 1 ? 1.0 : std::sqrt(s2);
 }
 
 // Compact corner table: T[c] is the vertex of corner c = 3t + i; opp[c] is the corner across the edge
@@ -189,6 +197,11 @@ public:
         return {p[0], p[1], p[2]};
     }
 
+    // Sine of triangle t's smallest angle.
+    double tri_min(const std::vector<uint32_t>& T, uint32_t t) const {
+        return min_angle(pos(T[3 * t]), pos(T[3 * t + 1]), pos(T[3 * t + 2]));
+    }
+
     // Area-weighted normal (unnormalized) of the fan of corner c's vertex.
     V3 ring_normal(const CornerTable& ct, uint32_t c) const {
         V3 n{0, 0, 0};
@@ -199,132 +212,319 @@ public:
         return n;
     }
 
-    // One sweep over all edges in corner order; returns the number of flips.
-    uint64_t flip_pass(CornerTable& ct) {
+    // Whether the edge of corner c0 (c0 < opp[c0]) should flip, as a key: 0 for no, else higher keys
+    // are better flips (the gain in the pair's smaller minimum-angle sine, then the lower corner).
+    // Reads the mesh only, so all edges can be judged at once.
+    uint64_t flip_key(const CornerTable& ct, uint32_t c0, double cos_max) const {
+        const std::vector<uint32_t>& T = ct.T;
+        uint32_t d0 = ct.opp[c0];
+        if (d0 == kInvalid || d0 < c0) return 0;
+        uint32_t n0 = next_corner(c0), p0 = prev_corner(c0);
+        uint32_t vc = T[c0], va = T[n0], vb = T[p0], vd = T[d0];
+        assert(T[next_corner(d0)] == vb && T[prev_corner(d0)] == va);
+        if (vc == vd || ct.locked[va] || ct.locked[vb] || ct.locked[vc] || ct.locked[vd]) return 0;
+        if (ct.valence[va] <= 3 || ct.valence[vb] <= 3) return 0;
+        V3 a = pos(va), b = pos(vb), c = pos(vc), d = pos(vd);
+        // Old pair (a, b, c), (b, a, d); new pair (c, a, d), (d, b, c).
+        V3 o0 = cross(b - a, c - a), o1 = cross(a - b, d - b);
+        const int e_val =
+            valence_error(int(ct.valence[va]), int(ct.valence[vb]), int(ct.valence[vc]), int(ct.valence[vd]));
+        const bool delaunay_only = !(opt_.valence_flips && e_val < 0);
+        if (delaunay_only) {
+            // The usual case first, without square roots: both opposite angles acute and one
+            // cotangent alone over 0.05 passes the test below (was about a third of the flip time).
+            const double dc = dot(a - c, b - c), dd = dot(a - d, b - d), s0 = dot(o0, o0), s1 = dot(o1, o1);
+            if (dc >= 0 && dd >= 0 && s0 > 0 && s1 > 0 && (dc * dc > 0.0025 * s0 || dd * dd > 0.0025 * s1))
+                return 0;
+        }
+        double lo0 = norm(o0), lo1 = norm(o1);
+        // Unless the valences gain, only a flip of a non-Delaunay edge can raise the smaller angle
+        // (Lawson: in the plane, the Delaunay diagonal of a convex quad maximizes it). An edge whose
+        // opposite angles sum clearly under 180 degrees (cot c + cot d > 0.05) is skipped before the
+        // two min_angle calls: most edges, and this was most of the flip time.
+        if (delaunay_only && lo0 > 0 && lo1 > 0 && dot(a - c, b - c) / lo0 + dot(a - d, b - d) / lo1 > 0.05)
+            return 0;
+        V3 w0 = cross(a - c, d - c), w1 = cross(b - d, c - d);
+        double lw0 = norm(w0), lw1 = norm(w1);
+        if (!(lw0 > 0) || !(lw1 > 0)) return 0;
+        // The old pair's smallest angles only now, for the few edges that get here (a pass over all
+        // triangles at each of the ~20 flip calls cost more than the tests themselves).
+        const double m_old0 = tri_min(T, c0 / 3), m_old1 = tri_min(T, d0 / 3);
+        const double q_old = std::min(m_old0, m_old1);
+        const double q_new = std::min(min_angle(c, a, d), min_angle(d, b, c));
+        // A margin so that near-cocircular quads do not flip back and forth between passes.
+        // Min-angle flips (Delaunay-like), and, when valence_flips, flips that bring the four
+        // valences closer to 6 at a bounded angle cost: irregular valences cap what smoothing can
+        // reach. The two rules are made consistent so that no flip undoes another: a valence flip
+        // costs at most a factor kValenceCost of the smaller minimum angle, and a min-angle flip
+        // that raises the valence error must gain more than that factor.
+        bool better;
+        if (!opt_.valence_flips)
+            better = q_new > q_old + 1e-4;
+        else
+            better =
+                (e_val < 0 && q_new >= kValenceCost * q_old && (q_new >= valence_floor_ || q_new >= q_old)) ||
+                (e_val == 0 && q_new > q_old + 1e-4) || (q_new * kValenceCost > q_old + 1e-4);
+        if (!better) return 0;
+        // Never across a crease or a fold: the old and the new pair must both be nearly flat, and the
+        // new triangles must face the way the old ones did. A sliver's normal says nothing about the
+        // surface (three nearly collinear points on a curve span a plane across it), so slivers are
+        // left out of the old-pair test, and when both are slivers the rings of a and b decide.
+        const bool ok0 = lo0 > 0 && m_old0 >= kReliableAngle, ok1 = lo1 > 0 && m_old1 >= kReliableAngle;
+        if (ok0 && ok1 && dot(o0, o1) < cos_max * lo0 * lo1) return 0;
+        if (dot(w0, w1) < cos_max * lw0 * lw1) return 0;
+        V3 ref = o0 + o1;  // area-weighted
+        if (!ok0 && !ok1) ref = ring_normal(ct, n0) + ring_normal(ct, p0);
+        double lref = norm(ref);
+        if (!(lref > 0)) return 0;
+        if (dot(w0, ref) < cos_max * lw0 * lref || dot(w1, ref) < cos_max * lw1 * lref) return 0;
+        if (ct.has_edge(c0, vd)) return 0;  // would duplicate an edge: non-manifold
+        // Valence flips first (they are the ones a min-angle flip next to them could spoil), then by gain.
+        float score = float(q_new - q_old + (e_val < 0 ? 4.0 : 2.0));
+        uint32_t bits;
+        std::memcpy(&bits, &score, sizeof bits);  // positive floats order as their bits
+        return (uint64_t(bits) << 32) | uint64_t(0xffffffffu - c0);
+    }
+
+    // Flips edge c0 -> (c, d). t0 = (c, a, d) keeps corners c0 n0 p0, t1 = (d, b, c) keeps d0 n1 p1.
+    // Writes only the two triangles, the opp slots of their outer neighbours and the four vertices'
+    // valences: flips with pairwise disjoint vertices can run at once.
+    void apply_flip(CornerTable& ct, uint32_t c0) {
+        std::vector<uint32_t>& T = ct.T;
+        uint32_t d0 = ct.opp[c0];
+        uint32_t n0 = next_corner(c0), p0 = prev_corner(c0), n1 = next_corner(d0), p1 = prev_corner(d0);
+        uint32_t vc = T[c0], va = T[n0], vb = T[p0], vd = T[d0];
+        uint32_t x1 = ct.opp[n0], x3 = ct.opp[n1];
+        T[p0] = vd;
+        T[p1] = vc;
+        ct.opp[c0] = x3;
+        if (x3 != kInvalid) ct.opp[x3] = c0;
+        ct.opp[d0] = x1;
+        if (x1 != kInvalid) ct.opp[x1] = d0;
+        ct.opp[n0] = n1;
+        ct.opp[n1] = n0;
+        --ct.valence[va];
+        --ct.valence[vb];
+        ++ct.valence[vc];
+        ++ct.valence[vd];
+    }
+
+    // Edge flips in parallel rounds, deterministic at any thread count: every active edge is judged
+    // on the same mesh (flip_key), a candidate flips when its key is the largest of all candidates at
+    // each of its four vertices (so the flips of a round share no vertex and do not interact), and the
+    // next round judges only the edges near a flip and the candidates that waited. At most max_rounds
+    // rounds; returns the number of flips.
+    // When `moved` is given (vertices moved since the last call) and that call ran until no edge was
+    // left to judge, only the edges that can have changed are judged at first: an edge's key reads
+    // the positions of its quad and of its two ends' rings, so the edges at the closed 1-rings of
+    // the moved vertices. Same flips as judging all edges (most of which cannot flip).
+    uint64_t flip_rounds(CornerTable& ct, uint32_t max_rounds, const std::vector<uint8_t>* moved = nullptr) {
         const double cos_max = std::cos(opt_.flip_max_normal_angle_deg * kPi / 180.0);
         std::vector<uint32_t>& T = ct.T;
         const uint32_t nc = static_cast<uint32_t>(T.size());
-        uint64_t flips = 0;
-        // Each triangle's smallest angle, kept up to date through the flips: half the min_angle calls
-        // (they were the largest part of the flip passes' time).
-        tmin_.resize(nc / 3);
-        parallel(nc / 3, [&](uint32_t t) {
-            tmin_[t] = min_angle(pos(T[3 * t]), pos(T[3 * t + 1]), pos(T[3 * t + 2]));
-        });
-        for (uint32_t c0 = 0; c0 < nc; ++c0) {
-            uint32_t d0 = ct.opp[c0];
-            if (d0 == kInvalid || d0 < c0) continue;
-            uint32_t n0 = next_corner(c0), p0 = prev_corner(c0), n1 = next_corner(d0), p1 = prev_corner(d0);
-            uint32_t vc = T[c0], va = T[n0], vb = T[p0], vd = T[d0];
-            assert(T[n1] == vb && T[p1] == va);
-            if (vc == vd || ct.locked[va] || ct.locked[vb] || ct.locked[vc] || ct.locked[vd]) continue;
-            if (ct.valence[va] <= 3 || ct.valence[vb] <= 3) continue;
-            V3 a = pos(va), b = pos(vb), c = pos(vc), d = pos(vd);
-            // Old pair (a, b, c), (b, a, d); new pair (c, a, d), (d, b, c).
-            V3 o0 = cross(b - a, c - a), o1 = cross(a - b, d - b);
-            V3 w0 = cross(a - c, d - c), w1 = cross(b - d, c - d);
-            double lo0 = norm(o0), lo1 = norm(o1), lw0 = norm(w0), lw1 = norm(w1);
-            if (!(lw0 > 0) || !(lw1 > 0)) continue;
-            const double m_old0 = tmin_[c0 / 3], m_old1 = tmin_[d0 / 3];
-            const double q_old = std::min(m_old0, m_old1);
-            const double m_new0 = min_angle(c, a, d), m_new1 = min_angle(d, b, c);
-            const double q_new = std::min(m_new0, m_new1);
-            // A margin so that near-cocircular quads do not flip back and forth between passes.
-            // Min-angle flips (Delaunay-like), and, when valence_flips, flips that bring the four
-            // valences closer to 6 at a bounded angle cost: irregular valences cap what smoothing can
-            // reach. The two rules are made consistent so that no flip undoes another: a valence flip
-            // costs at most a factor kValenceCost of the smaller minimum angle, and a min-angle flip
-            // that raises the valence error must gain more than that factor.
-            const int e_val = valence_error(int(ct.valence[va]), int(ct.valence[vb]), int(ct.valence[vc]),
-                                            int(ct.valence[vd]));
-            bool better;
-            if (!opt_.valence_flips)
-                better = q_new > q_old + 1e-4;
-            else
-                better = (e_val < 0 && q_new >= kValenceCost * q_old) ||
-                         (e_val == 0 && q_new > q_old + 1e-4) || (q_new * kValenceCost > q_old + 1e-4);
-            if (!better) continue;
-            // Never across a crease or a fold: the old and the new pair must both be nearly flat, and the
-            // new triangles must face the way the old ones did. A sliver's normal says nothing about the
-            // surface (three nearly collinear points on a curve span a plane across it), so slivers are
-            // left out of the old-pair test, and when both are slivers the rings of a and b decide.
-            const bool ok0 = lo0 > 0 && m_old0 >= kReliableAngle, ok1 = lo1 > 0 && m_old1 >= kReliableAngle;
-            if (ok0 && ok1 && dot(o0, o1) < cos_max * lo0 * lo1) continue;
-            if (dot(w0, w1) < cos_max * lw0 * lw1) continue;
-            V3 ref = o0 + o1;  // area-weighted
-            if (!ok0 && !ok1) ref = ring_normal(ct, n0) + ring_normal(ct, p0);
-            double lref = norm(ref);
-            if (!(lref > 0)) continue;
-            if (dot(w0, ref) < cos_max * lw0 * lref || dot(w1, ref) < cos_max * lw1 * lref) continue;
-            if (ct.has_edge(c0, vd)) continue;  // would duplicate an edge: non-manifold
-            // Flip: t0 = (c, a, d) keeps corners c0 n0 p0, t1 = (d, b, c) keeps d0 n1 p1.
-            uint32_t x1 = ct.opp[n0], x3 = ct.opp[n1];
-            T[p0] = vd;
-            T[p1] = vc;
-            ct.opp[c0] = x3;
-            if (x3 != kInvalid) ct.opp[x3] = c0;
-            ct.opp[d0] = x1;
-            if (x1 != kInvalid) ct.opp[x1] = d0;
-            ct.opp[n0] = n1;
-            ct.opp[n1] = n0;
-            --ct.valence[va];
-            --ct.valence[vb];
-            ++ct.valence[vc];
-            ++ct.valence[vd];
-            tmin_[c0 / 3] = m_new0;
-            tmin_[d0 / 3] = m_new1;
-            ++flips;
+        const uint32_t nv = static_cast<uint32_t>(ct.valence.size());
+        std::vector<uint32_t>& active = fr_active_;
+        active.clear();
+        emark_.resize(nc, 0);  // zero between calls: every use clears its marks
+        if (moved && flips_converged_) {
+            std::vector<uint8_t>& ring = fr_ring_;
+            ring.assign(nv, 0);
+            for (uint32_t c = 0; c < nc; c += 3)
+                if ((*moved)[T[c]] || (*moved)[T[c + 1]] || (*moved)[T[c + 2]])
+                    ring[T[c]] = ring[T[c + 1]] = ring[T[c + 2]] = 1;
+            for (uint32_t c = 0; c < nc; c += 3)
+                if (ring[T[c]] || ring[T[c + 1]] || ring[T[c + 2]])
+                    for (uint32_t y = c; y < c + 3; ++y)
+                        if (ct.opp[y] != kInvalid) emark_[std::min(y, ct.opp[y])] = 1;
+            for (uint32_t c = 0; c < nc; ++c)
+                if (emark_[c]) emark_[c] = 0, active.push_back(c);
+        } else {
+            compact(nc, active, [&](uint32_t c) { return ct.opp[c] != kInvalid && c < ct.opp[c]; });
         }
+        // Per-vertex scratch kept across calls (zero between rounds: every round clears what it set);
+        // fresh arrays cost page faults at each of the ~20 calls (large N).
+        if (vmax_size_ != nv) {
+            vmax_.reset(new std::atomic<uint64_t>[nv]);
+            for (uint32_t v = 0; v < nv; ++v) vmax_[v].store(0, std::memory_order_relaxed);
+            vmax_size_ = nv;
+            touched_.assign(nv, 0);
+        }
+        std::atomic<uint64_t>* vmax = vmax_.get();
+        std::vector<uint8_t>& touched = touched_;
+        std::vector<uint64_t>& key = fr_key_;
+        std::vector<uint8_t>& sel = fr_sel_;
+        std::vector<uint8_t>& wait = fr_wait_;
+        auto quad = [&](uint32_t c0, uint32_t* v) {
+            v[0] = T[c0], v[1] = T[next_corner(c0)], v[2] = T[prev_corner(c0)], v[3] = T[ct.opp[c0]];
+        };
+        uint64_t flips = 0;
+        for (uint32_t round = 0; round < max_rounds && !active.empty(); ++round) {
+            const uint32_t na = static_cast<uint32_t>(active.size());
+            key.assign(na, 0);
+            sel.assign(na, 0);
+            parallel(na, [&](uint32_t i) {
+                uint64_t k = flip_key(ct, active[i], cos_max);
+                key[i] = k;
+                if (!k) return;
+                uint32_t v[4];
+                quad(active[i], v);
+                for (uint32_t x : v) {
+                    uint64_t cur = vmax[x].load(std::memory_order_relaxed);
+                    while (cur < k && !vmax[x].compare_exchange_weak(cur, k, std::memory_order_relaxed)) {
+                    }
+                }
+            });
+            parallel(na, [&](uint32_t i) {
+                if (!key[i]) return;
+                uint32_t v[4];
+                quad(active[i], v);
+                bool win = true;
+                for (uint32_t x : v) win = win && vmax[x].load(std::memory_order_relaxed) == key[i];
+                sel[i] = win;
+            });
+            parallel(na, [&](uint32_t i) {
+                if (!key[i]) return;
+                uint32_t v[4];
+                quad(active[i], v);
+                for (uint32_t x : v) vmax[x].store(0, std::memory_order_relaxed);
+                if (!sel[i]) return;
+                for (uint32_t x : v) touched[x] = 1;  // distinct per selected flip: no race
+            });
+            uint64_t round_flips = 0;
+            parallel(na, [&](uint32_t i) {
+                if (sel[i]) apply_flip(ct, active[i]);
+            });
+            // Next round: the waiting candidates away from this round's flips, and every edge of the
+            // triangles around a flipped quad's vertices (their valences, triangles or edges changed).
+            // (The test of the waiting candidates is parallel, its gathering a serial scan of bytes: the
+            // first round of each call is over all edges.)
+            wait.assign(na, 0);
+            parallel(na, [&](uint32_t i) {
+                if (!key[i] || sel[i]) return;
+                uint32_t v[4];
+                quad(active[i], v);
+                wait[i] = !touched[v[0]] && !touched[v[1]] && !touched[v[2]] && !touched[v[3]];
+            });
+            std::vector<uint32_t>& next = fr_next_;
+            next.clear();
+            std::vector<uint32_t>& flipped = fr_flipped_;
+            flipped.clear();
+            compact(na, flipped, [&](uint32_t i) { return sel[i] != 0; });
+            compact(na, next, [&](uint32_t i) { return wait[i] != 0; });
+            for (uint32_t& e : next) e = active[e], emark_[e] = 1;
+            round_flips = flipped.size();
+            for (uint32_t i : flipped) {
+                const uint32_t c0 = active[i], n0 = next_corner(c0), p0 = prev_corner(c0);
+                // After the flip, corners c0 (c), n0 (a), p0 (d) and, across, n1 (b) hold the four
+                // vertices.
+                const uint32_t n1 = ct.opp[n0];
+                for (uint32_t start : {c0, n0, p0, n1})
+                    ct.for_each_fan_corner(start, [&](uint32_t x) {
+                        const uint32_t t3 = x - x % 3;
+                        for (uint32_t y = t3; y < t3 + 3; ++y) {
+                            uint32_t o = ct.opp[y];
+                            if (o == kInvalid) continue;
+                            const uint32_t e = std::min(y, o);
+                            if (!emark_[e]) emark_[e] = 1, next.push_back(e);
+                        }
+                    });
+            }
+            for (uint32_t i : flipped) {
+                const uint32_t c0 = active[i], n0 = next_corner(c0), p0 = prev_corner(c0);
+                touched[T[c0]] = touched[T[n0]] = touched[T[p0]] = touched[T[ct.opp[n0]]] = 0;
+            }
+            // Distinct already (marked): in corner order by a scan of the marks when many (the first
+            // round of a call can gather a million), else by a sort.
+            if (next.size() > nc / 32) {
+                next.clear();
+                for (uint32_t c = 0; c < nc; ++c)
+                    if (emark_[c]) emark_[c] = 0, next.push_back(c);
+            } else {
+                std::sort(next.begin(), next.end());
+                for (uint32_t e : next) emark_[e] = 0;
+            }
+            active.swap(next);
+            flips += round_flips;
+        }
+        flips_converged_ = active.empty();
         return flips;
     }
 
     // One Jacobi step of tangential smoothing followed by projection onto the input (all vertices read
     // the old positions, so the result does not depend on the order or the thread count).
-    uint64_t smooth_step(const CornerTable& ct) {
+    uint64_t smooth_step(const CornerTable& ct, bool project) {
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
         const std::vector<uint32_t>& T = m_.triangles;
-        std::vector<uint32_t> vt_off, vt;
+        // Buffers kept across steps: fresh ones cost page faults at every step (large N).
+        SmoothBuffers& B = sb_;
+        std::vector<uint32_t>& vt_off = B.vt_off;
+        std::vector<uint32_t>& vt = B.vt;
         build_vertex_triangles(m_, vt_off, vt);
 
-        std::vector<V3> tn(nf);  // area-weighted (unnormalized) triangle normals, old positions
-        std::vector<double> tarea(nf), tmin(nf);
+        std::vector<V3>& tn = B.tn;  // area-weighted (unnormalized) triangle normals, old positions
+        std::vector<double>& tarea = B.tarea;
+        tn.resize(nf), tarea.resize(nf);
         parallel(nf, [&](uint32_t t) {
             V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
             tn[t] = cross(b - a, c - a);
             tarea[t] = 0.5 * norm(tn[t]);
-            tmin[t] = min_angle(a, b, c);
         });
         // Fixed vertices: locked, on a boundary, or on a crease. A crease shows in the spread of the
         // ring's unit normals weighted by area (slivers weigh little, so their odd normals do not
         // count): two sheets meeting at dihedral angle theta in equal parts give a second eigenvalue
         // of sin^2(theta / 2); half of that for the feature angle is the threshold (unequal parts).
-        std::vector<uint8_t> fixed(ct.locked);
-        for (uint32_t c = 0; c < 3 * nf; ++c)
-            if (ct.opp[c] == kInvalid) fixed[T[next_corner(c)]] = fixed[T[prev_corner(c)]] = 1;
+        std::vector<uint8_t>& fixed = B.fixed;
+        fixed.assign(ct.locked.begin(), ct.locked.end());
+        // Boundary vertices with exactly two boundary edges slide along the boundary (onto the input's
+        // boundary: issue #4 keeps boundary loops on it); others on a boundary are held. Holding them
+        // all kept the worst triangles of open meshes (bunny_zipper) at the holes.
+        std::vector<uint32_t>& bnb = B.bnb;
+        std::vector<uint8_t>& bcount = B.bcount;
+        bnb.assign(2 * std::size_t(nv), kInvalid);
+        bcount.assign(nv, 0);
+        for (uint32_t c = 0; c < 3 * nf; ++c) {
+            if (ct.opp[c] != kInvalid) continue;
+            const uint32_t u = T[next_corner(c)], w = T[prev_corner(c)];
+            for (auto [x, y] : {std::pair<uint32_t, uint32_t>{u, w}, {w, u}}) {
+                if (bcount[x] < 2) bnb[2 * std::size_t(x) + bcount[x]] = y;
+                bcount[x] = uint8_t(std::min(3, bcount[x] + 1));
+            }
+        }
+        for (uint32_t v = 0; v < nv; ++v)
+            if (bcount[v] != 0 && (bcount[v] != 2 || !opt_.slide_boundaries)) fixed[v] = 1;
         const double sh = std::sin(opt_.feature_angle_deg * kPi / 360.0);
         const double crease_lambda = 0.5 * sh * sh;
-        std::vector<V3> vn(nv, V3{0, 0, 0});  // unit vertex normals, old positions
-        // 0: free (tangential), 1: slides along a crease line, 2: held (corner, boundary, locked).
-        std::vector<uint8_t> kind(nv, 0);
+        std::vector<V3>& vn = B.vn;  // unit vertex normals, old positions
+        vn.assign(nv, V3{0, 0, 0});
+        // 0: free (tangential), 1: slides along a crease line, 2: held (corner, boundary, locked),
+        // 3: slides along the boundary.
+        std::vector<uint8_t>& kind = B.kind;
+        kind.assign(nv, 0);
         for (uint32_t v = 0; v < nv; ++v)
-            if (fixed[v]) kind[v] = 2;
+            if (fixed[v])
+                kind[v] = 2;
+            else if (bcount[v] == 2)
+                kind[v] = 3;
         parallel(nv, [&](uint32_t v) {
             Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
             V3 n{0, 0, 0};
             double sa = 0;
+            // The spread only where it can matter (most vertices are no crease candidates).
+            const bool spread = kind[v] < 2 && input_crease_[v];
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
                 uint32_t t = vt[i];
                 if (!(tarea[t] > 0)) continue;
                 n = n + tn[t];
+                sa += tarea[t];
+                if (!spread) continue;
                 V3 u = (1.0 / (2 * tarea[t])) * tn[t];
                 Eigen::Vector3d e(u.x, u.y, u.z);
                 C += tarea[t] * e * e.transpose();
-                sa += tarea[t];
             }
             double ln = norm(n);
             if (ln > 0) vn[v] = (1.0 / ln) * n;
-            if (!(sa > 0) || kind[v] == 2) return;
+            if (!(sa > 0) || kind[v] >= 2 || !input_crease_[v]) return;
             Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
             es.computeDirect(C / sa, Eigen::EigenvaluesOnly);
             // ascending: [1] is the middle one. The input must agree (see input_creases()). A crease
@@ -332,16 +532,27 @@ public:
             // let go: holding it would keep the sliver for good.
             bool sliver = false;
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
-                sliver = sliver || tmin[vt[i]] < kReliableAngle;
+                sliver = sliver || tri_min(T, vt[i]) < kReliableAngle;
             if (es.eigenvalues()[1] > crease_lambda && input_crease_[v] && !sliver)
                 kind[v] = opt_.slide_creases ? 1 : 2;
         });
 
         const double cos_feature = std::cos(opt_.feature_angle_deg * kPi / 180.0);
-        std::vector<float> old = m_.positions;
-        std::vector<float> next = m_.positions;
+        std::vector<float>& old = B.old;
+        std::vector<float>& next = B.next;
+        auto old_pos = [&](uint32_t v) {
+            const float* q = old.data() + 3 * std::size_t(v);
+            return V3{q[0], q[1], q[2]};
+        };
+        std::vector<double>& old_drift = B.old_drift;
+        old.assign(m_.positions.begin(), m_.positions.end());
+        next.assign(m_.positions.begin(), m_.positions.end());
+        old_drift.assign(drift_.begin(), drift_.end());
         const double wgt = opt_.smoothing_weight;
-        std::vector<uint8_t> held(nv, 0);
+        std::vector<uint8_t>& held = B.held;
+        std::vector<uint8_t>& ridge = B.ridge;
+        held.assign(nv, 0), ridge.assign(nv, 0);
+        crease_nb_.assign(2 * std::size_t(nv), kInvalid);
         parallel(nv, [&](uint32_t v) {
             if (kind[v] == 2 || vt_off[v] == vt_off[v + 1]) {
                 held[v] = 1;
@@ -350,10 +561,12 @@ public:
             V3 p = pos(v), g{0, 0, 0};
             double sa = 0, sl = 0;
             uint32_t ne = 0;
+            const bool need_len = project || kind[v] == 3;
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
                 uint32_t t = vt[i];
                 V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
-                sl += norm(a - p) + norm(b - p) + norm(c - p);  // the two edges at v (and 0)
+                // The two edges at v (and 0); the length only sizes the projection's search.
+                if (need_len) sl += norm(a - p) + norm(b - p) + norm(c - p);
                 ne += 2;
                 if (!(tarea[t] > 0)) continue;
                 V3 x = (1.0 / 3.0) * (a + b + c);
@@ -364,8 +577,8 @@ public:
                     // circumcentre far outside its (obtuse) triangle is pulled back to the centroid.
                     V3 ab = b - a, ac = c - a, nn = tn[t];
                     double n2 = dot(nn, nn);
-                    V3 cc = a + (1.0 / (2 * n2)) *
-                                    (dot(ac, ac) * cross(nn, ab) + dot(ab, ab) * cross(ac, nn));
+                    V3 cc =
+                        a + (1.0 / (2 * n2)) * (dot(ac, ac) * cross(nn, ab) + dot(ab, ab) * cross(ac, nn));
                     V3 d = cc - x;
                     double r2 = std::max({dot(a - x, a - x), dot(b - x, b - x), dot(c - x, c - x)});
                     if (dot(d, d) > r2) d = std::sqrt(r2 / dot(d, d)) * d;
@@ -412,43 +625,97 @@ public:
                         }
                     }
                 }
-                if (many || nw != 2) {
+                if (!many && nw == 0) {
+                    // Bent, but on no crease line (a ridge rounded at this resolution): held by the
+                    // smoothing (freed, such vertices slid off the ridges: Hausdorff distance of
+                    // max_planck 0.94% -> 1.11%, dragon 0.65% -> 0.84%), free for the polish's small
+                    // moves (held, the worst triangle of horse -> 5000 stayed at 20 degrees).
                     held[v] = 1;
+                    ridge[v] = 1;
                     return;
+                } else {
+                    if (many || nw != 2) {
+                        held[v] = 1;
+                        return;
+                    }
+                    V3 a = pos(w[0]), b = pos(w[1]), dir = b - a;
+                    double ld = norm(dir);
+                    if (!(ld > 0)) {
+                        held[v] = 1;
+                        return;
+                    }
+                    crease_nb_[2 * std::size_t(v)] = w[0], crease_nb_[2 * std::size_t(v) + 1] = w[1];
+                    dir = (1.0 / ld) * dir;
+                    dlt = wgt * dot(0.5 * (a + b) - p, dir) * dir;
                 }
-                V3 a = pos(w[0]), b = pos(w[1]), dir = b - a;
+            } else if (kind[v] == 3) {
+                // Along the boundary, to the middle of its two boundary neighbours, then onto the
+                // input's boundary (never farther than the local edge length).
+                V3 a = pos(bnb[2 * std::size_t(v)]), b = pos(bnb[2 * std::size_t(v) + 1]), dir = b - a;
                 double ld = norm(dir);
-                if (!(ld > 0)) {
+                // A boundary corner (the boundary turns by more than the feature angle) is held.
+                V3 ea = p - a, eb = b - p;
+                const bool corner = !(dot(ea, eb) > cos_feature * norm(ea) * norm(eb));
+                if (!(ld > 0) || corner) {
                     held[v] = 1;
                     return;
                 }
                 dir = (1.0 / ld) * dir;
-                dlt = wgt * dot(0.5 * (a + b) - p, dir) * dir;
+                V3 q = p + wgt * dot(0.5 * (a + b) - p, dir) * dir;
+                double qd[3] = {q.x, q.y, q.z};
+                ClosestPointIndex::HitD h = index_.closest_on_boundary(qd, sl / ne);
+                if (h.triangle == kInvalid) {
+                    held[v] = 1;
+                    return;
+                }
+                for (int k = 0; k < 3; ++k) next[3 * std::size_t(v) + k] = static_cast<float>(h.point[k]);
+                return;
             } else {
                 dlt = dlt - dot(dlt, n) * n;  // tangential only: the surface is kept by the projection
             }
             V3 q = p + dlt;
+            drift_[v] += norm(dlt);
+            if (!project) {
+                // A tangential step leaves the surface only to second order in the step: the
+                // projection can wait for a later step (the queries were most of the smoothing time).
+                next[3 * std::size_t(v)] = float(q.x), next[3 * std::size_t(v) + 1] = float(q.y),
+                         next[3 * std::size_t(v) + 2] = float(q.z);
+                return;
+            }
             // Search no farther than the local edge length: the closest point of a far sheet (thin
             // parts) must not capture the vertex.
-            // p is (nearly) on the input, so the surface is within about |dlt| of q: a search that
-            // small visits far fewer BVH nodes, and when it finds a point it is the same point the
-            // wide search would give (the closest within any radius that holds one).
+            // The vertex was on the input before its last drift_ of tangential moves, so the surface is
+            // within about that of q: a search that small visits far fewer BVH nodes, and when it finds
+            // a point it is the same point the wide search would give (the closest within any radius
+            // that holds one).
             double radius = sl / ne;
             double qd[3] = {q.x, q.y, q.z};
-            double near_radius = 1.5 * norm(dlt) + 1e-3 * radius;
+            double near_radius = 1.5 * drift_[v] + 1e-3 * radius;
             ClosestPointIndex::HitD h{{0, 0, 0}, kInvalid, 0};
-            if (near_radius < radius) h = index_.closest_within(qd, near_radius);
-            if (h.triangle == kInvalid) h = index_.closest_within(qd, radius);
+            if (last_tri_[v] != kInvalid) {
+                // Warm start: a walk over the input from the triangle of the last projection (a full
+                // point query per vertex and projection was most of the smoothing time).
+                h = index_.closest_walk(qd, last_tri_[v], radius);
+            } else {
+                if (near_radius < radius) h = index_.closest_within(qd, near_radius);
+                if (h.triangle == kInvalid) h = index_.closest_within(qd, radius);
+            }
             if (h.triangle == kInvalid) return;
+            last_tri_[v] = h.triangle;
+            drift_[v] = 0;
             for (int k = 0; k < 3; ++k) next[3 * std::size_t(v) + k] = static_cast<float>(h.point[k]);
         });
         fixed_count_ = static_cast<uint32_t>(std::count(held.begin(), held.end(), uint8_t(1)));
+        kind_ = kind;
+        for (uint32_t v = 0; v < nv; ++v)
+            if (held[v]) kind_[v] = ridge[v] ? 0 : 2;
 
         // Undo moves that turn a triangle against the surface (over 60 degrees from its vertices' old
         // normals) or make it a sliver it was not; repeat, as undoing one move can spoil another.
         const double slim = 0.5 * kReliableAngle;
         uint64_t reverted = 0;
-        std::vector<uint8_t> bad(nf);
+        std::vector<uint8_t>& bad = B.bad;
+        bad.resize(nf);
         for (int round = 0; round < 20; ++round) {
             m_.positions.swap(next);  // evaluate with the new positions
             parallel(nf, [&](uint32_t t) {
@@ -457,7 +724,9 @@ public:
                 V3 nn = cross(b - a, c - a), ref = vn[i] + vn[j] + vn[k];
                 double l = norm(nn) * norm(ref);
                 double m = min_angle(a, b, c);
-                bad[t] = !(dot(nn, ref) > 0.5 * l) || (m < slim && m < tmin[t]);
+                // The old smallest angle (from `old`) only for the few that are slim now.
+                bad[t] = !(dot(nn, ref) > 0.5 * l) ||
+                         (m < slim && m < min_angle(old_pos(i), old_pos(j), old_pos(k)));
             });
             m_.positions.swap(next);
             uint64_t undone = 0;
@@ -469,6 +738,7 @@ public:
                     const float* p = old.data() + 3 * std::size_t(v);
                     if (q[0] != p[0] || q[1] != p[1] || q[2] != p[2]) {
                         q[0] = p[0], q[1] = p[1], q[2] = p[2];
+                        drift_[v] = old_drift[v];
                         ++undone;
                     }
                 }
@@ -480,11 +750,155 @@ public:
         return reverted;
     }
 
+    // Smallest-angle polish of the worst spots (after the smoothing, which evens the triangles out on
+    // average but leaves a few poor ones where valences or held vertices disagree with it): each free
+    // vertex with a triangle under polish_angle_deg is moved, in its tangent plane, to the point that
+    // maximizes the smallest angle of its ring (compass search), then put back on the input; the move
+    // is kept only if the ring's smallest angle still grew. Vertices are moved on an independent set
+    // (no two adjacent: the worst first among its neighbours), so the result does not depend on the
+    // order or the thread count. Returns the number of vertices moved.
+    uint64_t polish(const CornerTable& ct, bool* progress) {
+        const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
+        const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
+        const std::vector<uint32_t>& T = m_.triangles;
+        if (kind_.size() != nv) return 0;
+        stuck_.resize(nv, 0);
+        std::vector<uint32_t> vt_off, vt;
+        build_vertex_triangles(m_, vt_off, vt);
+        std::vector<double> tmin(nf);
+        parallel(nf, [&](uint32_t t) {
+            tmin[t] = min_angle(pos(T[3 * t]), pos(T[3 * t + 1]), pos(T[3 * t + 2]));
+        });
+        const double thr = std::sin(opt_.polish_angle_deg * kPi / 180.0);
+        std::vector<double> worst(nv, 1.0);
+        std::vector<uint8_t> bad(nv, 0);
+        parallel(nv, [&](uint32_t v) {
+            for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) worst[v] = std::min(worst[v], tmin[vt[i]]);
+            bad[v] = (kind_[v] == 0 || kind_[v] == 1) && !ct.locked[v] && !stuck_[v] &&
+                     vt_off[v + 1] - vt_off[v] >= 3 && worst[v] < thr;
+        });
+        auto before = [&](uint32_t v, uint32_t w) {
+            return worst[v] < worst[w] || (worst[v] == worst[w] && v < w);
+        };
+        std::vector<float> next = m_.positions;
+        std::vector<uint8_t>& moved = polish_moved_;
+        moved.assign(nv, 0);
+        const auto stuck_before = std::count(stuck_.begin(), stuck_.end(), uint8_t(1));
+        parallel(nv, [&](uint32_t v) {
+            if (!bad[v]) return;
+            for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
+                for (int k = 0; k < 3; ++k) {
+                    uint32_t w = T[3 * vt[i] + k];
+                    if (w != v && bad[w] && before(w, v)) return;  // a worse neighbour goes first
+                }
+            // Selected: if it cannot improve now it is left out of later rounds, so that it does not
+            // block its neighbours for good.
+            stuck_[v] = 1;
+            // Ring normal and edge length at the current position.
+            const V3 p = pos(v);
+            V3 n{0, 0, 0};
+            double sl = 0;
+            uint32_t ne = 0;
+            for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+                const uint32_t* tv = &T[3 * vt[i]];
+                V3 a = pos(tv[0]), b = pos(tv[1]), c = pos(tv[2]);
+                n = n + cross(b - a, c - a);
+                sl += norm(a - p) + norm(b - p) + norm(c - p);
+                ne += 2;
+            }
+            double ln = norm(n);
+            if (!(ln > 0) || ne == 0) return;
+            n = (1.0 / ln) * n;
+            const double edge = sl / ne;
+            // Smallest-angle sine of the ring with v at x; -1 if a triangle turns over 60 degrees away
+            // from the ring normal (a fold).
+            auto score = [&](V3 x) {
+                double f = 1.0;
+                for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+                    const uint32_t* tv = &T[3 * vt[i]];
+                    V3 a = tv[0] == v ? x : pos(tv[0]), b = tv[1] == v ? x : pos(tv[1]),
+                       c = tv[2] == v ? x : pos(tv[2]);
+                    V3 nn = cross(b - a, c - a);
+                    double l = norm(nn);
+                    if (!(dot(nn, n) > 0.5 * l)) return -1.0;
+                    f = std::min(f, min_angle(a, b, c));
+                }
+                return f;
+            };
+            V3 e1 = std::fabs(n.x) < 0.9 ? cross(n, V3{1, 0, 0}) : cross(n, V3{0, 1, 0});
+            e1 = (1.0 / norm(e1)) * e1;
+            V3 e2 = cross(n, e1);
+            int ndir = 8;
+            if (kind_[v] == 1) {
+                // A crease vertex searches along its crease line only (both ways).
+                V3 dir = pos(crease_nb_[2 * std::size_t(v) + 1]) - pos(crease_nb_[2 * std::size_t(v)]);
+                double ld = norm(dir);
+                if (!(ld > 0)) return;
+                e1 = (1.0 / ld) * dir;
+                ndir = 2;
+            }
+            const double f0 = score(p);
+            V3 x = p;
+            double fx = f0, h = 0.25 * edge;
+            for (int it = 0; it < 40 && h > 1e-3 * edge; ++it) {
+                V3 best = x;
+                double fb = fx;
+                for (int d = 0; d < ndir; ++d) {
+                    const double ang = d * (2 * kPi / ndir);
+                    V3 y = x + h * (std::cos(ang) * e1 + std::sin(ang) * e2);
+                    double fy = score(y);
+                    if (fy > fb) fb = fy, best = y;
+                }
+                if (fb > fx + 1e-9)
+                    x = best, fx = fb;
+                else
+                    h *= 0.5;
+            }
+            if (!(fx > f0 + 1e-4)) return;
+            double qd[3] = {x.x, x.y, x.z};
+            ClosestPointIndex::HitD hit = index_.closest_walk(qd, last_tri_[v], edge);
+            if (hit.triangle == kInvalid) return;
+            V3 y{hit.point[0], hit.point[1], hit.point[2]};
+            if (!(score(y) > f0 + 1e-4)) return;
+            for (int k = 0; k < 3; ++k) next[3 * std::size_t(v) + k] = static_cast<float>(hit.point[k]);
+            moved[v] = 1;
+            stuck_[v] = 0;
+            last_tri_[v] = hit.triangle;
+        });
+        m_.positions.swap(next);
+        const auto stuck_now = std::count(stuck_.begin(), stuck_.end(), uint8_t(1));
+        *progress = stuck_now != stuck_before;
+        return static_cast<uint64_t>(std::count(moved.begin(), moved.end(), uint8_t(1)));
+    }
+
+    // Middle eigenvalue of the area-weighted spread of the unit normals of v's triangles (0: flat).
+    double ring_spread(const std::vector<uint32_t>& T, const std::vector<uint32_t>& vt_off,
+                       const std::vector<uint32_t>& vt, uint32_t v) const {
+        Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+        double sa = 0;
+        for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+            uint32_t t = vt[i];
+            V3 a = pos(T[3 * t]);
+            V3 n = cross(pos(T[3 * t + 1]) - a, pos(T[3 * t + 2]) - a);
+            double l = norm(n);
+            if (!(l > 0)) continue;
+            Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
+            C += 0.5 * l * e * e.transpose();
+            sa += 0.5 * l;
+        }
+        if (!(sa > 0)) return 0;
+        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+        es.computeDirect(C / sa, Eigen::EigenvaluesOnly);
+        return es.eigenvalues()[1];
+    }
+
     // Creases of the input near each coarse vertex: the same normal-spread test as on the coarse ring,
     // on the input triangles within a third of the vertex's mean edge length. The coarse ring alone
     // cannot tell a crease from a strongly curved smooth part at coarse resolution (both bend the
     // ring), and the input alone flags noise of scans at fine scale; a vertex is held only when both
-    // agree.
+    // agree. The input is only asked about vertices whose coarse ring already bends by half the
+    // threshold: the others cannot become creases (flips never cross a bend, smoothing flattens), and
+    // the input queries were the largest part of the clean-up's time on smooth meshes.
     void input_creases() {
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         const std::vector<uint32_t>& T = m_.triangles;
@@ -495,6 +909,7 @@ public:
         input_crease_.assign(nv, 0);
         parallel(nv, [&](uint32_t v) {
             if (vt_off[v] == vt_off[v + 1]) return;
+            if (ring_spread(T, vt_off, vt, v) <= 0.5 * crease_lambda) return;
             V3 p = pos(v);
             double sl = 0;
             uint32_t ne = 0;
@@ -529,15 +944,52 @@ public:
         });
     }
 
-    // f(i) for i in [0, n) over the arena; f must only write slot i's own data.
+    // Appends to out, ascending, every i in [0, n) with keep(i): in parallel over fixed chunks (a
+    // count, a prefix sum, a fill), so the result does not depend on the thread count.
+    template <class F>
+    void compact(uint32_t n, std::vector<uint32_t>& out, F&& keep) const {
+        constexpr uint32_t kChunk = 8192;
+        const uint32_t nch = (n + kChunk - 1) / kChunk;
+        if (nch <= 1) {
+            for (uint32_t i = 0; i < n; ++i)
+                if (keep(i)) out.push_back(i);
+            return;
+        }
+        std::vector<uint32_t> start(nch + 1, 0);
+        auto chunks = [&](auto&& body) {
+            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nch, 1),
+                              [&](const tbb::blocked_range<uint32_t>& r) {
+                                  for (uint32_t k = r.begin(); k != r.end(); ++k) body(k);
+                              });
+        };
+        chunks([&](uint32_t k) {
+            uint32_t m = 0;
+            for (uint32_t i = k * kChunk, e = std::min(n, i + kChunk); i < e; ++i) m += keep(i) ? 1 : 0;
+            start[k + 1] = m;
+        });
+        for (uint32_t k = 0; k < nch; ++k) start[k + 1] += start[k];
+        const std::size_t base = out.size();
+        out.resize(base + start[nch]);
+        chunks([&](uint32_t k) {
+            std::size_t o = base + start[k];
+            for (uint32_t i = k * kChunk, e = std::min(n, i + kChunk); i < e; ++i)
+                if (keep(i)) out[o++] = i;
+        });
+    }
+
+    // f(i) for i in [0, n); f must only write slot i's own data. Runs in the arena improve_mesh()
+    // entered once (an arena per call cost more than the small flip rounds themselves); short ranges
+    // run here.
     template <class F>
     void parallel(uint32_t n, F&& f) const {
-        run_in_arena(threads_, [&] {
-            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 512),
-                              [&](const tbb::blocked_range<uint32_t>& r) {
-                                  for (uint32_t i = r.begin(); i != r.end(); ++i) f(i);
-                              });
-        });
+        if (n <= 512) {
+            for (uint32_t i = 0; i < n; ++i) f(i);
+            return;
+        }
+        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 512),
+                          [&](const tbb::blocked_range<uint32_t>& r) {
+                              for (uint32_t i = r.begin(); i != r.end(); ++i) f(i);
+                          });
     }
 
     ImproveStats run() {
@@ -545,35 +997,87 @@ public:
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         if (m_.triangles.empty()) return st;
         CornerTable ct(m_.triangles, nv);
+        drift_.assign(nv, 0.0);
+        last_tri_.assign(nv, kInvalid);
+        {
+            // Seeds of the warm-started projections: the placed vertices are on the input (placement
+            // projects them), so a query within a tiny radius (a few BVH nodes) names their triangle;
+            // the first projection was otherwise a full point query per vertex.
+            const double tiny = 1e-5 * index_.diagonal();
+            parallel(nv, [&](uint32_t v) {
+                V3 p = pos(v);
+                double pd[3] = {p.x, p.y, p.z};
+                last_tri_[v] = index_.closest_within(pd, tiny).triangle;
+            });
+        }
+        auto clock = [] {
+            return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+        };
+        double t0 = clock();
         if (opt_.smoothing_steps > 0) input_creases();
+        st.seconds_creases = clock() - t0;
         // After the first sweeps, one smoothing step only unsettles a few edges: on igea and fandisk,
-        // 1, 2 or 10 sweeps between steps gave the same mesh.
-        auto flips = [&](uint32_t passes) {
-            for (uint32_t p = 0; p < passes; ++p) {
-                uint64_t f = flip_pass(ct);
-                st.flips += f;
-                if (f == 0) break;
-            }
+        // 1, 2 or 10 sweeps between steps gave the same mesh. A sweep is budgeted as 10 parallel
+        // rounds (a round flips the best candidate of each neighbourhood, a sweep flipped them all).
+        auto flips = [&](uint32_t passes, const std::vector<uint8_t>* moved = nullptr) {
+            double f0 = clock();
+            st.flips += flip_rounds(ct, 10 * passes, moved);
+            st.seconds_flips += clock() - f0;
         };
         const uint32_t between = std::min(opt_.flip_passes, opt_.flip_passes_between);
         for (uint32_t s = 0; s < opt_.smoothing_steps; ++s) {
             flips(s == 0 ? opt_.flip_passes : between);
-            st.reverted_moves += smooth_step(ct);
+            const uint32_t every = std::max(1u, opt_.project_every);
+            double s0 = clock();
+            st.reverted_moves += smooth_step(ct, (s + 1) % every == 0 || s + 1 == opt_.smoothing_steps);
+            st.seconds_smooth += clock() - s0;
             ++st.smoothing_steps;
             st.fixed_vertices = fixed_count_;
         }
+        // From here on the triangles are good: a valence flip may no longer make one poor (the valence
+        // rule alone let one flip after the polish undo it: horse -> 5000, 34 -> 24 degrees). A
+        // floor only forbids flips, so the two rules stay consistent (no flip cycles).
+        valence_floor_ = std::sin(opt_.polish_angle_deg * kPi / 180.0);
         flips(opt_.flip_passes);
+        for (uint32_t r = 0; r < opt_.polish_rounds; ++r) {
+            bool more = false;
+            double p0 = clock();
+            uint64_t moved = polish(ct, &more);
+            st.seconds_polish += clock() - p0;
+            st.polished += moved;
+            if (moved == 0 && !more) break;
+            if (moved > 0) flips(between, &polish_moved_);
+        }
         return st;
     }
 
 private:
     Mesh& m_;
     const ClosestPointIndex& index_;
-    const ImproveOptions& opt_;
+    ImproveOptions opt_;
     int threads_;
     uint32_t fixed_count_ = 0;
     std::vector<uint8_t> input_crease_;
-    std::vector<double> tmin_;  // flip passes: sine of each triangle's smallest angle
+    double valence_floor_ = 0;         // sine under which a valence flip may not lower the smaller angle
+    std::vector<uint8_t> kind_;        // last smoothing step: 0 free, 1 crease, 2 held, 3 boundary
+    std::vector<uint8_t> stuck_;       // polish: vertices that could not improve when their turn came
+    std::vector<uint32_t> crease_nb_;  // last smoothing step: the two crease neighbours of a kind-1 vertex
+    struct SmoothBuffers {
+        std::vector<uint32_t> vt_off, vt, bnb;
+        std::vector<V3> tn, vn;
+        std::vector<double> tarea, old_drift;
+        std::vector<uint8_t> fixed, bcount, kind, held, ridge, bad;
+        std::vector<float> old, next;
+    } sb_;
+    std::vector<uint32_t> last_tri_;  // input triangle of each vertex's last projection (warm start)
+    std::vector<double> drift_;  // length of the tangential moves of each vertex since its last projection
+    // flip_rounds() scratch, kept across calls.
+    std::unique_ptr<std::atomic<uint64_t>[]> vmax_;
+    uint32_t vmax_size_ = 0;
+    std::vector<uint8_t> touched_, fr_sel_, fr_wait_, emark_, fr_ring_, polish_moved_;
+    bool flips_converged_ = false;  // the last flip_rounds() call left no edge to judge
+    std::vector<uint64_t> fr_key_;
+    std::vector<uint32_t> fr_next_, fr_flipped_, fr_active_;
 };
 
 }  // namespace
@@ -581,7 +1085,9 @@ private:
 ImproveStats improve_mesh(Mesh& coarse, const ClosestPointIndex& input_index, const ImproveOptions& opt,
                           int threads) {
     Improver imp(coarse, input_index, opt, threads);
-    return imp.run();
+    ImproveStats st;
+    run_in_arena(threads, [&] { st = imp.run(); });
+    return st;
 }
 
 }  // namespace meshcvd

@@ -17,6 +17,9 @@ enum class Smoothing {
 };
 
 struct ImproveOptions {
+    /// Flips run in parallel rounds (the best candidate of each neighbourhood flips, deterministic at
+    /// any thread count); a "sweep" below is a budget of 10 rounds, the first over all edges, later
+    /// ones over the edges near the previous round's flips.
     uint32_t flip_passes = 10;  ///< at most this many flip sweeps first and after the last smoothing step
     uint32_t flip_passes_between = 2;  ///< at most this many sweeps before each later smoothing step
     /// Jacobi tangential smoothing steps, each followed by projection. Steps x weight measured on the six
@@ -25,10 +28,26 @@ struct ImproveOptions {
     /// Hausdorff distance staying under ACVD's; 20 steps add only 0.1-0.3 degree.
     uint32_t smoothing_steps = 10;
     double smoothing_weight = 0.6;  ///< fraction of the way to the target moved per step
+    /// Project the vertices back onto the input every this many smoothing steps (and after the last);
+    /// in between, steps are tangential only. The closest-point queries were most of the smoothing
+    /// time; measured on the seven shared cases, every 2nd step gives the same mean min angle and Q avg
+    /// (within 0.03 degree / 0.001) and the same Hausdorff distance (within 0.01% of the diagonal),
+    /// torus 1M -> 10k: improve CPU 0.30 -> 0.19 s. Every 3rd: elephant's Hausdorff 0.88% -> 1.05%.
+    uint32_t project_every = 2;
     Smoothing smoothing = Smoothing::laplacian;
     /// Crease vertices slide along their crease line (to the middle of their two crease neighbours)
     /// instead of being held; crease ends and junctions (corners) are held.
     bool slide_creases = true;
+    /// Boundary vertices (two boundary edges) slide along the boundary, kept on the input's boundary,
+    /// instead of being held. Off: on bunny_zipper -> 300 it lifts the smallest angle from 6.7 to 11.3
+    /// degrees but the Hausdorff distance from 3.97% to 4.23% (even snapping the held vertices onto
+    /// the input boundary without sliding gives 4.24%): the worst distance is at the holes.
+    bool slide_boundaries = false;
+    /// Rounds of the final smallest-angle polish: free vertices of triangles whose smallest angle is
+    /// under polish_angle_deg move (in their tangent plane, then onto the input) to where their
+    /// ring's smallest angle is largest.
+    uint32_t polish_rounds = 8;
+    double polish_angle_deg = 35.0;
     /// Also flip edges to bring valences towards 6 (at a bounded cost in minimum angle).
     bool valence_flips = true;
     /// An edge flips only if its two triangles' normals are within this angle, before and after the
@@ -45,9 +64,12 @@ struct ImproveStats {
     uint64_t flips = 0;
     uint32_t smoothing_steps = 0;
     uint64_t reverted_moves = 0;  ///< smoothing moves undone because a triangle would fold
+    uint64_t polished = 0;        ///< vertex moves of the smallest-angle polish
     /// Vertices held in place in the last smoothing step: boundary, locked, crease ends and junctions
     /// (every crease vertex when !slide_creases).
     uint32_t fixed_vertices = 0;
+    /// Wall seconds per phase (for bench/: where the time goes).
+    double seconds_creases = 0, seconds_flips = 0, seconds_smooth = 0, seconds_polish = 0;
 };
 
 /// Raises triangle quality; keeps the vertex count, manifoldness, orientation and topology. Edges that

@@ -394,3 +394,120 @@ TEST(Improve, EverySmoothingTargetImprovesAndKeepsTopology) {
     // The default (uniform weights) was chosen for its angles: it must not lose to the centroid here.
     EXPECT_GE(laplacian, centroid - 0.5);
 }
+
+TEST(Improve, BoundarySlidingStaysOnTheInputBoundary) {
+    // An irregular grid whose boundary vertices are bunched along x = 0 (uneven spacing): with
+    // slide_boundaries they move along the boundary and stay on the input's boundary lines (x or y is
+    // 0 or 1, the other coordinate inside), the boundary edges keep their count, corners are held.
+    Mesh flat = make_grid(12, 12);
+    Mesh m = flat;
+    for (size_t v = 0; v < m.num_vertices(); ++v) {
+        float& y = m.positions[3 * v + 1];
+        if (m.positions[3 * v] == 0.f && y > 0.f && y < 1.f) y = y * y;  // bunched towards y = 0
+    }
+    auto count_boundary = [](const Mesh& mm) {
+        std::vector<std::pair<uint32_t, uint32_t>> he;
+        for (size_t t = 0; t < mm.num_triangles(); ++t)
+            for (int i = 0; i < 3; ++i)
+                he.emplace_back(mm.triangles[3 * t + i], mm.triangles[3 * t + (i + 1) % 3]);
+        std::sort(he.begin(), he.end());
+        size_t n = 0;
+        for (auto& e : he) n += !std::binary_search(he.begin(), he.end(), std::make_pair(e.second, e.first));
+        return n;
+    };
+    ClosestPointIndex index(flat);
+    ImproveOptions opt;
+    opt.slide_boundaries = true;
+    Mesh out = m;
+    improve_mesh(out, index, opt, 2);
+    Mesh held = m;
+    improve_mesh(held, index, ImproveOptions{}, 2);
+    EXPECT_EQ(count_boundary(out), count_boundary(m));
+    bool moved = false;
+    for (size_t v = 0; v < out.num_vertices(); ++v) {
+        const float x0 = m.positions[3 * v], y0 = m.positions[3 * v + 1];
+        const bool bnd = x0 == 0.f || y0 == 0.f || x0 == 1.f || y0 == 1.f;
+        if (!bnd) continue;
+        const float x = out.positions[3 * v], y = out.positions[3 * v + 1];
+        auto at = [](float u, float w) { return std::fabs(u - w) < 1e-6f; };
+        EXPECT_TRUE(at(x, 0) || at(y, 0) || at(x, 1) || at(y, 1)) << v << ": " << x << " " << y;
+        const bool corner = (x0 == 0.f || x0 == 1.f) && (y0 == 0.f || y0 == 1.f);
+        if (corner) {
+            EXPECT_EQ(x, x0);
+            EXPECT_EQ(y, y0);
+        }
+        moved = moved || x != x0 || y != y0;
+    }
+    EXPECT_TRUE(moved);
+    EXPECT_GT(check(out).min_min_angle_deg, check(held).min_min_angle_deg);
+}
+
+TEST(Improve, PolishRaisesTheSmallestAngle) {
+    // The bad sphere after flips and smoothing still has its worst triangles around the poles (high
+    // valence): the polish lifts the smallest angle, keeps the vertices on the input and the topology.
+    Mesh input = make_sphere(40000, 0.0, 1);
+    ClosestPointIndex index(input);
+    Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
+    ImproveOptions none;
+    none.polish_rounds = 0;
+    Mesh a = coarse, b = coarse;
+    improve_mesh(a, index, none, 2);
+    ImproveStats st = improve_mesh(b, index, ImproveOptions{}, 2);
+    EXPECT_GT(st.polished, 0u);
+    Check ca = check(a), cb = check(b);
+    EXPECT_TRUE(cb.manifold_oriented);
+    EXPECT_EQ(cb.euler, 2);
+    EXPECT_GT(cb.min_min_angle_deg, ca.min_min_angle_deg + 1) << ca.min_min_angle_deg;
+    for (size_t v = 0; v < b.num_vertices(); ++v) {
+        const float* p = &b.positions[3 * v];
+        EXPECT_LT(std::sqrt(index.closest(p).distance2), 2e-3) << v;
+    }
+    Mesh c = coarse;
+    improve_mesh(c, index, ImproveOptions{}, 1);
+    EXPECT_EQ(c.positions, b.positions);
+    EXPECT_EQ(c.triangles, b.triangles);
+}
+
+TEST(Improve, WarmStartedWalkFindsTheClosestPoint) {
+    // The projections of the smoothing walk over the input from the triangle of the last projection.
+    // Points moved a fraction of an edge from the surface, walked from their old triangle, must land
+    // on the true closest point but for a few (see below), never farther than from the start, and on
+    // the triangle they name.
+    Mesh input = make_torus(20000, 0.35, 0.5, 7);
+    ClosestPointIndex index(input);
+    const size_t nf = input.num_triangles();
+    const double h = 0.03;  // about the input's edge length
+    std::mt19937_64 rng(11);
+    std::uniform_real_distribution<double> U(0, 1), S(-1, 1);
+    int same = 0, walked = 0;
+    double excess = 0;
+    const int n = 3000;
+    for (int i = 0; i < n; ++i) {
+        const uint32_t t0 = uint32_t(rng() % nf);
+        double a[3], b[3], c[3], u = U(rng), w = U(rng);
+        if (u + w > 1) u = 1 - u, w = 1 - w;
+        index.triangle(t0, a, b, c);
+        double p[3];
+        for (int k = 0; k < 3; ++k) p[k] = a[k] + u * (b[k] - a[k]) + w * (c[k] - a[k]) + h * S(rng);
+        ClosestPointIndex::HitD g = index.closest(p);
+        ClosestPointIndex::HitD wk = index.closest_walk(p, t0, 1.0);
+        ASSERT_NE(wk.triangle, kInvalid);
+        double out[3], ta[3], tb[3], tc[3];
+        EXPECT_LE(wk.distance2, closest_point_on_triangle(p, a, b, c, out) * (1 + 1e-12));
+        EXPECT_GE(wk.distance2, g.distance2 * (1 - 1e-12));
+        index.triangle(wk.triangle, ta, tb, tc);
+        EXPECT_NEAR(closest_point_on_triangle(p, ta, tb, tc, out), wk.distance2, 1e-12);
+        same += std::abs(wk.distance2 - g.distance2) <= 1e-12 * std::max(1e-12, g.distance2);
+        excess = std::max(excess, std::sqrt(wk.distance2) - std::sqrt(g.distance2));
+        walked += wk.triangle != t0;
+    }
+    // Measured: 98.7% the same point, the others a local minimum at most 1% of h farther (faceted
+    // concave side: each face can hold a local minimum of the distance).
+    EXPECT_GE(same, n * 97 / 100);
+    EXPECT_LT(excess, 0.02 * h);
+    EXPECT_GT(walked, n / 4);  // the points did move off their triangles
+    // No start: the plain search within the radius, also when nothing is that near.
+    double far[3] = {0, 0, 5};
+    EXPECT_EQ(index.closest_walk(far, kInvalid, 0.1).triangle, kInvalid);
+    EXPECT_EQ(index.closest_walk(far, 0, 0.1).triangle, kInvalid);
+}

@@ -259,7 +259,10 @@ int main(int argc, char** argv) {
         opt.manifold = !no_manifold;
         opt.progress = [&progress](const char* stage, double f) { progress(stage, f); };
 
-        meshcvd::Result result = meshcvd::coarsen(mesh, opt);
+        // Without --clusters or --stats the input is not needed afterwards: hand it over, so that the
+        // library frees it after the clean-up (a lower peak).
+        const bool keep_input = !clusters_path.empty() || stats;
+        meshcvd::Result result = keep_input ? meshcvd::coarsen(mesh, opt) : meshcvd::coarsen(std::move(mesh), opt);
         auto t2 = Clock::now();
         if (!output.empty()) meshcvd::write_mesh(output, result.mesh, wopt);
         if (!clusters_path.empty()) {

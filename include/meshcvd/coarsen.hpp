@@ -72,5 +72,8 @@ struct Result {
 /// Coarsens `mesh` to options.num_vertices vertices. Throws InputError for an unusable mesh
 /// (non-finite coordinates, bad indices, no triangles) and JobError for an impossible request.
 Result coarsen(const Mesh& mesh, const Options& options);
+/// The same result, for a mesh the caller no longer needs: its memory is released as soon as the
+/// clean-up has copied what it needs, which lowers the peak by about 20 bytes per input triangle.
+Result coarsen(Mesh&& mesh, const Options& options);
 
 }  // namespace meshcvd
