@@ -189,8 +189,8 @@ struct CornerTable {
 
 class Improver {
 public:
-    Improver(Mesh& m, const ClosestPointIndex& index, const ImproveOptions& opt, int threads)
-        : m_(m), index_(index), opt_(opt), threads_(threads) {}
+    // Runs inside the caller's task arena (improve_mesh), so it needs no thread count of its own.
+    Improver(Mesh& m, const ClosestPointIndex& index, const ImproveOptions& opt) : m_(m), index_(index), opt_(opt) {}
 
     V3 pos(uint32_t v) const {
         const float* p = m_.positions.data() + 3 * std::size_t(v);
@@ -1055,7 +1055,6 @@ private:
     Mesh& m_;
     const ClosestPointIndex& index_;
     ImproveOptions opt_;
-    int threads_;
     uint32_t fixed_count_ = 0;
     std::vector<uint8_t> input_crease_;
     double valence_floor_ = 0;         // sine under which a valence flip may not lower the smaller angle
@@ -1084,7 +1083,7 @@ private:
 
 ImproveStats improve_mesh(Mesh& coarse, const ClosestPointIndex& input_index, const ImproveOptions& opt,
                           int threads) {
-    Improver imp(coarse, input_index, opt, threads);
+    Improver imp(coarse, input_index, opt);
     ImproveStats st;
     run_in_arena(threads, [&] { st = imp.run(); });
     return st;
