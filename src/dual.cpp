@@ -323,6 +323,8 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
                     if (u == kInvalid || !is_atom(u)) continue;
                     const uint32_t j = static_cast<uint32_t>(std::lower_bound(atoms.begin(), atoms.end(), u) -
                                                              atoms.begin());
+                    // An atom outside this round's region (left by an earlier round) is not joined.
+                    if (j == na || atoms[j] != u) continue;
                     const uint32_t a = find(i), b = find(j);
                     if (a != b) root[std::max(a, b)] = std::min(a, b);
                 }

@@ -109,6 +109,7 @@ DualCheck check_dual_mesh(const Mesh& mesh, std::vector<uint32_t>* defect_vertic
         for (uint32_t v = 0; v < nv; ++v) {
             Half* lo = hs.data() + start[v];
             Half* hi = hs.data() + start[v + 1];
+            if (hi - lo < 2) continue;  // also keeps lo + 1 off a null data() when there are no edges
             for (Half* p = lo + 1; p < hi; ++p) {  // insertion sort: buckets hold a vertex's few edges
                 const Half x = *p;
                 Half* q = p;

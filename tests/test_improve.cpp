@@ -448,11 +448,15 @@ TEST(Improve, PolishRaisesTheSmallestAngle) {
     Mesh input = make_sphere(40000, 0.0, 1);
     ClosestPointIndex index(input);
     Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
-    ImproveOptions none;
+    // Few smoothing steps, so that triangles under polish_angle_deg are left for the polish whatever
+    // the compiler's rounding (with 10 steps clang's build ends just above 35 degrees, g++'s below).
+    ImproveOptions with;
+    with.smoothing_steps = 2;
+    ImproveOptions none = with;
     none.polish_rounds = 0;
     Mesh a = coarse, b = coarse;
     improve_mesh(a, index, none, 2);
-    ImproveStats st = improve_mesh(b, index, ImproveOptions{}, 2);
+    ImproveStats st = improve_mesh(b, index, with, 2);
     EXPECT_GT(st.polished, 0u);
     Check ca = check(a), cb = check(b);
     EXPECT_TRUE(cb.manifold_oriented);
@@ -463,7 +467,7 @@ TEST(Improve, PolishRaisesTheSmallestAngle) {
         EXPECT_LT(std::sqrt(index.closest(p).distance2), 2e-3) << v;
     }
     Mesh c = coarse;
-    improve_mesh(c, index, ImproveOptions{}, 1);
+    improve_mesh(c, index, with, 1);
     EXPECT_EQ(c.positions, b.positions);
     EXPECT_EQ(c.triangles, b.triangles);
 }
