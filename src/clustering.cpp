@@ -679,6 +679,9 @@ std::vector<uint32_t> allocate(const Components& c, uint32_t num_clusters) {
         for (uint32_t k = 0; k < nc; ++k) {
             if (fixed[k]) continue;
             quota[k] = wfree > 0 ? double(left) * c.weight[k] / wfree : 0.0;
+            // Weights that overflowed (coordinates near the float limit) give inf / inf: no quota, the
+            // largest-remainder pass below still hands out exactly num_clusters.
+            if (!std::isfinite(quota[k]) || quota[k] < 0) quota[k] = 0.0;
             alloc[k] = static_cast<uint32_t>(std::floor(quota[k]));
             given += alloc[k];
             open.push_back(k);
