@@ -233,6 +233,9 @@ uint64_t fix_zero_area(Mesh& out, const std::vector<float>& projected) {
 
 }  // namespace
 
+// Refine below this share of options.min_items_per_vertex (see the refine stage).
+constexpr double kRefineSlack = 0.98;
+
 // `owned`, when given, is `input` itself, handed over by the caller: it is released once the clean-up has
 // made its own copy, so it does not sit under the clustering's peak (16 B per triangle and 12 per vertex).
 Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
@@ -364,7 +367,11 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // refine (if coarse): the clustering needs many items per cluster (paper, section 3).
     t = Clock::now();
     const uint64_t num_items = options.items == ItemKind::triangles ? work.num_triangles() : work.num_vertices();
-    if (num_items < options.min_items_per_vertex * n) {
+    // A shortfall of a few percent changes nothing measurable, while refining costs a pass over the mesh
+    // and a new adjacency (1M torus -> 100 000, 999 856 triangles: refined 52.87 degrees mean min angle,
+    // Q avg .9177; N = 99 985, not refined, 52.89 and .9179; 0.15 s and 50 MB saved). So refine below
+    // 98% of the bar, then up to the full bar.
+    if (num_items < kRefineSlack * options.min_items_per_vertex * n) {
         report(options, "refine", 0);
         RefineOptions ropt;
         // Vertex items: a closed triangle mesh has about two triangles per vertex.

@@ -31,7 +31,8 @@ struct Options {
     /// Close boundary loops shorter than three output edge lengths (not with preserve_topology):
     /// such holes cannot stay holes at this N (each output loop needs three vertices).
     bool fill_small_holes = true;
-    /// Refine the input first when it has fewer than this many items per requested vertex.
+    /// Refine the input first, up to this many items per requested vertex, when it has fewer than 98%
+    /// of that (a shortfall of a few percent does not change the result measurably; refining costs a pass).
     double min_items_per_vertex = 10.0;
     uint64_t max_triangles = 200000000;  ///< memory limit for refinement (JobError beyond)
     uint32_t flip_passes = 10;           ///< edge-flip passes of the clean-up (0: none)
