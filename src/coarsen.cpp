@@ -161,24 +161,8 @@ uint64_t fill_small_holes(Mesh& m, double max_perimeter, std::vector<uint32_t>& 
     return filled;
 }
 
-double mesh_area(const Mesh& m) {
-    double area = 0;
-    for (size_t t = 0; t < m.num_triangles(); ++t) {
-        const float* a = &m.positions[3 * m.triangles[3 * t]];
-        const float* b = &m.positions[3 * m.triangles[3 * t + 1]];
-        const float* c = &m.positions[3 * m.triangles[3 * t + 2]];
-        double u[3], w[3];
-        for (int k = 0; k < 3; ++k) {
-            u[k] = double(b[k]) - a[k];
-            w[k] = double(c[k]) - a[k];
-        }
-        const double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
-        area += 0.5 * std::sqrt(x * x + y * y + z * z);
-    }
-    return area;
-}
-
-bool zero_area(const Mesh& m, size_t t) {
+// Cross product (b - a) x (c - a) of triangle t, in double: twice its area as a vector.
+void triangle_cross(const Mesh& m, size_t t, double n[3]) {
     const float* a = &m.positions[3 * m.triangles[3 * t]];
     const float* b = &m.positions[3 * m.triangles[3 * t + 1]];
     const float* c = &m.positions[3 * m.triangles[3 * t + 2]];
@@ -187,7 +171,25 @@ bool zero_area(const Mesh& m, size_t t) {
         u[k] = double(b[k]) - a[k];
         w[k] = double(c[k]) - a[k];
     }
-    return u[1] * w[2] - u[2] * w[1] == 0 && u[2] * w[0] - u[0] * w[2] == 0 && u[0] * w[1] - u[1] * w[0] == 0;
+    n[0] = u[1] * w[2] - u[2] * w[1];
+    n[1] = u[2] * w[0] - u[0] * w[2];
+    n[2] = u[0] * w[1] - u[1] * w[0];
+}
+
+double mesh_area(const Mesh& m) {
+    double area = 0;
+    for (size_t t = 0; t < m.num_triangles(); ++t) {
+        double n[3];
+        triangle_cross(m, t, n);
+        area += 0.5 * std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    }
+    return area;
+}
+
+bool zero_area(const Mesh& m, size_t t) {
+    double n[3];
+    triangle_cross(m, t, n);
+    return n[0] == 0 && n[1] == 0 && n[2] == 0;
 }
 
 // The promise excludes zero-area triangles, but placement can put two clusters' vertices on one
