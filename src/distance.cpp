@@ -148,7 +148,7 @@ struct Surface {
     uint32_t nf = 0;
     std::vector<double> X;  // normalized positions, 3 per vertex (non-finite ones kept, never sampled)
     std::vector<uint32_t> vertices;  // referenced vertices with finite positions, ascending
-    std::vector<uint32_t> edges;     // half-edges 3t+i taken as edges, one per undirected edge when oriented
+    std::vector<uint32_t> edges;     // half-edges 3t+i taken as edges, one per undirected edge
     std::vector<double> edge_cum, face_cum;  // inclusive prefix sums of lengths / areas
     uint32_t finite_triangles = 0;
 };
@@ -177,8 +177,44 @@ void prepare(const Mesh& m, const double* center, double scale, Surface& s) {
         uint32_t edges = 0, finite = 0;
     };
     std::vector<ChunkSums> sums(nch);
+
+    // Each undirected edge is sampled once: as its half-edge from the lower to the higher index, or, when
+    // there is none (a boundary edge, or the twin's triangle is not finite), as the half-edge it has.
+    // `up` lists, per vertex u, the w > u of the half-edges u -> w of finite triangles (CSR, counting
+    // sort); a half-edge u -> w with u > w is taken if u is missing from w's list. Lists are a few
+    // entries long, so the test is a short scan.
     std::vector<uint8_t> finite;
     huge_assign(finite, s.nf, uint8_t(0));
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, s.nf, 1u << 14), [&](const tbb::blocked_range<uint32_t>& r) {
+        for (uint32_t t = r.begin(); t != r.end(); ++t) {
+            const uint32_t* c = s.T + 3 * t;
+            finite[t] = finite3(&s.X[3 * c[0]]) && finite3(&s.X[3 * c[1]]) && finite3(&s.X[3 * c[2]]);
+        }
+    });
+    std::vector<uint32_t> up_offsets(size_t(nv) + 1, 0), up;
+    for (uint32_t t = 0; t < s.nf; ++t) {
+        if (!finite[t]) continue;
+        const uint32_t* c = s.T + 3 * t;
+        for (int i = 0; i < 3; ++i)
+            if (c[i] < c[(i + 1) % 3]) ++up_offsets[c[i] + 1];
+    }
+    for (uint32_t v = 0; v < nv; ++v) up_offsets[v + 1] += up_offsets[v];
+    huge_assign(up, up_offsets[nv], 0u);
+    {
+        std::vector<uint32_t> fill(up_offsets.begin(), up_offsets.end() - 1);
+        for (uint32_t t = 0; t < s.nf; ++t) {
+            if (!finite[t]) continue;
+            const uint32_t* c = s.T + 3 * t;
+            for (int i = 0; i < 3; ++i)
+                if (c[i] < c[(i + 1) % 3]) up[fill[c[i]]++] = c[(i + 1) % 3];
+        }
+    }
+    auto takes = [&](uint32_t u, uint32_t w) {
+        if (u < w) return true;
+        for (uint32_t k = up_offsets[w]; k < up_offsets[w + 1]; ++k)
+            if (up[k] == u) return false;
+        return true;
+    };
     huge_assign(s.face_cum, s.nf, 0.0);
     auto edge_length = [&](uint32_t u, uint32_t w) { return std::sqrt(dist2(&s.X[3 * u], &s.X[3 * w])); };
     tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nch, 1), [&](const tbb::blocked_range<uint32_t>& r) {
@@ -187,7 +223,6 @@ void prepare(const Mesh& m, const double* center, double scale, Surface& s) {
             for (uint32_t t = ch * kTri, end = std::min(s.nf, (ch + 1) * kTri); t < end; ++t) {
                 const uint32_t* c = s.T + 3 * t;
                 const double *a = &s.X[3 * c[0]], *b = &s.X[3 * c[1]], *d = &s.X[3 * c[2]];
-                finite[t] = finite3(a) && finite3(b) && finite3(d);
                 if (finite[t]) {
                     ++cs.finite;
                     double ab[3], ad[3];
@@ -196,12 +231,9 @@ void prepare(const Mesh& m, const double* center, double scale, Surface& s) {
                     double n[3] = {ab[1] * ad[2] - ab[2] * ad[1], ab[2] * ad[0] - ab[0] * ad[2],
                                    ab[0] * ad[1] - ab[1] * ad[0]};
                     cs.area += 0.5 * std::sqrt(dot3(n, n));
-                    // Undirected edges once each on an oriented manifold: the half-edge from lower to
-                    // higher index (a boundary edge running the other way is still covered by its end
-                    // vertices).
                     for (int i = 0; i < 3; ++i) {
                         const uint32_t u = c[i], w = c[(i + 1) % 3];
-                        if (u < w) {
+                        if (takes(u, w)) {
                             const double l = edge_length(u, w);
                             if (l > 0) {
                                 ++cs.edges;
@@ -240,7 +272,7 @@ void prepare(const Mesh& m, const double* center, double scale, Surface& s) {
                 const uint32_t* c = s.T + 3 * t;
                 for (int i = 0; i < 3; ++i) {
                     const uint32_t u = c[i], w = c[(i + 1) % 3];
-                    if (u < w) {
+                    if (takes(u, w)) {
                         const double l = edge_length(u, w);
                         if (l > 0) {
                             local += l;

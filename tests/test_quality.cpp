@@ -841,10 +841,10 @@ TEST(Distance, AreaUniformSamplesOnATiltedSquare) {
     // are spread evenly over [0, 1] by vertices, edges and area-uniform face points alike, so the mean
     // is (0.5 / sqrt2 + 0.5) / 2; E[x^2] is 1/3 (a little more on the grid lines: (2n+1)/(6n) at n = 40),
     // so the RMS is sqrt((1/6 + 1/3) / 2) = 0.5, slightly above. The maxima are at x = 1 and u = 1.
-    // One known bias, of the edge sampling: each edge is taken as its low -> high index half-edge, so
-    // the boundary edges that only run high -> low (here the column x = 0 and the row v = 1) get no edge
-    // points. That lifts E[x] over the edge points by 0.5 / (n + 1) * 0.29 and the mean by ~7e-4.
-    const double expected_mean = (0.5 / kSqrt2 + 0.5) / 2 + 7e-4;
+    // The boundary edges that only run high -> low index (here the column x = 0 and the row v = 1) get
+    // edge points too: without them E[x] over the edge points rose by 0.5 / (n + 1) * 0.29 and the mean
+    // by ~7e-4, outside the tolerance below.
+    const double expected_mean = (0.5 / kSqrt2 + 0.5) / 2;
     const Mesh a = grid(40, [](float u, float v) { return std::array<float, 3>{u, v, 0}; });
     const Mesh b = grid(40, [](float u, float v) { return std::array<float, 3>{u, v, u}; });
     for (uint64_t samples : {20000ull, 60000ull}) {
