@@ -5,6 +5,10 @@
 //   printing per stage the minimum wall and process CPU time (this VM has no instruction counters),
 //   the output's quality and a hash of its positions (compare --threads 1 and 2).
 // Where the worst triangles of a mesh are: bench_improve diag OUT [k=15].
+// The improve stage alone on saved coarse meshes (from `meshcvd IN -n N --flips 0 --smooth 0 -o PRE`):
+//   bench_improve replay IN PRE [key=value ...]   keys: threads reps steps weight every moves polish
+//   pangle fna between slide_boundaries valence smoothing=laplacian|centroid|odt|cvt|mr out=OUT;
+//   prints quality, Hausdorff % of the diagonal and the improve time (min of reps) with a hash.
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -217,6 +221,65 @@ int stages(int argc, char** argv) {
     return 0;
 }
 
+// bench_improve replay IN PRE [key=value ...]: improve_mesh on a saved pre-improve mesh, for quick
+// comparisons of ImproveOptions (the index is built on IN as read, not cleaned: close to, not the
+// same as, the whole command's figures).
+int replay(int argc, char** argv) {
+    Mesh input = read_mesh(argv[2]);
+    Mesh pre = read_mesh(argv[3]);
+    ImproveOptions io;
+    int threads = 2, reps = 1;
+    std::string out_path;
+    for (int i = 4; i < argc; ++i) {
+        std::string a = argv[i];
+        size_t eq = a.find('=');
+        if (eq == std::string::npos) continue;
+        std::string k = a.substr(0, eq), v = a.substr(eq + 1);
+        double x = std::atof(v.c_str());
+        if (k == "threads") threads = int(x);
+        else if (k == "reps") reps = int(x);
+        else if (k == "steps") io.smoothing_steps = uint32_t(x);
+        else if (k == "weight") io.smoothing_weight = x;
+        else if (k == "every") io.project_every = uint32_t(x);
+        else if (k == "polish") io.polish_rounds = uint32_t(x);
+        else if (k == "pangle") io.polish_angle_deg = x;
+        else if (k == "fna") io.flip_max_normal_angle_deg = x;
+        else if (k == "moves") io.moves_per_step = uint32_t(x);
+        else if (k == "between") io.flip_passes_between = uint32_t(x);
+        else if (k == "slide_boundaries") io.slide_boundaries = x != 0;
+        else if (k == "valence") io.valence_flips = x != 0;
+        else if (k == "smoothing") io.smoothing = v == "odt" ? Smoothing::odt : v == "centroid" ? Smoothing::centroid
+                                                : v == "cvt" ? Smoothing::cvt : v == "mr" ? Smoothing::mean_ratio : Smoothing::laplacian;
+        else if (k == "out") out_path = v;
+        else std::fprintf(stderr, "unknown key %s\n", k.c_str());
+    }
+    ClosestPointIndex index(input, IndexQuality::low);
+    Mesh out;
+    ImproveStats ist;
+    double best = HUGE_VAL, best_cpu = HUGE_VAL;
+    for (int r = 0; r < reps; ++r) {
+        out = pre;
+        double c0 = cpu(), t0 = now();
+        tbb::task_arena arena(threads);
+        arena.execute([&] { ist = improve_mesh(out, index, io, threads); });
+        best = std::min(best, now() - t0), best_cpu = std::min(best_cpu, cpu() - c0);
+    }
+    Quality q = measure_quality(out);
+    Distance d = measure_distance(input, out);
+    std::printf("min %6.2f mean %6.2f <30 %5.2f%% Qmin %.3f Qavg %.4f Haus %.3f | improve %.3f s (cpu %.3f) "
+                "flips %llu polished %llu | hash %016llx\n",
+                q.min_angle_deg, q.avg_min_angle_deg, q.pct_min_angle_below_30, q.q_min, q.q_avg,
+                d.hausdorff_pct_diag, best, best_cpu, (unsigned long long)ist.flips,
+                (unsigned long long)ist.polished,
+                (unsigned long long)(fnv(out.positions) ^
+                                     (fnv(std::vector<float>(reinterpret_cast<const float*>(out.triangles.data()),
+                                                             reinterpret_cast<const float*>(out.triangles.data()) +
+                                                                 out.triangles.size())) *
+                                      31)));
+    if (!out_path.empty()) write_mesh(out_path, out);
+    return 0;
+}
+
 // Where the worst triangles of OUT are: bench_improve diag OUT [k=15]. For each of the k triangles with
 // the smallest angle: that angle, and per vertex its valence, whether it is on a boundary, and the
 // largest dihedral angle (between triangle normals) of the edges at it.
@@ -304,6 +367,7 @@ void in_arena(int threads, F&& f) {
 
 int main(int argc, char** argv) {
     if (argc > 1 && std::string(argv[1]) == "stages") return stages(argc, argv);
+    if (argc > 3 && std::string(argv[1]) == "replay") return replay(argc, argv);
     if (argc > 2 && std::string(argv[1]) == "diag") return diag(argc, argv);
     const uint32_t nt = argc > 1 ? uint32_t(std::atol(argv[1])) : 1000000;
     const size_t nq = argc > 2 ? size_t(std::atol(argv[2])) : 1000000;

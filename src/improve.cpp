@@ -190,7 +190,8 @@ struct CornerTable {
 class Improver {
 public:
     // Runs inside the caller's task arena (improve_mesh), so it needs no thread count of its own.
-    Improver(Mesh& m, const ClosestPointIndex& index, const ImproveOptions& opt) : m_(m), index_(index), opt_(opt) {}
+    Improver(Mesh& m, const ClosestPointIndex& index, const ImproveOptions& opt) : m_(m), index_(index), opt_(opt) {
+    }
 
     V3 pos(uint32_t v) const {
         const float* p = m_.positions.data() + 3 * std::size_t(v);
@@ -450,9 +451,80 @@ public:
         return flips;
     }
 
+    // The point of v's tangent plane (normal n) that minimizes the sum over v's triangles (v, b, c) of
+    // E = (|v-b|^2 + |v-c|^2 + |b-c|^2) / A, A the area projected on n: the inverse of the mean-ratio
+    // quality, 1 for an equilateral triangle. E is convex in v where every A > 0 (2|v-m|^2/A plus
+    // |b-c|^2/2/A with A affine: quadratic-over-linear), so damped Newton steps from the current
+    // position stay inside the ring's kernel. The uniform Laplacian only evens the neighbours out;
+    // this weighs each triangle by how poor it is. False if the ring has no valid start.
+    bool mean_ratio_target(const std::vector<uint32_t>& T, const std::vector<uint32_t>& vt_off,
+                           const std::vector<uint32_t>& vt, uint32_t v, V3 n, V3* out) const {
+        V3 e1 = std::fabs(n.x) < 0.9 ? cross(n, V3{1, 0, 0}) : cross(n, V3{0, 1, 0});
+        e1 = (1.0 / norm(e1)) * e1;
+        const V3 e2 = cross(n, e1), p = pos(v);
+        // Ring in v's tangent frame (b, c relative to p), per triangle its 2D edge b->c and depths.
+        struct Edge {
+            double bx, by, cx, cy, hb, hc;
+        };
+        Edge ring[32];
+        uint32_t m = 0;
+        for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+            const uint32_t* tv = &T[3 * vt[i]];
+            const uint32_t k = tv[0] == v ? 0 : tv[1] == v ? 1 : 2;
+            V3 b = pos(tv[(k + 1) % 3]) - p, c = pos(tv[(k + 2) % 3]) - p;
+            if (m == 32) return false;
+            ring[m++] = {dot(b, e1), dot(b, e2), dot(c, e1), dot(c, e2), dot(b, n), dot(c, n)};
+        }
+        // E and its gradient and Hessian at (x, y) in the frame; false if a triangle is not positive.
+        auto eval = [&](double x, double y, double* E, double* g, double* H) {
+            *E = 0;
+            g[0] = g[1] = H[0] = H[1] = H[2] = 0;
+            for (uint32_t i = 0; i < m; ++i) {
+                const Edge& r = ring[i];
+                const double bx = r.bx - x, by = r.by - y, cx = r.cx - x, cy = r.cy - y;
+                const double A = 0.5 * (bx * cy - by * cx);
+                if (!(A > 0)) return false;
+                const double dbx = r.bx - r.cx, dby = r.by - r.cy;
+                const double S = bx * bx + by * by + r.hb * r.hb + cx * cx + cy * cy + r.hc * r.hc +
+                                 dbx * dbx + dby * dby + (r.hb - r.hc) * (r.hb - r.hc);
+                // dS/dx = -2 (b - x) - 2 (c - x); dA/dx = 0.5 (b - c) x n in the frame: (dby, -dbx) / 2.
+                const double sx = -2 * (bx + cx), sy = -2 * (by + cy);
+                const double ax = 0.5 * dby, ay = -0.5 * dbx;
+                const double iA = 1.0 / A, iA2 = iA * iA, iA3 = iA2 * iA;
+                *E += S * iA;
+                g[0] += sx * iA - S * ax * iA2;
+                g[1] += sy * iA - S * ay * iA2;
+                H[0] += 4 * iA - 2 * sx * ax * iA2 + 2 * S * ax * ax * iA3;
+                H[1] += -(sx * ay + sy * ax) * iA2 + 2 * S * ax * ay * iA3;
+                H[2] += 4 * iA - 2 * sy * ay * iA2 + 2 * S * ay * ay * iA3;
+            }
+            return true;
+        };
+        double x = 0, y = 0, E, g[2], H[3];
+        if (!eval(x, y, &E, g, H)) return false;
+        for (int it = 0; it < 3; ++it) {
+            const double det = H[0] * H[2] - H[1] * H[1];
+            if (!(det > 0)) break;
+            double dx = -(H[2] * g[0] - H[1] * g[1]) / det, dy = -(H[0] * g[1] - H[1] * g[0]) / det;
+            double step = 1.0, E1, g1[2], H1[3];
+            bool ok = false;
+            for (int ls = 0; ls < 6 && !ok; ++ls, step *= 0.5)
+                ok = eval(x + step * dx, y + step * dy, &E1, g1, H1) && E1 <= E;
+            if (!ok) break;
+            step *= 2;  // the loop halved once more after success
+            x += step * dx, y += step * dy, E = E1;
+            std::memcpy(g, g1, sizeof g), std::memcpy(H, H1, sizeof H);
+        }
+        *out = p + x * e1 + y * e2;
+        return true;
+    }
+
     // One Jacobi step of tangential smoothing followed by projection onto the input (all vertices read
     // the old positions, so the result does not depend on the order or the thread count).
-    uint64_t smooth_step(const CornerTable& ct, bool project) {
+    // `again`: a further move of the same step (no flip since the last call): the vertex triangles,
+    // the boundary and the vertices' kinds of the last call are kept (their computation was a third of
+    // a move's cost), only the normals follow the new positions.
+    uint64_t smooth_step(const CornerTable& ct, bool project, bool again = false) {
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
         const std::vector<uint32_t>& T = m_.triangles;
@@ -460,7 +532,8 @@ public:
         SmoothBuffers& B = sb_;
         std::vector<uint32_t>& vt_off = B.vt_off;
         std::vector<uint32_t>& vt = B.vt;
-        build_vertex_triangles(m_, vt_off, vt);
+        again = again && vt_off.size() == std::size_t(nv) + 1 && B.kind.size() == nv;
+        if (!again) build_vertex_triangles(m_, vt_off, vt);
 
         std::vector<V3>& tn = B.tn;  // area-weighted (unnormalized) triangle normals, old positions
         std::vector<double>& tarea = B.tarea;
@@ -475,12 +548,25 @@ public:
         // count): two sheets meeting at dihedral angle theta in equal parts give a second eigenvalue
         // of sin^2(theta / 2); half of that for the feature angle is the threshold (unequal parts).
         std::vector<uint8_t>& fixed = B.fixed;
+        std::vector<uint32_t>& bnb = B.bnb;
+        std::vector<uint8_t>& bcount = B.bcount;
+        const double sh = std::sin(opt_.feature_angle_deg * kPi / 360.0);
+        const double crease_lambda = 0.5 * sh * sh;
+        std::vector<V3>& vn = B.vn;  // unit vertex normals, old positions
+        std::vector<uint8_t>& kind = B.kind;
+        if (again) {
+            parallel(nv, [&](uint32_t v) {
+                V3 n{0, 0, 0};
+                for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
+                    if (tarea[vt[i]] > 0) n = n + tn[vt[i]];
+                double ln = norm(n);
+                vn[v] = ln > 0 ? (1.0 / ln) * n : V3{0, 0, 0};
+            });
+        } else {
         fixed.assign(ct.locked.begin(), ct.locked.end());
         // Boundary vertices with exactly two boundary edges slide along the boundary (onto the input's
         // boundary: issue #4 keeps boundary loops on it); others on a boundary are held. Holding them
         // all kept the worst triangles of open meshes (bunny_zipper) at the holes.
-        std::vector<uint32_t>& bnb = B.bnb;
-        std::vector<uint8_t>& bcount = B.bcount;
         bnb.assign(2 * std::size_t(nv), kInvalid);
         bcount.assign(nv, 0);
         for (uint32_t c = 0; c < 3 * nf; ++c) {
@@ -493,13 +579,9 @@ public:
         }
         for (uint32_t v = 0; v < nv; ++v)
             if (bcount[v] != 0 && (bcount[v] != 2 || !opt_.slide_boundaries)) fixed[v] = 1;
-        const double sh = std::sin(opt_.feature_angle_deg * kPi / 360.0);
-        const double crease_lambda = 0.5 * sh * sh;
-        std::vector<V3>& vn = B.vn;  // unit vertex normals, old positions
         vn.assign(nv, V3{0, 0, 0});
         // 0: free (tangential), 1: slides along a crease line, 2: held (corner, boundary, locked),
         // 3: slides along the boundary.
-        std::vector<uint8_t>& kind = B.kind;
         kind.assign(nv, 0);
         for (uint32_t v = 0; v < nv; ++v)
             if (fixed[v])
@@ -536,6 +618,7 @@ public:
             if (es.eigenvalues()[1] > crease_lambda && input_crease_[v] && !sliver)
                 kind[v] = opt_.slide_creases ? 1 : 2;
         });
+        }
 
         const double cos_feature = std::cos(opt_.feature_angle_deg * kPi / 180.0);
         std::vector<float>& old = B.old;
@@ -553,6 +636,8 @@ public:
         std::vector<uint8_t>& ridge = B.ridge;
         held.assign(nv, 0), ridge.assign(nv, 0);
         crease_nb_.assign(2 * std::size_t(nv), kInvalid);
+        // The uniform Laplacian's sum and the mean-ratio start from the same neighbour sums.
+        const bool laplacian = opt_.smoothing == Smoothing::laplacian || opt_.smoothing == Smoothing::mean_ratio;
         parallel(nv, [&](uint32_t v) {
             if (kind[v] == 2 || vt_off[v] == vt_off[v + 1]) {
                 held[v] = 1;
@@ -569,6 +654,12 @@ public:
                 if (need_len) sl += norm(a - p) + norm(b - p) + norm(c - p);
                 ne += 2;
                 if (!(tarea[t] > 0)) continue;
+                if (laplacian) {
+                    // Each neighbour is met twice around a closed ring: weight 1 per meeting.
+                    g = g + 0.5 * (a + b + c - p);
+                    sa += 1;
+                    continue;
+                }
                 V3 x = (1.0 / 3.0) * (a + b + c);
                 if (opt_.smoothing == Smoothing::odt) {
                     // Optimal Delaunay triangulation (Chen & Xu): the area-weighted mean of the ring's
@@ -584,10 +675,34 @@ public:
                     if (dot(d, d) > r2) d = std::sqrt(r2 / dot(d, d)) * d;
                     x = x + d;
                 }
-                if (opt_.smoothing == Smoothing::laplacian) {
-                    // Each neighbour is met twice around a closed ring: weight 1 per meeting.
-                    g = g + 0.5 * (a + b + c - p);
-                    sa += 1;
+                if (opt_.smoothing == Smoothing::cvt) {
+                    // Lloyd step (CVT): v's Voronoi cell within the ring, per triangle the piece
+                    // v, mid(v,b), circumcentre, mid(v,c) (b, c the other two corners), the
+                    // circumcentre of an obtuse triangle clamped into it along the line from the
+                    // centroid. Area-weighted centroid of the pieces (two triangles each).
+                    V3 nn = tn[t];
+                    double n2 = dot(nn, nn);
+                    V3 ab = b - a, ac = c - a;
+                    V3 cc = a + (1.0 / (2 * n2)) * (dot(ac, ac) * cross(nn, ab) + dot(ab, ab) * cross(ac, nn));
+                    // Barycentric of cc; clamp into the triangle by moving towards the centroid.
+                    V3 q[3] = {a, b, c};
+                    double s = 1.0;
+                    for (int k = 0; k < 3; ++k) {
+                        V3 e = q[(k + 2) % 3] - q[(k + 1) % 3];
+                        // signed doubled area of (q[k+1], q[k+2], X) along nn: >= 0 inside
+                        double fx = dot(cross(e, x - q[(k + 1) % 3]), nn);
+                        double fc = dot(cross(e, cc - q[(k + 1) % 3]), nn);
+                        if (fc < 0 && fx > 0) s = std::min(s, fx / (fx - fc));
+                    }
+                    cc = x + s * (cc - x);
+                    uint32_t kv = T[3 * t] == v ? 0 : T[3 * t + 1] == v ? 1 : 2;
+                    V3 pb = q[(kv + 1) % 3], pc = q[(kv + 2) % 3];
+                    V3 mb = 0.5 * (p + pb), mc = 0.5 * (p + pc);
+                    double a1 = 0.5 * dot(cross(mb - p, cc - p), nn), a2 = 0.5 * dot(cross(cc - p, mc - p), nn);
+                    double ln = std::sqrt(n2);
+                    a1 /= ln, a2 /= ln;
+                    g = g + (a1 / 3.0) * (p + mb + cc) + (a2 / 3.0) * (p + cc + mc);
+                    sa += a1 + a2;
                     continue;
                 }
                 g = g + tarea[t] * x;
@@ -599,6 +714,14 @@ public:
                 return;
             }
             V3 dlt = wgt * ((1.0 / sa) * g - p);
+            if (opt_.smoothing == Smoothing::mean_ratio && kind[v] == 0) {
+                V3 x;
+                if (!mean_ratio_target(T, vt_off, vt, v, n, &x)) {
+                    held[v] = 1;
+                    return;
+                }
+                dlt = wgt * (x - p);
+            }
             if (kind[v] == 1) {
                 // On a crease: move along it only, to the middle of its two crease neighbours (the
                 // crease line is where the dihedral angle of the ring exceeds the feature angle).
@@ -774,7 +897,7 @@ public:
         std::vector<uint8_t> bad(nv, 0);
         parallel(nv, [&](uint32_t v) {
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) worst[v] = std::min(worst[v], tmin[vt[i]]);
-            bad[v] = (kind_[v] == 0 || kind_[v] == 1) && !ct.locked[v] && !stuck_[v] &&
+            bad[v] = (kind_[v] == 0 || kind_[v] == 1 || kind_[v] == 3) && !ct.locked[v] && !stuck_[v] &&
                      vt_off[v + 1] - vt_off[v] >= 3 && worst[v] < thr;
         });
         auto before = [&](uint32_t v, uint32_t w) {
@@ -836,6 +959,14 @@ public:
                 if (!(ld > 0)) return;
                 e1 = (1.0 / ld) * dir;
                 ndir = 2;
+            } else if (kind_[v] == 3) {
+                // A boundary vertex searches along the chord of its two boundary neighbours, and is
+                // then put back on the input's boundary (below), as the smoothing does.
+                V3 dir = pos(sb_.bnb[2 * std::size_t(v) + 1]) - pos(sb_.bnb[2 * std::size_t(v)]);
+                double ld = norm(dir);
+                if (!(ld > 0)) return;
+                e1 = (1.0 / ld) * dir;
+                ndir = 2;
             }
             const double f0 = score(p);
             V3 x = p;
@@ -856,7 +987,8 @@ public:
             }
             if (!(fx > f0 + 1e-4)) return;
             double qd[3] = {x.x, x.y, x.z};
-            ClosestPointIndex::HitD hit = index_.closest_walk(qd, last_tri_[v], edge);
+            ClosestPointIndex::HitD hit = kind_[v] == 3 ? index_.closest_on_boundary(qd, edge)
+                                                        : index_.closest_walk(qd, last_tri_[v], edge);
             if (hit.triangle == kInvalid) return;
             V3 y{hit.point[0], hit.point[1], hit.point[2]};
             if (!(score(y) > f0 + 1e-4)) return;
@@ -1029,7 +1161,10 @@ public:
             flips(s == 0 ? opt_.flip_passes : between);
             const uint32_t every = std::max(1u, opt_.project_every);
             double s0 = clock();
-            st.reverted_moves += smooth_step(ct, (s + 1) % every == 0 || s + 1 == opt_.smoothing_steps);
+            const bool project = (s + 1) % every == 0 || s + 1 == opt_.smoothing_steps;
+            const uint32_t moves = std::max(1u, opt_.moves_per_step);
+            for (uint32_t k = 0; k < moves; ++k)
+                st.reverted_moves += smooth_step(ct, project && k + 1 == moves, k > 0);
             st.seconds_smooth += clock() - s0;
             ++st.smoothing_steps;
             st.fixed_vertices = fixed_count_;

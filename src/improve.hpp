@@ -14,6 +14,16 @@ enum class Smoothing {
     centroid,   ///< area-weighted mean of the ring's triangle centroids (Lloyd-like)
     odt,        ///< area-weighted mean of the ring's circumcentres (optimal Delaunay triangulation)
     laplacian,  ///< mean of the neighbours (uniform weights): the best angles measured
+    /// Newton minimizer, in the tangent plane, of the ring's sum of inverse mean ratios (sum of squared
+    /// edges / area). Measured on the seven shared cases: mean min angle within +-0.1 degree of
+    /// laplacian, Q avg 0.001 lower, slower; 30 steps: +0.1 degree over laplacian's 30 steps.
+    mean_ratio,
+    /// Discrete Lloyd step: centroid of the vertex's Voronoi cell restricted to its ring (per triangle
+    /// vertex, edge midpoints and the circumcentre, clamped into an obtuse triangle). Measured: 2.5-3
+    /// degrees of mean min angle and 0.04 of Q avg below laplacian on the seven shared cases (the
+    /// centroidal tessellation is not what makes the Delaunay triangles equilateral; uneven cells
+    /// pull their vertices).
+    cvt,
 };
 
 struct ImproveOptions {
@@ -27,21 +37,40 @@ struct ImproveOptions {
     /// 0.5-1 degree of mean min angle more than area-weighted centroids 0.8 x 10 (ODT: 0.5 less), the
     /// Hausdorff distance staying under ACVD's; 20 steps add only 0.1-0.3 degree.
     uint32_t smoothing_steps = 10;
-    double smoothing_weight = 0.6;  ///< fraction of the way to the target moved per step
+    /// Fraction of the way to the target moved per step. 0.9 (was 0.6), measured on the seven shared
+    /// cases (bench_improve replay): mean min angle +0.05 to +0.25 degree, Q avg +0.001 to +0.003, the
+    /// same time; horse -> 5000 min angle 10.9 -> 18.4 degrees, elephant's 30.2 -> 29.1, igea's
+    /// 34.2 -> 33.3; Hausdorff within +0.04% of the diagonal (max_planck 0.95% -> 0.99%). 1.0: fandisk's
+    /// min angle 27.3 -> 26.2; 1.15: oscillation (fandisk 5.8 degrees).
+    double smoothing_weight = 0.9;
     /// Project the vertices back onto the input every this many smoothing steps (and after the last);
     /// in between, steps are tangential only. The closest-point queries were most of the smoothing
     /// time; measured on the seven shared cases, every 2nd step gives the same mean min angle and Q avg
     /// (within 0.03 degree / 0.001) and the same Hausdorff distance (within 0.01% of the diagonal),
     /// torus 1M -> 10k: improve CPU 0.30 -> 0.19 s. Every 3rd: elephant's Hausdorff 0.88% -> 1.05%.
     uint32_t project_every = 2;
+    /// Tangential moves per smoothing step (the projection, when the step has one, after the last; the
+    /// later moves of a step keep the first one's vertex kinds). Coarsen passes its own step count
+    /// (10), so this is how the moves are doubled: 20 moves, still 5 projections. Measured on the
+    /// seven shared cases (bench_improve replay, weight 0.9): +0.1-0.25 degree of mean min angle and
+    /// +0.002-0.003 of Q avg, elephant's min angle 29.1 -> 34.6, igea's 33.3 -> 32.9, Hausdorff within
+    /// +0.04% of the diagonal except dragon (0.96% -> 1.06%, ACVD 1.80%); torus 1M -> 100k: 52.87 ->
+    /// 53.42 degrees. Improve instructions (callgrind, 1 thread, against 1 move at weight 0.6): dragon
+    /// -> 20000 +31%, torus 1M -> 10000 +27%, -> 100000 +26%.
+    uint32_t moves_per_step = 2;
     Smoothing smoothing = Smoothing::laplacian;
     /// Crease vertices slide along their crease line (to the middle of their two crease neighbours)
     /// instead of being held; crease ends and junctions (corners) are held.
     bool slide_creases = true;
     /// Boundary vertices (two boundary edges) slide along the boundary, kept on the input's boundary,
-    /// instead of being held. Off: on bunny_zipper -> 300 it lifts the smallest angle from 6.7 to 11.3
-    /// degrees but the Hausdorff distance from 3.97% to 4.23% (even snapping the held vertices onto
-    /// the input boundary without sliding gives 4.24%): the worst distance is at the holes.
+    /// instead of being held (and the polish moves them the same way). Off: on bunny_zipper -> 300 it
+    /// lifts the smallest angle from 6.7 to 11.3 degrees but the Hausdorff distance from 3.97% to 4.23%
+    /// (even snapping the held vertices onto the input boundary without sliding gives 4.24%): the
+    /// worst distance is at the holes. Measured again at 7519eef: Hausdorff 3.21% -> 2.74% but min
+    /// angle 17.4 -> 16.4 (17.4 with the polish), mean min angle 50.85 -> 50.5: the worst triangles
+    /// have all three vertices on a hole's coarse boundary, which turns by more than the feature angle
+    /// at each vertex (held corners); holding corners only above 130 degrees: min 24.1 but Hausdorff
+    /// 3.95% (over ACVD's 3.80%).
     bool slide_boundaries = false;
     /// Rounds of the final smallest-angle polish: free vertices of triangles whose smallest angle is
     /// under polish_angle_deg move (in their tangent plane, then onto the input) to where their

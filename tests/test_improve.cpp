@@ -379,7 +379,8 @@ TEST(Improve, EverySmoothingTargetImprovesAndKeepsTopology) {
     const Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
     const double before = check(coarse).mean_min_angle_deg;
     double laplacian = 0, centroid = 0;
-    for (Smoothing s : {Smoothing::centroid, Smoothing::odt, Smoothing::laplacian}) {
+    for (Smoothing s :
+         {Smoothing::centroid, Smoothing::odt, Smoothing::laplacian, Smoothing::mean_ratio, Smoothing::cvt}) {
         ImproveOptions o;
         o.smoothing = s;
         Mesh out = coarse;
@@ -514,4 +515,30 @@ TEST(Improve, WarmStartedWalkFindsTheClosestPoint) {
     double far[3] = {0, 0, 5};
     EXPECT_EQ(index.closest_walk(far, kInvalid, 0.1).triangle, kInvalid);
     EXPECT_EQ(index.closest_walk(far, 0, 0.1).triangle, kInvalid);
+}
+
+TEST(Improve, SecondMovePerStepKeepsTheSurfaceAndRaisesQuality) {
+    // The later moves of a step reuse the first move's vertex kinds and are not projected: the mesh
+    // must still end on the input (the step's last move projects), keep its topology, and a second
+    // move must not lose quality against one.
+    Mesh input = make_sphere(40000, 0.0, 1);
+    ClosestPointIndex index(input);
+    const Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
+    ImproveOptions one;
+    one.moves_per_step = 1;
+    one.polish_rounds = 0;
+    ImproveOptions two = one;
+    two.moves_per_step = 2;
+    Mesh a = coarse, b = coarse;
+    improve_mesh(a, index, one, 2);
+    improve_mesh(b, index, two, 2);
+    Check ca = check(a), cb = check(b);
+    EXPECT_TRUE(cb.manifold_oriented);
+    EXPECT_EQ(cb.euler, 2);
+    EXPECT_GT(cb.mean_min_angle_deg, ca.mean_min_angle_deg + 0.3) << ca.mean_min_angle_deg;  // 52.3 -> 53.0
+    for (size_t v = 0; v < b.num_vertices(); ++v)
+        EXPECT_LT(std::sqrt(index.closest(&b.positions[3 * v]).distance2), 2e-3) << v;
+    Mesh c = coarse;
+    improve_mesh(c, index, two, 1);
+    EXPECT_EQ(c.positions, b.positions);
 }
