@@ -1,6 +1,7 @@
 // Clustering speed, stage by stage (plain driver, prints a table).
 // Usage: bench_cluster [--threads T] [--quick]   (quick: only the 1M torus)
-//        bench_cluster --file IN.ply -n N [--threads T] [--repeat R]   (one mesh, as read: no clean-up)
+//        bench_cluster --file IN.ply -n N [--threads T] [--repeat R] [--seed S] [--vertices] [--gradation G]
+//                      (one mesh, as read: no clean-up)
 
 #include <chrono>
 #include <ctime>
@@ -65,9 +66,12 @@ Mesh read_dragon(const std::string& path) {
     return m;
 }
 
+uint64_t g_seed = 0;
+
 void run(const char* name, const Mesh& mesh, uint32_t n, int threads, ItemKind kind, double gradation,
          ClusterOptions::Init init) {
     ClusterOptions o;
+    o.seed = g_seed;
     o.num_clusters = n;
     o.threads = threads;
     o.items = kind;
@@ -97,6 +101,8 @@ int main(int argc, char** argv) {
     const char* file = nullptr;
     uint32_t file_n = 10000;
     int repeat = 1;
+    bool vertices = false;
+    double gradation = 0;
     for (int a = 1; a < argc; ++a) {
         if (!std::strcmp(argv[a], "--heap")) {
             // Keep freed memory in the process (no munmap / re-zeroing between stages): what a
@@ -111,6 +117,9 @@ int main(int argc, char** argv) {
         if (!std::strcmp(argv[a], "--file") && a + 1 < argc) file = argv[++a];
         if (!std::strcmp(argv[a], "-n") && a + 1 < argc) file_n = static_cast<uint32_t>(std::atol(argv[++a]));
         if (!std::strcmp(argv[a], "--repeat") && a + 1 < argc) repeat = std::atoi(argv[++a]);
+        if (!std::strcmp(argv[a], "--seed") && a + 1 < argc) g_seed = std::strtoull(argv[++a], nullptr, 10);
+        if (!std::strcmp(argv[a], "--vertices")) vertices = true;
+        if (!std::strcmp(argv[a], "--gradation") && a + 1 < argc) gradation = std::atof(argv[++a]);
     }
     std::printf("%-22s %8s %7s %s %4s %-8s %6s %6s %6s %6s %6s %5s %9s %3s %12s %6s %6s\n", "input", "items",
                 "N", "kind", "grad", "init", "adj", "graph", "init", "minim", "conn", "pass", "moves", "rnd",
@@ -121,7 +130,8 @@ int main(int argc, char** argv) {
     if (file) {
         const Mesh m = read_mesh(file);
         const char* base = std::strrchr(file, '/');
-        for (int r = 0; r < repeat; ++r) run(base ? base + 1 : file, m, file_n, threads, TRI, 0, S);
+        for (int r = 0; r < repeat; ++r)
+            run(base ? base + 1 : file, m, file_n, threads, vertices ? ItemKind::vertices : TRI, gradation, S);
         return 0;
     }
     if (sphere_only) {

@@ -1,5 +1,6 @@
 // The ACVD clustering (Valette & Chassery 2004, sections 5.2 to 5.5): energy minimization over boundary
-// edges, null-cluster initialization, connectivity, and the public cluster() built on them.
+// edges, null-cluster initialization, the multilevel start (coarse graphs of aggregates), connectivity,
+// and the public cluster() built on them.
 
 #include "clustering.hpp"
 #include "cluster_memory.hpp"
@@ -145,10 +146,70 @@ bool fan_in_cluster(const ItemGraph& g, const std::vector<uint32_t>& labels, uin
     return false;
 }
 
+// Local connectivity test for graphs without ring data (ItemGraph::local_search, the coarse graphs of
+// aggregates): i may leave k if its neighbours in k are linked to each other, avoiding i, by paths of
+// one or two edges through k. Sufficient (every path of k through i can then be rerouted around it),
+// so it never lets a cluster split; it may refuse a move whose detour is longer. Around a mesh vertex
+// meet two to four aggregates, so the detour around the corner of an aggregate is short.
+bool can_leave_local(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t i, uint32_t k) {
+    constexpr uint32_t kMaxSame = 16, kMaxHop = 64;
+    uint32_t same[kMaxSame], ns = 0;
+    for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a) {
+        const uint32_t y = g.nbrs[a];
+        if (label_at(labels, y) != k) continue;
+        if (ns == kMaxSame) return false;
+        same[ns++] = y;
+    }
+    if (ns <= 1) return true;  // a leaf (or isolated in k: then k holds other pieces anyway)
+    // Union-find over the k-neighbours; `hop` holds the k-items met at two edges, each with the
+    // k-neighbour it was first reached from.
+    uint8_t root[kMaxSame];
+    for (uint32_t q = 0; q < ns; ++q) root[q] = static_cast<uint8_t>(q);
+    auto find = [&](uint32_t q) {
+        while (root[q] != q) q = root[q] = root[root[q]];
+        return q;
+    };
+    uint32_t sets = ns;
+    auto unite = [&](uint32_t a, uint32_t b) {
+        a = find(a);
+        b = find(b);
+        if (a == b) return;
+        root[std::max(a, b)] = static_cast<uint8_t>(std::min(a, b));
+        --sets;
+    };
+    uint32_t hop[kMaxHop];
+    uint8_t hop_from[kMaxHop];
+    uint32_t nh = 0;
+    for (uint32_t q = 0; q < ns; ++q) {
+        const uint32_t x = same[q];
+        for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
+            const uint32_t y = g.nbrs[a];
+            if (y == i || label_at(labels, y) != k) continue;
+            uint32_t r = 0;
+            while (r < ns && same[r] != y) ++r;
+            if (r < ns) {
+                unite(q, r);
+            } else {
+                uint32_t h = 0;
+                while (h < nh && hop[h] != y) ++h;
+                if (h < nh) {
+                    unite(q, hop_from[h]);
+                } else if (nh < kMaxHop) {
+                    hop[nh] = y;
+                    hop_from[nh++] = static_cast<uint8_t>(q);
+                }
+            }
+            if (sets == 1) return true;
+        }
+    }
+    return false;
+}
+
 // Local connectivity test (5.5, as ACVD): item i may leave cluster k only if its neighbours in k lie in
 // one run of k-items around its ring, so k stays connected without it. Conservative: it may refuse a
 // move that would in fact keep k connected, never the reverse.
 bool can_leave(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t i, uint32_t k) {
+    if (g.local_search) return can_leave_local(g, labels, i, k);
     if (g.kind == ItemKind::triangles && g.corners && g.across) {
         // The k-neighbours (across t's edges, the same as its graph neighbours) must stay linked
         // through k around the shared corners: with two of them, around their common corner; with
@@ -288,6 +349,10 @@ uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint
 
 }  // namespace
 
+namespace {
+double energy_of(const ItemGraph& g, const std::vector<uint32_t>& labels, const Sums& sums);
+}  // namespace
+
 MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint32_t num_clusters,
                         const MinimizeOptions& opt) {
     MinimizeResult res;
@@ -331,9 +396,9 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     // +-0.01 % of the earlier code's, measured on the 1M torus at N = 1k, 10k, 100k and the Dragon at
     // 20k, seeds 0 to 2), or max_passes.
     constexpr uint32_t kParts = 8;
-    const uint64_t tolerance = n / 1000;
-    constexpr double rel_tolerance = 8e-5;
-    double f = energy(g, labels, num_clusters);
+    const uint64_t tolerance = static_cast<uint64_t>(opt.move_tolerance * n);
+    const double rel_tolerance = opt.rel_tolerance;
+    double f = energy_of(g, labels, sums);  // the sums just made: one pass over the items saved
     const uint32_t words = (n + 63) / 64;
     std::vector<uint8_t> part_table(num_clusters);
     for (uint32_t k = 0; k < num_clusters; ++k)
@@ -526,10 +591,13 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
             }
             ps.changed.clear();
         }
-        // Bound the dormant lists: past n entries (stale ones pile up as items wake), wake everyone.
+        // Bound the dormant lists: past one entry per edge (stale ones pile up as items wake), wake
+        // everyone. (A bound of n entries was too tight with many clusters or many neighbours per
+        // item: with an item filed under two or three clusters it overflowed every pass and woke every
+        // boundary item, measured at 100k clusters on the 1M torus and on coarse graphs.)
         size_t filed = 0;
         for (const PartState& ps : parts) filed += ps.dormant.size();
-        if (filed > n) {
+        if (filed > std::max<size_t>(n, g.nbrs.size() / 2)) {
             for (PartState& ps : parts) {
                 for (const Dormant& d : ps.dormant) {
                     const uint32_t ld = L[d.item];
@@ -587,9 +655,9 @@ uint64_t split_disconnected(const ItemGraph& g, std::vector<uint32_t>& labels, u
     return pieces - kept;
 }
 
-double energy(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters) {
-    Sums sums;
-    sums.init(g, labels, num_clusters);
+namespace {
+// F of eq. 7 from sums already made for `labels`.
+double energy_of(const ItemGraph& g, const std::vector<uint32_t>& labels, const Sums& sums) {
     // Two passes (centroids, then squared distances): no cancellation far from the origin.
     double f = 0;
     for (uint32_t i = 0; i < g.num_items(); ++i) {
@@ -602,6 +670,13 @@ double energy(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t 
     }
     return f;
 }
+}  // namespace
+
+double energy(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters) {
+    Sums sums;
+    sums.init(g, labels, num_clusters);
+    return energy_of(g, labels, sums);
+}
 
 namespace {
 
@@ -610,6 +685,9 @@ struct Components {
     std::vector<uint32_t> of_item;         // kInvalid for items that can carry no cluster
     std::vector<uint32_t> offsets, items;  // component -> its items, ascending
     std::vector<double> weight;
+    /// Input items per component when the graph is a coarse one (empty: one per item). allocate()
+    /// caps a component's clusters at this.
+    std::vector<uint32_t> fine_size;
 };
 
 Components find_components(const ItemGraph& g) {
@@ -656,7 +734,7 @@ std::vector<uint32_t> allocate(const Components& c, uint32_t num_clusters) {
     std::vector<uint32_t> alloc(nc, 0);
     std::vector<uint32_t> order(nc);
     std::iota(order.begin(), order.end(), 0u);
-    auto size = [&](uint32_t k) { return c.offsets[k + 1] - c.offsets[k]; };
+    auto size = [&](uint32_t k) { return c.fine_size.empty() ? c.offsets[k + 1] - c.offsets[k] : c.fine_size[k]; };
     if (num_clusters < nc) {
         std::stable_sort(order.begin(), order.end(),
                          [&](uint32_t a, uint32_t b) { return c.weight[a] > c.weight[b]; });
@@ -860,6 +938,123 @@ void spread_seeds(const ItemGraph& g, const uint32_t* items, uint32_t size, uint
         }
 }
 
+// Multilevel start (an addition to 5.4, not in the paper): the item graph is coarsened into aggregates
+// of a few adjacent items; the clustering is initialized and minimized on the coarse graph, where a
+// pass costs a fraction of a fine one and moves a boundary further, then projected to the finer graph,
+// whose minimization starts close to convergence. The energy terms of an aggregate A are exact: for a
+// cluster centroid c, sum_{j in A} rho_j |gamma_j - c|^2 = W |P - c|^2 + const with W = sum rho_j and
+// P = sum rho_j gamma_j / W, and the constant does not depend on the labels; so eq. 10 on the coarse
+// graph is eq. 10 on the fine items moved together. A connected coarse cluster projects to a connected
+// fine one (each aggregate is connected, and coarse edges are fine edges).
+struct Level {
+    ItemGraph g;                       ///< the aggregates (local_search connectivity test)
+    std::vector<uint32_t> up;          ///< item of the next finer graph -> its aggregate
+    std::vector<uint32_t> fine_count;  ///< input items per aggregate
+};
+
+// One greedy sweep in item order: an item whose neighbours are all free takes them (a star: connected);
+// the items left over, each next to a star, join the smallest adjacent aggregate (ties: the lower id).
+// Items of the input graph: stars of 4 triangles, or 7 vertices, ~5 and ~9 with the joiners.
+// fine_below: input items per item of g (null: one each).
+void aggregate(const ItemGraph& g, const uint32_t* fine_below, Level& out) {
+    const uint32_t n = g.num_items();
+    const uint32_t* off = g.nbr_offsets.data();
+    const uint32_t* nb = g.nbrs.data();
+    std::vector<uint32_t>& up = out.up;
+    huge_assign(up, n, kInvalid);
+    // Members are found from the star's centre (root) and a short list of joiners, not a full member
+    // array: fresh memory is what costs most on the target machine.
+    std::vector<uint32_t> root;
+    root.reserve(n / 4 + 1);
+    for (uint32_t i = 0; i < n; ++i) {
+        if (up[i] != kInvalid) continue;
+        bool free = true;
+        for (uint32_t a = off[i]; a < off[i + 1] && free; ++a) free = up[nb[a]] == kInvalid;
+        if (!free) continue;
+        const uint32_t id = static_cast<uint32_t>(root.size());
+        up[i] = id;
+        for (uint32_t a = off[i]; a < off[i + 1]; ++a) up[nb[a]] = id;
+        root.push_back(i);
+    }
+    const uint32_t m = static_cast<uint32_t>(root.size());
+    std::vector<uint32_t> size(m, 1);
+    for (uint32_t a = 0; a < m; ++a)  // a star's leaves (a repeated neighbour counts once)
+        for (uint32_t e = off[root[a]]; e < off[root[a] + 1]; ++e) {
+            bool first = nb[e] != root[a];
+            for (uint32_t q = off[root[a]]; q < e && first; ++q) first = nb[q] != nb[e];
+            size[a] += first;
+        }
+    std::vector<uint32_t> joiner, joiner_of;  // in item order
+    for (uint32_t i = 0; i < n; ++i) {
+        if (up[i] != kInvalid) continue;
+        // Not free when its turn came: some neighbour was already in an aggregate, and still is.
+        uint32_t best = kInvalid;
+        for (uint32_t a = off[i]; a < off[i + 1]; ++a) {
+            const uint32_t b = up[nb[a]];
+            if (b != kInvalid && (best == kInvalid || size[b] < size[best] || (size[b] == size[best] && b < best)))
+                best = b;
+        }
+        assert(best != kInvalid);
+        up[i] = best;
+        ++size[best];
+        joiner.push_back(i);
+        joiner_of.push_back(best);
+    }
+    // Joiners grouped by aggregate (counting sort; stable, so in item order).
+    std::vector<uint32_t> joff(size_t(m) + 1, 0), jmem(joiner.size());
+    for (uint32_t b : joiner_of) ++joff[b + 1];
+    for (uint32_t a = 0; a < m; ++a) joff[a + 1] += joff[a];
+    {
+        std::vector<uint32_t> fill(joff.begin(), joff.end() - 1);
+        for (size_t q = 0; q < joiner.size(); ++q) jmem[fill[joiner_of[q]]++] = joiner[q];
+    }
+    ItemGraph& cg = out.g;
+    cg.kind = g.kind;
+    cg.local_search = true;
+    huge_assign(cg.item, m, ItemGraph::Item{{0.f, 0.f, 0.f}, 0.f});
+    out.fine_count.assign(m, 0);
+    huge_assign(cg.nbr_offsets, size_t(m) + 1, 0u);
+    huge_reserve(cg.nbrs, size_t(m) * 8);
+    for (uint32_t a = 0; a < m; ++a) {
+        double w = 0, s[3] = {0, 0, 0}, u[3] = {0, 0, 0};
+        uint32_t count = 0, members = 0;
+        const uint32_t start = static_cast<uint32_t>(cg.nbrs.size());
+        auto take = [&](uint32_t x) {
+            const double wx = g.weight(x);
+            const float* p = g.point(x);
+            w += wx;
+            for (int k = 0; k < 3; ++k) {
+                s[k] += wx * p[k];
+                u[k] += p[k];
+            }
+            count += fine_below ? fine_below[x] : 1u;
+            ++members;
+            for (uint32_t e = off[x]; e < off[x + 1]; ++e) {
+                const uint32_t b = up[nb[e]];
+                if (b == a) continue;
+                bool seen = false;
+                for (size_t r = start; r < cg.nbrs.size() && !seen; ++r) seen = cg.nbrs[r] == b;
+                if (!seen) cg.nbrs.push_back(b);
+            }
+        };
+        const uint32_t r = root[a];
+        take(r);
+        for (uint32_t e = off[r]; e < off[r + 1]; ++e) {
+            bool first = nb[e] != r;
+            for (uint32_t q = off[r]; q < e && first; ++q) first = nb[q] != nb[e];
+            if (first) take(nb[e]);
+        }
+        for (uint32_t q = joff[a]; q < joff[a + 1]; ++q) take(jmem[q]);
+        assert(members == size[a]);
+        ItemGraph::Item& it = cg.item[a];
+        const double inv = 1.0 / (w > 0 ? w : double(members));
+        for (int k = 0; k < 3; ++k) it.p[k] = static_cast<float>((w > 0 ? s[k] : u[k]) * inv);
+        it.w = static_cast<float>(w);
+        out.fine_count[a] = count;
+        cg.nbr_offsets[a + 1] = static_cast<uint32_t>(cg.nbrs.size());
+    }
+}
+
 // True if every non-empty cluster is one connected piece (5.5's check, the common case: the local test
 // keeps clusters connected). One breadth-first search per cluster from its first item, clusters in
 // parallel: each search only marks items of its own cluster, so they never write the same byte.
@@ -977,17 +1172,60 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     progress(0.1);
 
     t = Clock::now();
-    const Components comps = find_components(g);
-    const uint32_t eligible = static_cast<uint32_t>(comps.items.size());
-    if (num_clusters > eligible)
-        throw JobError("", "cannot make " + std::to_string(num_clusters) + " clusters from " +
-                               std::to_string(eligible) +
-                               (options.items == ItemKind::triangles ? " triangles" : " vertices") +
-                               " with nonzero area");
-    const std::vector<uint32_t> alloc = allocate(comps, num_clusters);
+    // Multilevel start: levels[0] coarsens g, levels[l] coarsens levels[l - 1]; a level is kept while
+    // it leaves at least kItemsPerCluster aggregates per cluster (fewer: the coarse clusters would be
+    // too rough to start from; 8 against 6 and 12, measured on the 1M torus at N = 1k and 10k and on
+    // the Dragon at 20k). With too few items per cluster, g alone is used, as before.
+    constexpr size_t kMaxLevels = 4;
+    constexpr uint64_t kItemsPerCluster = 8, kCoarsenIf = 2 * kItemsPerCluster;
+    std::vector<Level> levels;
+    levels.reserve(kMaxLevels);
+    auto graph_at = [&](size_t l) -> const ItemGraph& { return l == 0 ? g : levels[l - 1].g; };
+    while (levels.size() < kMaxLevels && graph_at(levels.size()).num_items() >= kCoarsenIf * num_clusters) {
+        const uint32_t* below = levels.empty() ? nullptr : levels.back().fine_count.data();
+        levels.emplace_back();
+        aggregate(graph_at(levels.size() - 1), below, levels.back());
+        if (levels.back().g.num_items() < kItemsPerCluster * num_clusters) {
+            levels.pop_back();
+            break;
+        }
+    }
+    Components comps;
+    std::vector<uint32_t> alloc;
+    for (;;) {
+        const ItemGraph& cg = graph_at(levels.size());
+        comps = find_components(cg);
+        uint64_t eligible = comps.items.size();
+        if (!levels.empty()) {
+            const std::vector<uint32_t>& fc = levels.back().fine_count;
+            comps.fine_size.assign(comps.count, 0);
+            eligible = 0;
+            for (uint32_t c = 0; c < comps.count; ++c) {
+                for (uint32_t q = comps.offsets[c]; q < comps.offsets[c + 1]; ++q)
+                    comps.fine_size[c] += fc[comps.items[q]];
+                eligible += comps.fine_size[c];
+            }
+        }
+        if (num_clusters > eligible)
+            throw JobError("", "cannot make " + std::to_string(num_clusters) + " clusters from " +
+                                   std::to_string(eligible) +
+                                   (options.items == ItemKind::triangles ? " triangles" : " vertices") +
+                                   " with nonzero area");
+        alloc = allocate(comps, num_clusters);
+        // A component given more clusters than it has aggregates (few large triangles): start one
+        // level finer, down to g itself.
+        bool fits = true;
+        for (uint32_t c = 0; c < comps.count && !levels.empty(); ++c)
+            fits = fits && alloc[c] <= comps.offsets[c + 1] - comps.offsets[c];
+        if (fits) break;
+        levels.pop_back();
+    }
+    const ItemGraph& top = graph_at(levels.size());
     st.components = comps.count;
     std::vector<uint32_t>& labels = out.cluster_of_item;
-    huge_assign(labels, g.num_items(), kInvalid);
+    std::vector<uint32_t> coarse_labels;
+    std::vector<uint32_t>& top_labels = levels.empty() ? labels : coarse_labels;
+    huge_assign(top_labels, top.num_items(), kInvalid);
     Rng rng{options.seed};
     uint32_t next_label = 0;
     std::vector<uint32_t> scratch;
@@ -996,12 +1234,12 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     for (uint32_t c = 0; c < comps.count; ++c) {
         if (alloc[c] == 0) ++st.components_without_cluster;
         if (options.init == ClusterOptions::Init::spread_seeds) {
-            spread_seeds(g, comps.items.data() + comps.offsets[c], comps.offsets[c + 1] - comps.offsets[c],
-                         alloc[c], rng, labels, next_label, keys, tmp, arena);
+            spread_seeds(top, comps.items.data() + comps.offsets[c], comps.offsets[c + 1] - comps.offsets[c],
+                         alloc[c], rng, top_labels, next_label, keys, tmp, arena);
             continue;
         }
-        pick_seeds(g, comps.items.data() + comps.offsets[c], comps.offsets[c + 1] - comps.offsets[c],
-                   alloc[c], options.init == ClusterOptions::Init::weighted_seeds, rng, labels, next_label,
+        pick_seeds(top, comps.items.data() + comps.offsets[c], comps.offsets[c + 1] - comps.offsets[c],
+                   alloc[c], options.init == ClusterOptions::Init::weighted_seeds, rng, top_labels, next_label,
                    scratch);
     }
     assert(next_label == num_clusters);
@@ -1010,21 +1248,21 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
         // labels) are patches of surface and run in parallel with few edges between them.
         double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
         std::vector<uint64_t> key;
-        for (uint32_t i = 0; i < g.num_items(); ++i)
-            if (labels[i] != kInvalid)
+        for (uint32_t i = 0; i < top.num_items(); ++i)
+            if (top_labels[i] != kInvalid)
                 for (int k = 0; k < 3; ++k) {
-                    lo[k] = std::min(lo[k], double(g.point(i)[k]));
-                    hi[k] = std::max(hi[k], double(g.point(i)[k]));
+                    lo[k] = std::min(lo[k], double(top.point(i)[k]));
+                    hi[k] = std::max(hi[k], double(top.point(i)[k]));
                 }
         const double ext = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
-        for (uint32_t i = 0; i < g.num_items(); ++i)
-            if (labels[i] != kInvalid)
-                key.push_back((morton30(g.point(i), lo, ext > 0 ? 1023.0 / ext : 0.0) << 32) |
-                              labels[i]);
+        for (uint32_t i = 0; i < top.num_items(); ++i)
+            if (top_labels[i] != kInvalid)
+                key.push_back((morton30(top.point(i), lo, ext > 0 ? 1023.0 / ext : 0.0) << 32) |
+                              top_labels[i]);
         std::sort(key.begin(), key.end());
         std::vector<uint32_t> relabel(num_clusters);
         for (uint32_t q = 0; q < num_clusters; ++q) relabel[static_cast<uint32_t>(key[q])] = q;
-        for (uint32_t& l : labels)
+        for (uint32_t& l : top_labels)
             if (l != kInvalid) l = relabel[l];
     }
     st.seconds_init = seconds_since(t);
@@ -1034,9 +1272,33 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     mo.max_passes = options.max_passes;
     mo.threads = options.threads;
     mo.keep_connected = true;
-    MinimizeResult r = minimize(g, labels, num_clusters, mo);
+    // Stop rules. Coarse levels (passes are cheap there) run to F changes below 5e-5 of F. The input
+    // graph stops below 1.5e-4 rather than minimize()'s 8e-5: from the multilevel start it then ends
+    // within -0.3 % to +0.16 % of the F the single level reached with 8e-5, in fewer passes (1M torus
+    // at N = 1k and 10k, Dragon at 20k, seeds 0 to 2; 2e-4 gave up to +0.23 % at N = 1k); without
+    // levels (N = 100k on 1M items) it saves the last one or two of 11 passes for +0.02 %. (The tail
+    // is a slow drift of all clusters at once: ~0.01 % of F per pass.)
+    MinimizeOptions mc = mo;
+    mc.rel_tolerance = 5e-5;
+    mo.rel_tolerance = 1.5e-4;
+    MinimizeResult r = minimize(top, top_labels, num_clusters, levels.empty() ? mo : mc);
     st.passes += r.passes;
     st.moves += r.moves;
+    // Down the levels: each item takes its aggregate's label, then the finer graph is minimized.
+    std::vector<uint32_t> finer;
+    for (size_t l = levels.size(); l-- > 0;) {
+        std::vector<uint32_t>& dst = l == 0 ? labels : finer;
+        const std::vector<uint32_t>& up = levels[l].up;
+        std::vector<uint32_t> src;
+        src.swap(coarse_labels);
+        huge_assign(dst, up.size(), kInvalid);
+        for (size_t i = 0; i < up.size(); ++i) dst[i] = src[up[i]];
+        r = minimize(graph_at(l), dst, num_clusters, l == 0 ? mo : mc);
+        st.passes += r.passes;
+        st.moves += r.moves;
+        if (l > 0) coarse_labels.swap(finer);
+    }
+    levels.clear();
     st.seconds_minimize = seconds_since(t);
     progress(0.8);
 

@@ -36,7 +36,11 @@ struct ItemGraph {
     const uint32_t* corners = nullptr;
     const uint32_t* across = nullptr;
     /// Without that data (empty ring, null pointers) an item only leaves its cluster when it has at most
-    /// one neighbour there (a leaf: leaving cannot split it).
+    /// one neighbour there (a leaf: leaving cannot split it), unless local_search is set.
+    /// local_search: the graph carries no ring data by design (the coarse graphs of aggregates that
+    /// cluster() starts from); an item may leave its cluster when its neighbours there are linked to
+    /// each other by paths of at most two edges through the cluster, avoiding the item.
+    bool local_search = false;
 
     /// Ring entries with this bit set are also graph neighbours of the item (kInvalid has it too: test
     /// for kInvalid first).
@@ -57,6 +61,10 @@ struct MinimizeOptions {
     const std::vector<uint8_t>* frozen = nullptr;  ///< items with frozen[i] != 0 never move (may be null)
     bool keep_connected = true;                    ///< refuse moves that split or empty a cluster
     int threads = 0;                               ///< 0 = default; the result never depends on it
+    /// Stop after a pass that moves at most move_tolerance * num_items items or lowers F by less than
+    /// rel_tolerance * F (see minimize()).
+    double move_tolerance = 1e-3;
+    double rel_tolerance = 8e-5;
 };
 struct MinimizeResult {
     uint32_t passes = 0;  ///< energy passes run (growth of the null cluster is not a pass)
@@ -69,9 +77,9 @@ struct MinimizeResult {
 /// that is all it does. Then passes over the boundary edges (eq. 10 test, 5.2/5.3); each move lowers F,
 /// so a pass never raises F. With keep_connected, a move is refused if it would empty its cluster or
 /// if the local test cannot prove the cluster stays connected (so connected clusters stay connected).
-/// Stops after a pass that moves at most num_items/1000 items or lowers F by less than 8e-5 of F, or
-/// after max_passes. Labels must be < num_clusters or kInvalid; items kInvalid that no cluster can
-/// reach (or frozen) stay kInvalid. Deterministic; identical for any opt.threads. Clusters are split
+/// Stops after a pass that moves at most opt.move_tolerance * num_items items or lowers F by less
+/// than opt.rel_tolerance * F (defaults 1e-3 and 8e-5), or after max_passes. Labels must be
+/// < num_clusters or kInvalid; items kInvalid that no cluster can reach (or frozen) stay kInvalid. Deterministic; identical for any opt.threads. Clusters are split
 /// into 8 parts by label range for the parallel phase: labels numbered along the surface (as
 /// cluster() does) make it efficient, any numbering gives the same kind of result, only slower.
 MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint32_t num_clusters,

@@ -329,3 +329,82 @@ TEST(Clustering, FrozenItemsNeverMoveAndSplitRepair) {
     EXPECT_NE(labels[far], kInvalid);
     (void)owner;
 }
+
+// The local test for graphs without ring data (ItemGraph::local_search, the coarse graphs of the
+// multilevel start) keeps clusters connected: checked on item graphs stripped of their rings, from
+// rough starts (seeds packed in one corner, grown with no energy pass), triangles and vertices. The
+// same starts minimized without the test do split some clusters, so the check has teeth.
+TEST(Clustering, LocalSearchTestKeepsClustersConnected) {
+    for (ItemKind kind : {ItemKind::triangles, ItemKind::vertices}) {
+        Mesh m = make_random_square(6000, 4, 1.5);
+        Adjacency adj = build_adjacency(m);
+        ItemGraph g = build_item_graph(m, adj, kind, 0.0, 2);
+        g.corners = g.across = nullptr;
+        g.ring.clear();
+        g.ring_offsets.clear();
+        g.local_search = true;
+        uint32_t split_without = 0;
+        for (uint32_t n = 20; n <= 200; n += 20) {
+            std::vector<uint32_t> start(g.num_items(), kInvalid);
+            for (uint32_t k = 0; k < n; ++k) start[k] = k;
+            MinimizeOptions mo;
+            mo.max_passes = 0;
+            minimize(g, start, n, mo);
+            mo.max_passes = 1000;
+            for (bool keep : {true, false}) {
+                std::vector<uint32_t> labels = start;
+                mo.keep_connected = keep;
+                MinimizeResult r = minimize(g, labels, n, mo);
+                EXPECT_GT(r.moves, 0u);
+                std::vector<uint32_t> p = pieces_per_cluster(g, labels, n);
+                for (uint32_t k = 0; k < n; ++k) {
+                    if (keep) {
+                        EXPECT_EQ(p[k], 1u) << "n " << n << " cluster " << k;
+                    } else {
+                        split_without += p[k] > 1;
+                    }
+                }
+            }
+        }
+        EXPECT_GT(split_without, 0u);
+    }
+}
+
+// The multilevel start (coarse graphs of aggregates) with many items per cluster: exact N, connected,
+// identical at any thread count, for triangles and vertices.
+TEST(Clustering, MultilevelStartExactNConnected) {
+    Mesh m = make_torus(60000);
+    for (ItemKind kind : {ItemKind::triangles, ItemKind::vertices}) {
+        for (uint32_t n : {20u, 300u}) {
+            ClusterOptions o;
+            o.items = kind;
+            o.num_clusters = n;
+            o.threads = 1;
+            Clustering a = cluster(m, o);
+            expect_valid(m, a, n);
+            o.threads = 2;
+            EXPECT_EQ(cluster(m, o).cluster_of_item, a.cluster_of_item);
+        }
+    }
+}
+
+// A component with more clusters than aggregates (a few large triangles next to a finely meshed part):
+// the multilevel start falls back to finer levels, down to the input graph, and stays exact and
+// connected, with the component's share of N by area.
+TEST(Clustering, FewLargeTrianglesTakeTheirShareOfClusters) {
+    Mesh square = translated(make_random_square(60, 1), 5.0, 10.0);  // area 100, 60 triangles
+    Mesh sphere = make_sphere(20000, 0.0);                             // area ~12.6
+    Mesh m = concat(sphere, square);
+    ClusterOptions o;
+    o.num_clusters = 40;
+    o.threads = 1;
+    Clustering c = cluster(m, o);
+    expect_valid(m, c, 40);
+    std::vector<uint8_t> in_square(40, 0);
+    for (size_t t = sphere.num_triangles(); t < m.num_triangles(); ++t) in_square[c.cluster_of_item[t]] = 1;
+    int n_square = 0;
+    for (uint8_t b : in_square) n_square += b;
+    EXPECT_GE(n_square, 30);
+    o.threads = 2;
+    EXPECT_EQ(cluster(m, o).cluster_of_item, c.cluster_of_item);
+}
