@@ -1,6 +1,6 @@
 // Cost of the coarse-mesh stage (repair + dual + check + 6.1 placement) against the clustering it follows.
 // Usage: bench_dual [triangles=1000000] [clusters=10000]
-//        bench_dual --mesh FILE N [--cache FILE] [--preserve] [--repeat K] [--threads T]
+//        bench_dual --mesh FILE N [--cache FILE] [--preserve] [--no-place] [--repeat K] [--threads T] [--out FILE]
 // The second form cleans a real mesh (clean() only: no small-part dropping or hole filling, which the
 // pipeline adds), clusters it with the default options (seed 0) or loads that clustering from the cache
 // file (written when absent), and times build_dual on it. Speed work should read the instruction count
@@ -51,19 +51,21 @@ static void save_cache(const std::string& path, const Clustering& c) {
 
 static int mesh_mode(int argc, char** argv) {
     if (argc < 4) {
-        std::fprintf(stderr, "usage: bench_dual --mesh FILE N [--cache FILE] [--preserve] [--repeat K]\n");
+        std::fprintf(stderr, "usage: bench_dual --mesh FILE N [--cache FILE] [--preserve] [--no-place] [--repeat K] [--threads T] [--out FILE]\n");
         return 2;
     }
     const std::string file = argv[2];
     const uint32_t n = static_cast<uint32_t>(std::atoi(argv[3]));
-    std::string cache;
+    std::string cache, out;
     DualOptions opt;
     int repeat = 1, threads = 0;
     for (int i = 4; i < argc; ++i) {
         if (!std::strcmp(argv[i], "--cache") && i + 1 < argc) cache = argv[++i];
         else if (!std::strcmp(argv[i], "--preserve")) opt.preserve_topology = true;
+        else if (!std::strcmp(argv[i], "--no-place")) opt.place_vertices = false;
         else if (!std::strcmp(argv[i], "--repeat") && i + 1 < argc) repeat = std::atoi(argv[++i]);
         else if (!std::strcmp(argv[i], "--threads") && i + 1 < argc) threads = std::atoi(argv[++i]);
+        else if (!std::strcmp(argv[i], "--out") && i + 1 < argc) out = argv[++i];
     }
     Mesh m = clean(read_mesh(file)).mesh;
     Adjacency adj = build_adjacency(m);
@@ -83,6 +85,7 @@ static int mesh_mode(int argc, char** argv) {
         arena.execute([&] { r = build_dual(m, adj, c, opt); });
         best = std::min(best, since(t));
     }
+    if (!out.empty()) write_mesh(out, r.mesh);  // for comparing outputs (md5sum)
     Topology t = check_topology(r.mesh);
     Quality q = measure_quality(r.mesh);
     const DualStats& s = r.stats;

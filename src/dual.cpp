@@ -172,6 +172,8 @@ bool topology_kept(const DualCheck& c, const InputTopology& in, bool preserve) {
     return true;
 }
 
+bool meets_promise(const DualCheck& c, const InputTopology& in, uint32_t n, bool preserve);
+
 struct LocalRepair {
     bool ok = false;
     std::vector<uint32_t> triangles;
@@ -179,6 +181,9 @@ struct LocalRepair {
     uint64_t violations = 0;  ///< clusters at a violation or a defect of the scan's dual
     uint64_t clusters_dissolved = 0;
     uint64_t moved = 0;  ///< triangles of the dissolved clusters that end in another cluster
+    uint64_t handles_cut = 0;  ///< small handles closed while merging back (merge_dual's cuts)
+    DualCheck check;           ///< check_dual_mesh of `triangles`, when `checked` (not done twice)
+    bool checked = false;
 };
 
 /// The local repair (Edelsbrunner and Shah's closed ball property, made to hold where it fails): every
@@ -191,15 +196,22 @@ struct LocalRepair {
 /// manifold of the same topology. The paper (6.3) drops repeated triangles and flips edges instead; peers
 /// split clusters and end above N. Atoms are not always single triangles: a notch of a sound cluster
 /// joins it, a triangle with every corner on the input boundary (no interior vertex, no dual triangle)
-/// joins the atoms next to it, and so do atoms at a defect among atoms alone. Measured on the Dragon at
+/// joins the atoms next to it, and so do atoms at a defect among atoms alone. On an open input the
+/// input's boundary loops are walked too (at the start and once the stars are sound): a loop met by
+/// fewer than three clusters, by one twice, or by two that also meet away from it closes in the dual with
+/// no defect a star shows; its clusters are dissolved. Measured on the Dragon at
 /// N = 20000: 19 clusters at a defect, 6 rounds, 30 clusters dissolved of 20000; the earlier
-/// repair rounds diverged there and the whole input was contracted.
+/// repair rounds diverged there and the whole input was contracted. Atoms rebuild the input's tiny
+/// handles (the cleaned Dragon has genus 55), which link-condition merges can never close: the tubes
+/// survived as rings of three tiny clusters (13 of 72 merged-back clusters under a quarter of the mean
+/// area, all 12 output triangles under 10 degrees on them). Unless the topology is kept, merge_dual
+/// therefore cuts such handles (close_handles): Dragon at N = 20000, 9 cuts, genus out 11 -> 2, min
+/// angle 1.45 -> 3.60 degrees, triangles under 10 / 20 degrees 13 / 49 -> 4 / 15.
 LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::vector<double>& tri_area,
                            std::vector<uint32_t>& label, uint32_t n, const InputTopology& topo,
                            bool preserve, const std::vector<uint8_t>& bad_cluster,
                            const std::vector<uint32_t>& defects, const std::vector<uint32_t>& dual,
                            const std::vector<uint32_t>& dual_vertex) {
-    (void)preserve;  // the topology is checked on the result (meets_promise)
     LocalRepair lr;
     const uint32_t nt = adj.num_triangles, nv = adj.num_vertices;
     const auto& T = input.triangles;
@@ -233,6 +245,84 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
             if (adj.edge_degree(e) == 1)
                 on_boundary[adj.edge_verts[2 * e]] = on_boundary[adj.edge_verts[2 * e + 1]] = 1;
     }
+    // The input's boundary loops, each as its vertices walked against the loop's direction (so that the
+    // open fans of consecutive vertices, which ordered_fan gives from the outgoing boundary edge to the
+    // incoming one, join end to start). The output has one boundary loop per input loop only where the
+    // clusters along it (the link of its cap) are at least three, each once; a loop met by one or two
+    // clusters closes in the dual without a defect the star check could see.
+    uint32_t num_labels = n;  // labels in use: the clusters, then this round's atoms
+    std::vector<uint32_t> loop_verts, loop_start;
+    if (!closed_input) {
+        std::vector<uint32_t> prev_b(nv, kInvalid);
+        bool simple = true;
+        for (uint32_t t = 0; t < nt && simple; ++t)
+            for (uint32_t k = 0; k < 3; ++k)
+                if (adj.tri_neighbors[3 * t + k] == kInvalid) {
+                    const uint32_t to = T[3 * t + (k + 1) % 3];
+                    simple &= prev_b[to] == kInvalid;
+                    prev_b[to] = T[3 * t + k];
+                }
+        std::vector<uint8_t> seen(nv, 0);
+        for (uint32_t v = 0; v < nv && simple; ++v) {
+            if (prev_b[v] == kInvalid || seen[v]) continue;
+            loop_start.push_back(static_cast<uint32_t>(loop_verts.size()));
+            for (uint32_t w = v; w != kInvalid && !seen[w]; w = prev_b[w]) {
+                seen[w] = 1;
+                loop_verts.push_back(w);
+            }
+        }
+        if (!simple) loop_verts.clear(), loop_start.clear();  // not a clean manifold: no loop check
+        loop_start.push_back(static_cast<uint32_t>(loop_verts.size()));
+    }
+    std::vector<uint32_t> loop_fan, loop_seq, loop_sorted;
+    std::vector<uint64_t> loop_edges;  // the edges of loop_tris, a << 32 | b (a < b), one per triangle side
+    const std::vector<uint32_t>* loop_tris = nullptr;  // the dual to check the loops against, if any
+    // Appends the labels along every loop that would not give a boundary loop of the dual.
+    auto check_loops = [&](std::vector<uint32_t>& out) {
+        if (loop_tris) {
+            loop_edges.clear();
+            const auto& D = *loop_tris;
+            for (std::size_t i = 0; i < D.size(); i += 3)
+                for (uint32_t k = 0; k < 3; ++k) {
+                    const uint32_t a = D[i + k], b = D[i + (k + 1) % 3];
+                    loop_edges.push_back(uint64_t(std::min(a, b)) << 32 | std::max(a, b));
+                }
+            std::sort(loop_edges.begin(), loop_edges.end());
+        }
+        for (std::size_t l = 0; l + 1 < loop_start.size(); ++l) {
+            loop_seq.clear();
+            for (uint32_t i = loop_start[l]; i < loop_start[l + 1]; ++i) {
+                ordered_fan(input, adj, loop_verts[i], loop_fan);
+                for (uint32_t t : loop_fan)
+                    if (loop_seq.empty() || loop_seq.back() != label[t]) loop_seq.push_back(label[t]);
+            }
+            while (loop_seq.size() > 1 && loop_seq.front() == loop_seq.back()) loop_seq.pop_back();
+            loop_sorted = loop_seq;
+            std::sort(loop_sorted.begin(), loop_sorted.end());
+            const bool repeated = std::adjacent_find(loop_sorted.begin(), loop_sorted.end()) != loop_sorted.end();
+            if (loop_seq.size() >= 3 && !repeated) {
+                // Each pair along the loop must be a boundary edge of the dual (one triangle): where two
+                // clusters along it meet in a second arc as well, the edge has two and the loop closes.
+                if (!loop_tris) continue;
+                bool ok = true;
+                for (std::size_t i = 0; i < loop_seq.size() && ok; ++i) {
+                    const uint32_t a = loop_seq[i], b = loop_seq[(i + 1) % loop_seq.size()];
+                    const uint64_t key = uint64_t(std::min(a, b)) << 32 | std::max(a, b);
+                    const auto r = std::equal_range(loop_edges.begin(), loop_edges.end(), key);
+                    ok = r.second - r.first == 1;
+                }
+                if (ok) continue;
+            }
+            loop_sorted.erase(std::unique(loop_sorted.begin(), loop_sorted.end()), loop_sorted.end());
+            for (uint32_t c : loop_sorted)
+                if (c < num_labels) out.push_back(c);  // not an unlabelled triangle
+        }
+    };
+    {
+        std::vector<uint32_t> bad_loop_labels;
+        check_loops(bad_loop_labels);
+        for (uint32_t c : bad_loop_labels) add(c);
+    }
     lr.violations = pending.size();
     const uint32_t kMaxRounds = 8;
     // The labels are changed in place: the region's triangles (t << 32 | original label, sorted) are
@@ -243,7 +333,6 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
     auto& tl = label;
     auto is_atom = [&](uint32_t t) { return label[t] < n && dissolve[label[t]]; };
     const uint32_t kMark = kInvalid - 1;
-    uint32_t num_labels = n;
     bool sound = false;
     std::vector<uint32_t> sticky;  // atom triangles that join their atom neighbours (sorted)
     bool pending_rounds_only = false;
@@ -373,8 +462,18 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
             else if (!dissolve[c]) found.push_back(c);
         }
         if (found.empty() && !atom_unused) {
-            sound = true;
-            break;
+            // Locally sound; what the stars cannot show is checked along the input's boundary loops: a
+            // loop met by fewer than three clusters (or one cluster twice), or two clusters along it that
+            // meet in a second arc too (their dual edge is then inside, not on the loop).
+            loop_tris = &tris;
+            check_loops(found);
+            loop_tris = nullptr;
+            std::sort(found.begin(), found.end());
+            found.erase(std::unique(found.begin(), found.end()), found.end());
+            if (found.empty()) {
+                sound = true;
+                break;
+            }
         }
         for (uint32_t c : found) add(c);
         // A defect among atoms alone (no sound cluster left to dissolve there: a triangle at the boundary
@@ -411,7 +510,24 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
     }
     std::sort(pairs.begin(), pairs.end());
     pairs.erase(std::unique(pairs.begin(), pairs.end()), pairs.end());
-    DualMerge m = merge_dual(tris, num_labels, n, w, std::move(pairs));
+    // Where the topology need not be kept, handles lighter than a cluster are closed while merging
+    // (the paper's filtering); should that run fail or its dual not keep the promise (checked here, so
+    // the fallback is this merge without cuts, not the whole contraction), the merge is run again
+    // without (and the result's check is handed to the caller, not done twice).
+    DualMerge m;
+    if (!preserve) {
+        m = merge_dual(tris, num_labels, n, w, pairs, true);
+        if (m.ok && m.cuts > 0) {
+            Mesh dm;
+            dm.triangles = m.triangles;
+            dm.positions.assign(3 * std::size_t(n), 0.0f);
+            lr.check = check_dual_mesh(dm);
+            lr.checked = true;
+            if (!meets_promise(lr.check, topo, n, false)) m.ok = false, lr.checked = false;
+        }
+        lr.handles_cut = m.ok ? m.cuts : 0;
+    }
+    if (!m.ok) m = merge_dual(tris, num_labels, n, w, std::move(pairs));
     if (!m.ok) return lr;
     // Sound clusters keep their ids (merge_dual keeps the lower id of two sound ones, and a sound one
     // over an atom); only if one was renumbered is every triangle relabelled.
@@ -482,7 +598,15 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
     InputTopology topo_in;
     std::vector<double> tri_area;
     DualScan scan;
-    tbb::parallel_invoke([&] { topo_in = input_topology(input, adj); }, [&] { tri_area = triangle_areas(input); },
+    // The areas serve the placement (6.1) and the repair's weights: without placement, only if a repair
+    // runs.
+    auto need_areas = [&] {
+        if (tri_area.empty() && input.num_triangles() > 0) tri_area = triangle_areas(input);
+    };
+    tbb::parallel_invoke([&] { topo_in = input_topology(input, adj); },
+                         [&] {
+                             if (options.place_vertices) need_areas();
+                         },
                          [&] {
                              if (tri_items) scan = scan_dual(input, adj, label, n, options.preserve_topology);
                          });
@@ -509,6 +633,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
     if (tri_items && options.manifold && !meets_promise(chk, topo_in, n, options.preserve_topology)) {
         // Step 2: the local repair, where the violations and the dual's defects are.
         const auto t_local = Clock::now();
+        need_areas();
         LocalRepair lr = repair_locally(input, adj, tri_area, label, n, topo_in, options.preserve_topology,
                                         bad_cluster, defects, dual_triangles, dual_vertex);
         st.repair_rounds = lr.rounds;
@@ -519,7 +644,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
         if (lr.ok) {
             st.cells_moved = lr.moved;
             out.triangles = std::move(lr.triangles);
-            chk = check_dual_mesh(out);
+            chk = lr.checked ? lr.check : check_dual_mesh(out);
             st.local_fixes = meets_promise(chk, topo_in, n, options.preserve_topology) ? 1 : 0;
         }
     }
@@ -534,6 +659,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
                 "the mesh is not an oriented manifold (clean it first): its coarse mesh cannot be "
                 "made manifold");
         const uint32_t nv = adj.num_vertices;
+        need_areas();
         // From the clustering as given: the local repair that failed only moved cells around.
         label = clustering.cluster_of_item;
         std::vector<uint8_t> first_bad;
@@ -596,10 +722,17 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
         }
     }
     const bool has_boundary = topo_in.boundary_loops > 0;
-    out.positions = from_groups
-                        ? closest_vertex_positions(input, adj, n, &group, nullptr, tri_area, has_boundary)
-                        : closest_vertex_positions(input, adj, n, tri_items ? nullptr : &label,
-                                                   tri_items ? &label : nullptr, tri_area, has_boundary);
+    // Without place_vertices, every cluster of the dual has items (each vertex of a dual that keeps the
+    // promise comes from a fan of its triangles) and the caller places them: nothing to do here.
+    if (!options.place_vertices && !from_groups) {
+        out.positions.assign(3 * std::size_t(n), 0.0f);
+    } else {
+        need_areas();
+        out.positions = from_groups
+                            ? closest_vertex_positions(input, adj, n, &group, nullptr, tri_area, has_boundary)
+                            : closest_vertex_positions(input, adj, n, tri_items ? nullptr : &label,
+                                                       tri_items ? &label : nullptr, tri_area, has_boundary);
+    }
     st.genus_out = chk.genus;
     st.components_out = chk.components;
     if (st.genus_in >= 0 && st.genus_out >= 0 && st.genus_out < st.genus_in)

@@ -493,6 +493,8 @@ public:
     uint32_t num_triangles() const { return nt_; }
     bool tri_alive(uint32_t t) const { return tri_alive_[t] != 0; }
     uint32_t corner(uint32_t h) const { return corner_[h]; }
+    uint32_t opp(uint32_t h) const { return opp_[h]; }
+    bool on_boundary(uint32_t v) const { return boundary_[v] != 0; }
     bool alive(uint32_t v) const { return alive_[v] != 0; }
     uint32_t root(uint32_t v) {
         while (parent_[v] != v) v = parent_[v] = parent_[parent_[v]];
@@ -512,6 +514,18 @@ public:
             }
             h = o;
             if (h == start) return;
+        }
+    }
+
+    /// Calls f(h) for every live half-edge leaving v.
+    template <class F>
+    void for_each_outgoing(uint32_t v, F&& f) const {
+        uint32_t start = vh_[v], h = start;
+        for (;;) {
+            f(h);
+            uint32_t o = opp_[prv(h)];
+            if (o == kInvalid || o == start) return;
+            h = o;
         }
     }
 
@@ -617,6 +631,57 @@ public:
         set_vh(x, p + 2);
         set_vh(y, q);
         return q + 2;
+    }
+
+    /// Cuts along the non-facial cycle a -> b -> c (interior vertices; `right` lists the live triangles
+    /// at a, b, c on its right, the others there being on its left) and caps both holes: the corners of
+    /// a, b, c in `right` become the unused vertices a2, b2, c2, then triangles a c b and a2 b2 c2 are
+    /// added, glued to the cycle's half-edges. The mesh stays an oriented manifold; the genus drops by
+    /// one when the cycle does not separate (the caller's test). False (nothing changed) when the sides
+    /// given do not match the cycle.
+    bool cut_cycle(uint32_t a, uint32_t b, uint32_t c, uint32_t a2, uint32_t b2, uint32_t c2,
+                   const std::vector<uint32_t>& right, std::vector<uint8_t>& is_right) {
+        const uint32_t v[3] = {a, b, c}, cp[3] = {a2, b2, c2};
+        uint32_t fwd[3], bwd[3];  // fwd[i]: v[i] -> v[i+1] (left side); bwd[i]: v[i+1] -> v[i] (right)
+        if (is_right.size() < nt_) is_right.resize(nt_, 0);
+        for (uint32_t t : right) is_right[t] = 1;
+        bool ok = true;
+        for (uint32_t i = 0; i < 3 && ok; ++i) {
+            fwd[i] = find_halfedge(v[i], v[(i + 1) % 3]);
+            bwd[i] = find_halfedge(v[(i + 1) % 3], v[i]);
+            ok = fwd[i] != kInvalid && bwd[i] != kInvalid && !is_right[fwd[i] / 3] && is_right[bwd[i] / 3];
+        }
+        ok = ok && !alive_[a2] && !alive_[b2] && !alive_[c2];
+        for (uint32_t t : right) is_right[t] = 0;
+        if (!ok) return false;
+        for (uint32_t t : right)
+            for (uint32_t i = 0; i < 3; ++i) {
+                uint32_t& u = corner_[3 * t + i];
+                u = u == a ? a2 : (u == b ? b2 : (u == c ? c2 : u));
+            }
+        const uint32_t base = 3 * nt_;
+        // Left cap a c b: half-edges a -> c, c -> b, b -> a; right cap a2 b2 c2.
+        corner_.insert(corner_.end(), {a, c, b, a2, b2, c2});
+        opp_.insert(opp_.end(), {fwd[2], fwd[1], fwd[0], bwd[0], bwd[1], bwd[2]});
+        for (uint32_t j = 0; j < 6; ++j) opp_[opp_[base + j]] = base + j;
+        tri_alive_.insert(tri_alive_.end(), {1, 1});
+        nt_ += 2;
+        const uint32_t comp = comp_[a];
+        for (uint32_t i = 0; i < 3; ++i) {
+            alive_[cp[i]] = 1;
+            boundary_[cp[i]] = 0;
+            parent_[cp[i]] = cp[i];
+            comp_[cp[i]] = comp;
+        }
+        count_ += 3;
+        comp_size_[comp] += 3;
+        set_vh(a, base);
+        set_vh(c, base + 1);
+        set_vh(b, base + 2);
+        set_vh(a2, base + 3);
+        set_vh(b2, base + 4);
+        set_vh(c2, base + 5);
+        return true;
     }
 
 private:
@@ -765,25 +830,162 @@ ContractResult contract_labels(const Mesh& mesh, const Adjacency& adj,
     return res;
 }
 
+namespace {
+
+/// Cuts the dual along the non-facial 3-cycle a b c (none on the boundary) and caps both sides, when
+/// the cycle does not separate (a handle's meridian: genus - 1, components unchanged): the corners of
+/// a, b, c on the right of a -> b -> c take the unused ids a2, b2, c2, then cap triangles a c b and
+/// a2 b2 c2 close the two holes (Contractor::cut_cycle). Manifold by construction (each of a, b, c keeps
+/// one arc of its star, now closed by a cap). False, nothing changed, when the cycle separates.
+bool cut_along_cycle(Contractor& k, uint32_t a, uint32_t b, uint32_t c, uint32_t a2, uint32_t b2,
+                     uint32_t c2, std::vector<uint32_t>& stamp, uint32_t& now, std::vector<uint32_t>& queue,
+                     std::vector<uint32_t>& qb, std::vector<uint8_t>& is_right, const std::vector<double>& w,
+                     double budget) {
+    const uint32_t hl = k.find_halfedge(a, b), hr = k.find_halfedge(b, a);
+    if (hl == kInvalid || hr == kInvalid) return false;
+    const uint32_t tl = hl / 3, tr = hr / 3;
+    auto in_cycle = [&](uint32_t u) { return u == a || u == b || u == c; };
+    auto cycle_edge = [&](uint32_t h) { return in_cycle(k.corner(h)) && in_cycle(k.corner(nxt(h))); };
+    // Separating? Breadth first from both sides at once, not across the cycle: they meet (a handle: a
+    // small one in a small ball) or the smaller side runs out first (a neck or a bubble), so the cost is
+    // bounded by the smaller of the two.
+    now += 2;
+    const uint32_t sa = now - 1, sb = now;
+    std::vector<uint32_t>& qa = queue;
+    qa.assign(1, tl);
+    qb.assign(1, tr);
+    stamp[tl] = sa;
+    stamp[tr] = sb;
+    bool joined = false;
+    std::size_t ia = 0, ib = 0;
+    double explored = 0;
+    auto step = [&](std::vector<uint32_t>& q, std::size_t& iq, uint32_t mine, uint32_t theirs) {
+        const uint32_t t = q[iq++];
+        explored += w[k.corner(3 * t)] + w[k.corner(3 * t + 1)] + w[k.corner(3 * t + 2)];
+        for (uint32_t i = 0; i < 3; ++i) {
+            const uint32_t h = 3 * t + i, o = k.opp(h);
+            if (o == kInvalid || cycle_edge(h) || stamp[o / 3] == mine) continue;
+            if (stamp[o / 3] == theirs) return true;
+            stamp[o / 3] = mine;
+            q.push_back(o / 3);
+        }
+        return false;
+    };
+    while (!joined && ia < qa.size() && ib < qb.size() && explored <= budget)  // too far: not small
+        joined = step(qa, ia, sa, sb) || step(qb, ib, sb, sa);
+    if (!joined) return false;
+    // The left side at the cycle: a flood from tl through the stars of a, b, c, not across the cycle.
+    ++now;
+    const uint32_t left = now;
+    queue.assign(1, tl);
+    stamp[tl] = left;
+    for (std::size_t q = 0; q < queue.size(); ++q) {
+        const uint32_t t = queue[q];
+        for (uint32_t i = 0; i < 3; ++i) {
+            const uint32_t h = 3 * t + i, o = k.opp(h);
+            if (o == kInvalid || cycle_edge(h) || stamp[o / 3] == left) continue;
+            if (!in_cycle(k.corner(h)) && !in_cycle(k.corner(nxt(h)))) continue;
+            if (o / 3 == tr) return false;  // one-sided (cannot happen on an oriented manifold)
+            stamp[o / 3] = left;
+            queue.push_back(o / 3);
+        }
+    }
+    // The right side: the other live triangles at a, b, c (each star walked once).
+    std::vector<uint32_t>& right = qb;
+    right.clear();
+    for (uint32_t u : {a, b, c})
+        k.for_each_outgoing(u, [&](uint32_t h) {
+            const uint32_t t = h / 3;
+            if (stamp[t] != left && stamp[t] != left + 1) stamp[t] = left + 1, right.push_back(t);
+        });
+    ++now;
+    return k.cut_cycle(a, b, c, a2, b2, c2, right, is_right);
+}
+
+}  // namespace
+
 DualMerge merge_dual(const std::vector<uint32_t>& dual, uint32_t num_labels, uint32_t target,
-                     const std::vector<double>& label_weight, std::vector<uint64_t> pairs) {
+                     const std::vector<double>& label_weight, std::vector<uint64_t> pairs,
+                     bool close_handles) {
     DualMerge res;
-    Contractor k(dual, num_labels);
+    // Handle closing (close_handles): a few spare ids for the copies a cut makes.
+    const uint32_t kMaxCuts = close_handles ? 64 : 0;
+    const uint32_t nv = num_labels + 3 * kMaxCuts;
+    Contractor k(dual, nv);
     std::vector<double> w(label_weight);
-    w.resize(num_labels, 0.0);
-    std::vector<uint32_t> touched(num_labels, 0);
+    w.resize(nv, 0.0);
+    std::vector<uint32_t> touched(nv, 0);
+    auto root = [&](uint32_t l) { return k.root(l); };
+    double total = 0;
+    for (uint32_t l = 0; l < num_labels; ++l) total += w[l];
+    // A handle whose meridian (three clusters) weighs less than a mean cluster is closed, as a cluster
+    // holding a handle closes it in the paper's dual (6.2, its filtering of small handles).
+    const double small_handle = target > 0 ? total / target : 0;
+    // ... and whose other way around is short too: the searches from the two sides of the cut must meet
+    // within about 16 mean clusters (each triangle counts its corners' weights, about 6 per vertex) and
+    // a quarter of the surface. A thin ring (a torus thinner than a cluster) is a handle as long as the
+    // surface and is kept (paper: only a cluster holding the whole handle closes it). Measured on the
+    // Dragon at N = 20000: the nine handles cut meet within 2 to 87 such units.
+    const double handle_reach = std::min(100.0 * small_handle, 1.5 * total);
+    std::vector<uint32_t> stamp, queue, queue2, mark(nv, 0);
+    std::vector<uint8_t> is_right;
+    uint32_t now = 0, mark_now = 0;
+    uint32_t next_copy = num_labels;
     struct Cand {
         double w;
         uint32_t a, b;
     };
     std::vector<Cand> cands;
     bool widened = false;
+    // Tries to close the handle through the blocked edge a b: a common neighbour d of a and b off the two
+    // triangles at a b makes the non-facial cycle a b d; cut along it, then the three copies (no
+    // triangles of the input: weight 0) are collapsed into their neighbours across the cut.
+    auto try_close = [&](uint32_t a, uint32_t b) {
+        if (next_copy + 3 > nv || k.on_boundary(a) || k.on_boundary(b)) return false;
+        const uint32_t h = k.find_halfedge(a, b), ho = h == kInvalid ? kInvalid : k.opp(h);
+        if (h == kInvalid || ho == kInvalid) return false;
+        const uint32_t x = k.corner(prv(h)), y = k.corner(prv(ho));
+        if (++mark_now == 0) std::fill(mark.begin(), mark.end(), 0), mark_now = 1;
+        k.for_each_neighbor(a, [&](uint32_t v) { mark[v] = mark_now; });
+        uint32_t d = kInvalid;
+        double best = 0;
+        k.for_each_neighbor(b, [&](uint32_t v) {
+            if (mark[v] != mark_now || v == x || v == y || k.on_boundary(v)) return;
+            if (d == kInvalid || w[v] < best || (w[v] == best && v < d)) d = v, best = w[v];
+        });
+        if (d == kInvalid || w[a] + w[b] + w[d] >= small_handle) return false;
+        if (stamp.size() < k.num_triangles()) stamp.resize(k.num_triangles() + 64, 0);
+        const uint32_t a2 = next_copy, b2 = next_copy + 1, c2 = next_copy + 2;
+        if (!cut_along_cycle(k, a, b, d, a2, b2, c2, stamp, now, queue, queue2, is_right, w, handle_reach))
+            return false;
+        next_copy += 3;
+        ++res.cuts;
+        for (uint32_t cp : {a2, b2, c2}) {
+            // Into the lightest neighbour that is not a copy (the copy owns nothing; its neighbour keeps
+            // its label and weight).
+            std::vector<std::pair<double, uint32_t>> nb;
+            k.for_each_neighbor(cp, [&](uint32_t v) {
+                if (v < num_labels) nb.push_back({w[v], v});
+            });
+            std::sort(nb.begin(), nb.end());
+            bool done = false;
+            for (const auto& e : nb) {
+                const uint32_t g = k.find_halfedge(cp, e.second);
+                if (g != kInvalid && k.try_collapse(g)) {
+                    done = true;
+                    break;
+                }
+            }
+            if (!done) return true;  // left alive: the run fails at the end (the caller retries)
+        }
+        return true;
+    };
     for (uint32_t round = 1; k.count() > target; ++round) {
         cands.clear();
         if (!widened) {
             std::size_t kept = 0;
             for (uint64_t p : pairs) {
-                uint32_t a = k.root(static_cast<uint32_t>(p >> 32)), b = k.root(static_cast<uint32_t>(p));
+                uint32_t a = root(static_cast<uint32_t>(p >> 32)), b = root(static_cast<uint32_t>(p));
                 if (a == b) continue;  // merged already: never a candidate again
                 pairs[kept++] = p;
                 // Two sound clusters are not merged (a cluster of twice the size) until nothing else goes.
@@ -807,7 +1009,13 @@ DualMerge merge_dual(const std::vector<uint32_t>& dual, uint32_t num_labels, uin
             return x.w != y.w ? x.w < y.w : (x.a != y.a ? x.a < y.a : x.b < y.b);
         });
         bool progress = false;
-        for (std::size_t i = 0; i < cands.size() && k.count() > target; ++i) {
+        // With close_handles, a round makes at most half the merges still needed, so the last merges
+        // go to the lightest pairs of the end state (a cut unblocks tiny clusters late; in one greedy
+        // round they were passed over and stayed tiny: measured on the Dragon, 13 -> 1 cluster under a
+        // quarter of the mean). Without, as before (one greedy matching a round).
+        const uint32_t still = k.count() - target;
+        const uint32_t stop = close_handles ? k.count() - std::max(1u, still / 2) : target;
+        for (std::size_t i = 0; i < cands.size() && k.count() > stop; ++i) {
             const Cand& c = cands[i];
             if (i > 0 && c.a == cands[i - 1].a && c.b == cands[i - 1].b) continue;
             if (touched[c.a] == round || touched[c.b] == round) continue;
@@ -817,7 +1025,13 @@ DualMerge merge_dual(const std::vector<uint32_t>& dual, uint32_t num_labels, uin
             uint32_t h = k.find_halfedge(gone, keep);
             if (h == kInvalid || !k.try_collapse(h)) {
                 h = k.find_halfedge(keep, gone);  // a boundary edge is traversed one way only
-                if (h == kInvalid || !k.try_collapse(h)) continue;
+                if (h == kInvalid || !k.try_collapse(h)) {
+                    if (close_handles && !widened && k.alive(keep) && k.alive(gone) && try_close(keep, gone)) {
+                        progress = true;
+                        touched[c.a] = touched[c.b] = round;
+                    }
+                    continue;
+                }
                 std::swap(keep, gone);
             }
             w[keep] += w[gone];
@@ -830,6 +1044,8 @@ DualMerge merge_dual(const std::vector<uint32_t>& dual, uint32_t num_labels, uin
             widened = true;
         }
     }
+    for (uint32_t v = num_labels; v < nv; ++v)
+        if (k.alive(v)) return res;  // a copy left: not a clustering's dual
     if (k.count() != target) return res;
     // Output numbering: surviving labels below target keep theirs; the others take the free ids in order.
     std::vector<uint32_t> final_id(num_labels, kInvalid);

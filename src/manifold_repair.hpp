@@ -5,7 +5,8 @@
 //    not a manifold, in one pass over the cluster-boundary vertices (scan_dual: parallel, what the
 //    pipeline needs; find_violations: every kind counted, for diagnosis and the fallback);
 //  - dual_fans / merge_dual: the local repair (src/dual.cpp): fans rebuilt where clusters were dissolved,
-//    then merges back to N by edge collapses in the dual under the link condition (N unchanged);
+//    then merges back to N by edge collapses in the dual under the link condition (N unchanged), and,
+//    unless the topology is kept, cuts of handles lighter than a cluster (the paper's filtering);
 //  - contract_labels: the construction that is manifold by design, the last resort. Edges of the input are collapsed,
 //    each collapse only when the link condition holds, so every intermediate mesh is a manifold of the
 //    input's topology; first inside clusters, then (if some cluster cannot shrink to one vertex) between
@@ -89,6 +90,7 @@ struct DualMerge {
     std::vector<uint32_t> triangles;  ///< the merged dual; vertex = final cluster id in [0, target)
     std::vector<uint32_t> final_of;   ///< label -> final cluster id (kInvalid for a label the dual lacks)
     uint64_t merges = 0;
+    uint64_t cuts = 0;  ///< handles closed (close_handles)
 };
 
 /// The local repair's second half: `dual` is the checked (manifold, oriented, no duplicates) dual of a
@@ -98,9 +100,16 @@ struct DualMerge {
 /// first and each group once a round, by edge collapses in the dual under the link condition, so the dual
 /// stays a manifold of the same topology at every step (Dey et al. 1999) and each merged cluster stays
 /// connected; two sound clusters are not merged with each other. Only when every such pair is blocked,
-/// any edge of the dual is considered. Stops at `target`.
+/// any edge of the dual is considered. Stops at `target`. With close_handles (the topology need not be
+/// kept), a merge the link condition refuses because a, b and a common neighbour d form a non-facial
+/// cycle that does not separate (the meridian of a handle) lighter than a mean cluster is made possible
+/// by cutting the dual along a b d and capping both sides (genus - 1): the copies on one side own no
+/// label and are collapsed into their neighbours there, so the count is unchanged and the dual stays a
+/// manifold. This is the paper's filtering of handles smaller than a cluster, which link-condition
+/// merges alone can never do: tiny tubes of the input otherwise survive as slivers of tiny clusters.
 DualMerge merge_dual(const std::vector<uint32_t>& dual, uint32_t num_labels, uint32_t target,
-                     const std::vector<double>& label_weight, std::vector<uint64_t> pairs);
+                     const std::vector<double>& label_weight, std::vector<uint64_t> pairs,
+                     bool close_handles = false);
 
 struct ContractResult {
     Mesh mesh;                    ///< triangles only (positions empty); vertex i = group i

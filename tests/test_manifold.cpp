@@ -2,6 +2,7 @@
 // slabs, a tiny handle; preserve_topology; and the closed shared meshes.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <filesystem>
 
@@ -364,6 +365,136 @@ TEST(LocalRepair, MergingUnderTheLinkConditionKeepsTheTopology) {
     for (uint32_t v = 0; v < target; ++v) EXPECT_EQ(r.final_of[v], v) << "a sound label was renumbered";
 }
 
+namespace {
+
+// A torus as a U x 3 grid: each ring u (vertices 3u, 3u + 1, 3u + 2) is a meridian of three vertices,
+// a non-facial cycle that no link-condition collapse can remove (the thin tube of a tiny handle).
+std::vector<uint32_t> thin_torus(uint32_t U) {
+    std::vector<uint32_t> t;
+    auto id = [&](uint32_t u, uint32_t v) { return 3 * (u % U) + v % 3; };
+    for (uint32_t u = 0; u < U; ++u)
+        for (uint32_t v = 0; v < 3; ++v) {
+            t.insert(t.end(), {id(u, v), id(u + 1, v), id(u + 1, v + 1)});
+            t.insert(t.end(), {id(u, v), id(u + 1, v + 1), id(u, v + 1)});
+        }
+    return t;
+}
+
+// A sphere with a short tube of `rings` - 1 rings of three vertices between two nearby triangles
+// (removed): a small handle. Tube vertices are numbered after the sphere's.
+std::vector<uint32_t> sphere_with_small_handle(uint32_t rings, uint32_t& nv, uint32_t& sphere_nv) {
+    Mesh s = make_sphere(2000, 0.3, 3);
+    sphere_nv = nv = static_cast<uint32_t>(s.num_vertices());
+    const auto& T = s.triangles;
+    auto centroid = [&](std::size_t t, int k) {
+        return (s.positions[3 * T[3 * t] + k] + s.positions[3 * T[3 * t + 1] + k] + s.positions[3 * T[3 * t + 2] + k]) / 3;
+    };
+    std::size_t t1 = 0;
+    double best = 1e30;
+    for (std::size_t t = 1; t < s.num_triangles(); ++t) {
+        bool shares = false;
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) shares |= T[3 * t + i] == T[j];
+        double d = 0;
+        for (int k = 0; k < 3; ++k) d += (centroid(t, k) - centroid(0, k)) * (centroid(t, k) - centroid(0, k));
+        if (!shares && d < best) best = d, t1 = t;
+    }
+    std::vector<std::array<uint32_t, 3>> ring(rings + 1);
+    ring[0] = {T[0], T[1], T[2]};  // the tube's triangles traverse the rims against the sphere's
+    ring[rings] = {T[3 * t1], T[3 * t1 + 2], T[3 * t1 + 1]};
+    for (uint32_t r = 1; r < rings; ++r) ring[r] = {nv, nv + 1, nv + 2}, nv += 3;
+    std::vector<uint32_t> out;
+    for (std::size_t t = 1; t < s.num_triangles(); ++t)
+        if (t != t1) out.insert(out.end(), &T[3 * t], &T[3 * t + 3]);
+    for (uint32_t r = 0; r < rings; ++r)
+        for (uint32_t v = 0; v < 3; ++v) {
+            const auto& X = ring[r];
+            const auto& Y = ring[r + 1];
+            out.insert(out.end(), {X[v], Y[(v + 1) % 3], Y[v]});
+            out.insert(out.end(), {X[v], X[(v + 1) % 3], Y[(v + 1) % 3]});
+        }
+    return out;
+}
+
+std::vector<uint64_t> edge_pairs(const std::vector<uint32_t>& d) {
+    std::vector<uint64_t> pairs;
+    for (std::size_t i = 0; i < d.size(); i += 3)
+        for (uint32_t k = 0; k < 3; ++k) {
+            const uint32_t a = d[i + k], b = d[i + (k + 1) % 3];
+            pairs.push_back(uint64_t(std::min(a, b)) << 32 | std::max(a, b));
+        }
+    std::sort(pairs.begin(), pairs.end());
+    pairs.erase(std::unique(pairs.begin(), pairs.end()), pairs.end());
+    return pairs;
+}
+
+Topology topology_of(const std::vector<uint32_t>& tris, uint32_t nv) {
+    Mesh m;
+    m.triangles = tris;
+    m.positions.assign(3 * std::size_t(nv), 0.0f);
+    return check_topology(m);
+}
+
+}  // namespace
+
+TEST(LocalRepair, MergingClosesHandlesLighterThanACluster) {
+    // Every label an atom; a sphere (weight 1 a vertex) with a short thin tube (weight 0.001 a vertex)
+    // merged to 20 vertices: the tube's three-vertex rings block every link-condition collapse across
+    // them, so without close_handles the tube survives (genus 1) as tiny clusters; with it, one cut
+    // closes the handle (a sphere, exactly 20 vertices, every label in a cluster).
+    uint32_t nv = 0, sphere_nv = 0;
+    const std::vector<uint32_t> d = sphere_with_small_handle(4, nv, sphere_nv);
+    {
+        const Topology t = topology_of(d, nv);
+        ASSERT_TRUE(t.manifold && t.closed && t.oriented);
+        ASSERT_EQ(t.genus, 1);
+    }
+    std::vector<double> w(nv, 1.0);
+    for (uint32_t v = sphere_nv; v < nv; ++v) w[v] = 0.001;
+    const std::vector<uint64_t> pairs = edge_pairs(d);
+    const DualMerge closed = merge_dual(d, nv, 20, w, pairs, true);
+    ASSERT_TRUE(closed.ok);
+    EXPECT_EQ(closed.cuts, 1u);  // after the first cut every other ring separates: refused
+    Topology t = topology_of(closed.triangles, 20);
+    EXPECT_TRUE(t.manifold && t.closed && t.oriented);
+    EXPECT_EQ(t.genus, 0);
+    EXPECT_EQ(t.components, 1u);
+    EXPECT_EQ(t.unreferenced_vertices, 0u);
+    EXPECT_EQ(dualtest::duplicates_by_index([&] {
+                  Mesh m;
+                  m.triangles = closed.triangles;
+                  m.positions.assign(60, 0.0f);
+                  return m;
+              }()),
+              0u);
+    for (uint32_t l = 0; l < nv; ++l) EXPECT_LT(closed.final_of[l], 20u);
+    // Without close_handles (topology kept) it stays a torus.
+    const DualMerge kept = merge_dual(d, nv, 20, w, pairs, false);
+    ASSERT_TRUE(kept.ok);
+    EXPECT_EQ(kept.cuts, 0u);
+    EXPECT_EQ(topology_of(kept.triangles, 20).genus, 1);
+}
+
+TEST(LocalRepair, MergingKeepsAThinRingAndHeavyHandles) {
+    // A torus whose whole tube is three vertices around (a thin ring): its meridians are light, but the
+    // way around is the whole surface, not a small handle; kept at 10 vertices. The small handle above,
+    // made as heavy as the sphere (meridian 3 > a mean cluster of 1000 / 400), is kept too.
+    const uint32_t U = 30;
+    const std::vector<uint32_t> d = thin_torus(U);
+    ASSERT_EQ(topology_of(d, 3 * U).genus, 1);
+    const DualMerge ring = merge_dual(d, 3 * U, 10, std::vector<double>(3 * U, 1.0), edge_pairs(d), true);
+    ASSERT_TRUE(ring.ok);
+    EXPECT_EQ(ring.cuts, 0u);
+    EXPECT_EQ(topology_of(ring.triangles, 10).genus, 1);
+    uint32_t nv = 0, sphere_nv = 0;
+    const std::vector<uint32_t> h = sphere_with_small_handle(4, nv, sphere_nv);
+    const uint32_t target = sphere_nv * 2 / 5;
+    const DualMerge heavy = merge_dual(h, nv, target, std::vector<double>(nv, 1.0), edge_pairs(h), true);
+    ASSERT_TRUE(heavy.ok);
+    EXPECT_EQ(heavy.cuts, 0u);
+    EXPECT_EQ(topology_of(heavy.triangles, target).genus, 1);
+}
+
 // ---- shared real meshes -------------------------------------------------------------------------
 
 namespace {
@@ -419,5 +550,82 @@ TEST(SharedMeshes, PreserveTopologyKeepsTheGenus) {
             DualResult r = build_dual(m, library_clustering(m, n), keep);
             expect_promise(r.mesh, n, std::string(c.name) + " preserve N " + std::to_string(n), c.genus, 1);
         }
+    }
+}
+
+// ---- boundary loops and pieces the star check cannot see ---------------------------------------
+
+namespace {
+
+/// The unit grid with small holes punched at the given centres (the stars of the grid vertices within
+/// `r` of a centre: a convex block, so each hole's boundary is one simple loop), vertices compacted: one
+/// boundary loop per hole plus the outer one.
+Mesh grid_with_holes(uint32_t res, const std::vector<std::array<float, 2>>& centres, float r) {
+    Mesh g = make_grid(res, res);
+    Mesh m;
+    std::vector<uint32_t> id(g.num_vertices(), kInvalid);
+    for (std::size_t t = 0; t < g.num_triangles(); ++t) {
+        bool in_hole = false;
+        for (int k = 0; k < 3; ++k) {
+            const float x = g.positions[3 * g.triangles[3 * t + k]], y = g.positions[3 * g.triangles[3 * t + k] + 1];
+            for (const auto& c : centres) in_hole |= std::hypot(x - c[0], y - c[1]) < r;
+        }
+        if (in_hole) continue;
+        for (int k = 0; k < 3; ++k) {
+            uint32_t& v = id[g.triangles[3 * t + k]];
+            if (v == kInvalid) {
+                v = static_cast<uint32_t>(m.positions.size() / 3);
+                m.positions.insert(m.positions.end(), &g.positions[3 * g.triangles[3 * t + k]],
+                                   &g.positions[3 * g.triangles[3 * t + k]] + 3);
+            }
+            m.triangles.push_back(v);
+        }
+    }
+    return m;
+}
+
+}  // namespace
+
+TEST(LocalRepair, AHoleInsideOneClusterStaysAHole) {
+    // Nine small holes (a few input edges across), far smaller than the clusters at N = 40: each lies
+    // inside one cluster or between two, and the dual closes it without a defect a star could show
+    // (a loop met by fewer than three clusters). The local repair finds them by walking the input's
+    // loops; the whole-input contraction used to be needed.
+    std::vector<std::array<float, 2>> centres;
+    for (float x : {0.25f, 0.5f, 0.75f})
+        for (float y : {0.25f, 0.5f, 0.75f}) centres.push_back({x + 0.013f, y - 0.011f});
+    Mesh m = grid_with_holes(90, centres, 0.015f);
+    Topology in = check_topology(m);
+    ASSERT_EQ(in.boundary_loops, 10u);
+    ASSERT_TRUE(in.manifold && in.oriented);
+    uint32_t repaired = 0;
+    for (uint32_t n : {40u, 60u}) {
+        for (uint64_t seed : {0u, 1u, 2u}) {
+            std::string what = "grid with holes N " + std::to_string(n) + " seed " + std::to_string(seed);
+            DualResult r = build_dual(m, library_clustering(m, n, seed));
+            Topology t = check_topology(r.mesh);
+            EXPECT_EQ(r.mesh.num_vertices(), n) << what;
+            EXPECT_TRUE(t.manifold && t.oriented) << what;
+            EXPECT_EQ(t.boundary_loops, 10u) << what;
+            EXPECT_EQ(t.components, 1u) << what;
+            EXPECT_EQ(r.stats.fallback_fixes, 0u) << what;
+            repaired += r.stats.local_fixes ? 1 : 0;
+        }
+    }
+    EXPECT_GT(repaired, 0u) << "no run needed the repair: the fixture does not test it";
+}
+
+TEST(Dual, WithoutPlacementTheMeshAndClusteringAreTheSame) {
+    // place_vertices = false (the pipeline places the vertices itself) changes nothing but the positions,
+    // here and where the local repair runs.
+    for (const Mesh& m : {make_torus(40000, 0.05, 0.5, 2), sphere_with_tiny_handle()}) {
+        Clustering c = library_clustering(m, 100);
+        DualOptions o;
+        o.place_vertices = false;
+        DualResult a = build_dual(m, c), b = build_dual(m, c, o);
+        EXPECT_EQ(a.mesh.triangles, b.mesh.triangles);
+        EXPECT_EQ(a.cluster_of_item, b.cluster_of_item);
+        EXPECT_EQ(b.mesh.positions, std::vector<float>(3 * 100, 0.0f));
+        EXPECT_EQ(a.stats.local_fixes, b.stats.local_fixes);
     }
 }

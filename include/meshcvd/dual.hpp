@@ -24,6 +24,10 @@ struct DualOptions {
     /// build_dual itself always places at the closest input vertex (6.1); the coarsening pipeline applies
     /// the other placements afterwards (src/placement.cpp).
     Placement placement = Placement::closest;
+    /// false: build_dual leaves at the origin the vertex of every cluster that has items, for a caller
+    /// that places them itself (the coarsening pipeline, src/placement.cpp); only the vertices of clusters
+    /// left without items (possible after the whole-input contraction) are placed (6.1).
+    bool place_vertices = true;
 };
 
 struct DualStats {
