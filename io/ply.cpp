@@ -303,7 +303,9 @@ private:
                                  " bytes needed, " + std::to_string(size_ - h_.body) + " present)",
                              byte_pos(h_.body));
         }
-        reserve_huge(mesh_.positions, 3 * nv_);
+        // One float of spare room: a 16-byte load at the last vertex stays inside the allocation, so the
+        // closest-point index (Embree) can read the positions in place (closest_point.hpp, Borrow).
+        reserve_huge(mesh_.positions, 3 * nv_ + 1);
         mesh_.positions.resize(3 * nv_);
         // Triangles are counted as the body parses; reserving assumes triangles, within the body size.
         const Element& f = h_.elements[std::size_t(face_)];

@@ -106,18 +106,20 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
     // Edges are numbered in that order, so a vertex's first edge id is the count of edges of the
     // vertices before it. Two passes over fixed vertex chunks (sort and count, prefix sum, write): every
     // write depends only on the mesh, never on the thread count or scheduling. et_tris is the bucket
-    // order itself (bucket v starts at off[v]).
-    std::vector<uint64_t> bucket;
-    huge_assign(bucket, nh, uint64_t(0));
+    // order itself (bucket v starts at off[v]), so the sorted half-edges wait in et_tris between the
+    // passes (the second turns them into triangles): no array of keys (8 B per half-edge, 384 MB of
+    // fresh pages for 16M triangles, at the clean-up's peak).
     const uint32_t chunks = static_cast<uint32_t>((uint64_t(nv) + kAdjGrain - 1) / kAdjGrain);
     std::vector<uint32_t> first_edge(size_t(chunks) + 1, 0);
+    huge_assign(a.et_tris, nh, 0u);
+    auto higher = [T](uint32_t h) { return std::max(T[h], T[h - h % 3 + (h % 3 + 1) % 3]); };
     tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t c) {
         const uint32_t v0 = c * kAdjGrain;
         const uint32_t v1 = static_cast<uint32_t>(std::min<uint64_t>(nv, uint64_t(v0) + kAdjGrain));
+        std::vector<uint64_t> keys;
         uint32_t count = 0;
         for (uint32_t v = v0; v < v1; ++v) {
-            const uint32_t b = off[v];
-            uint32_t e = b;
+            keys.clear();
             for (uint32_t k = a.vt_offsets[v]; k < a.vt_offsets[v + 1]; ++k) {
                 const uint32_t t = a.vt_tris[k];
                 for (uint32_t i = 0; i < 3; ++i) {
@@ -125,16 +127,21 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
                     if (std::min(x, y) != v) continue;
                     const uint64_t key = uint64_t(std::max(x, y)) << 32 | (3 * t + i);
                     // Insertion sort: buckets hold ~3 entries.
-                    uint32_t j = e++;
-                    while (j > b && bucket[j - 1] > key) {
-                        bucket[j] = bucket[j - 1];
+                    keys.push_back(key);
+                    std::size_t j = keys.size() - 1;
+                    while (j > 0 && keys[j - 1] > key) {
+                        keys[j] = keys[j - 1];
                         --j;
                     }
-                    bucket[j] = key;
+                    keys[j] = key;
                 }
             }
-            assert(e == off[v + 1]);
-            for (uint32_t i = b; i < e; ++i) count += i == b || (bucket[i] >> 32) != (bucket[i - 1] >> 32);
+            const uint32_t b = off[v];
+            assert(b + keys.size() == off[v + 1]);
+            for (std::size_t i = 0; i < keys.size(); ++i) {
+                a.et_tris[b + i] = static_cast<uint32_t>(keys[i]);
+                count += i == 0 || (keys[i] >> 32) != (keys[i - 1] >> 32);
+            }
         }
         first_edge[c + 1] = count;
     });
@@ -143,21 +150,22 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
     huge_assign(a.tri_edges, nh, 0u);
     huge_assign(a.edge_verts, 2ull * ne, 0u);
     huge_assign(a.et_offsets, size_t(ne) + 1, 0u);
-    huge_assign(a.et_tris, nh, 0u);
     tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t c) {
         const uint32_t v0 = c * kAdjGrain;
         const uint32_t v1 = static_cast<uint32_t>(std::min<uint64_t>(nv, uint64_t(v0) + kAdjGrain));
         uint32_t edge = first_edge[c];
         for (uint32_t v = v0; v < v1; ++v) {
             const uint32_t b = off[v], e = off[v + 1];
+            uint32_t prev = 0;
             for (uint32_t i = b; i < e; ++i) {
-                const uint32_t h = static_cast<uint32_t>(bucket[i]), hv = static_cast<uint32_t>(bucket[i] >> 32);
-                if (i == b || hv != static_cast<uint32_t>(bucket[i - 1] >> 32)) {
+                const uint32_t h = a.et_tris[i], hv = higher(h);
+                if (i == b || hv != prev) {
                     a.edge_verts[2ull * edge] = v;
                     a.edge_verts[2ull * edge + 1] = hv;
                     a.et_offsets[edge] = i;
                     ++edge;
                 }
+                prev = hv;
                 a.tri_edges[h] = edge - 1;
                 a.et_tris[i] = h / 3;
             }

@@ -77,10 +77,24 @@ std::vector<uint32_t> weld_vertices(const float* P, uint32_t nv, uint64_t& welde
     huge_assign(table, table_size(nv), kInvalid);
     const std::size_t mask = table.size() - 1;
     uint32_t* tab = table.data();
+    auto slot_of = [&](uint32_t v) {
+        const uint32_t x = coord_bits(P[3 * v]), y = coord_bits(P[3 * v + 1]), z = coord_bits(P[3 * v + 2]);
+        return mix64((uint64_t(x) << 32 | y) ^ mix64(z + 0x9E3779B97F4A7C15ull)) & mask;
+    };
+    // The table is much larger than the caches and every vertex lands at random in it: the slot of the
+    // vertex kPrefetch ahead is computed early and its cache line prefetched, so the misses overlap.
+    // The slots are kept in rep (the first pass's own output) to be computed once.
+    constexpr uint32_t kPrefetch = 16;
     for_chunks(nv, [&](uint32_t, uint32_t begin, uint32_t end) {
+        for (uint32_t v = begin; v < std::min(end, begin + kPrefetch); ++v) rep[v] = static_cast<uint32_t>(slot_of(v));
         for (uint32_t v = begin; v < end; ++v) {
+            if (v + kPrefetch < end) {
+                const std::size_t ahead = slot_of(v + kPrefetch);
+                rep[v + kPrefetch] = static_cast<uint32_t>(ahead);
+                __builtin_prefetch(&tab[ahead], 1);
+            }
             const uint32_t x = coord_bits(P[3 * v]), y = coord_bits(P[3 * v + 1]), z = coord_bits(P[3 * v + 2]);
-            std::size_t i = mix64((uint64_t(x) << 32 | y) ^ mix64(z + 0x9E3779B97F4A7C15ull)) & mask;
+            std::size_t i = rep[v];
             for (;;) {
                 uint32_t u = __atomic_load_n(&tab[i], __ATOMIC_RELAXED);
                 if (u == kInvalid) {
@@ -104,6 +118,7 @@ std::vector<uint32_t> weld_vertices(const float* P, uint32_t nv, uint64_t& welde
     for_chunks(nv, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
         uint32_t c = 0;
         for (uint32_t v = begin; v < end; ++v) {
+            if (v + kPrefetch < end) __builtin_prefetch(&tab[rep[v + kPrefetch]]);
             rep[v] = tab[rep[v]];
             c += rep[v] != v;
         }
@@ -358,9 +373,13 @@ bool single_fan(uint32_t v, const uint32_t* T, const uint32_t* off, const uint32
 // would give is the adjacency's own (every edge with at most two triangles, paired as they are), and
 // nothing is to be cut. Deterministic: the answer is a yes/no over fixed chunks.
 bool at_most_two_per_edge(const Adjacency& a) {
-    for (uint32_t e = 0; e < a.num_edges; ++e)
-        if (a.edge_degree(e) > 2) return false;
-    return true;
+    std::atomic<bool> ok{true};
+    for_chunks(a.num_edges, [&](uint32_t, uint32_t begin, uint32_t end) {
+        bool fine = true;
+        for (uint32_t e = begin; e < end; ++e) fine &= a.edge_degree(e) <= 2;
+        if (!fine) ok = false;
+    });
+    return ok;
 }
 
 // Given at_most_two_per_edge(a).
@@ -429,7 +448,8 @@ void validate(const Mesh& mesh, bool check_finite) {
 CleanResult clean(const Mesh& mesh, const CleanOptions& o) { return detail::clean(mesh, o, nullptr, nullptr); }
 
 CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* adj_out, Components* comps_out,
-                          bool fast_path) {
+                          bool fast_path, Mesh* owned) {
+    assert(!owned || owned == &mesh);
     if (adj_out) *adj_out = Adjacency();
     validate(mesh, o.check_finite);
     const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
@@ -449,6 +469,19 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     // Remap triangles to representatives; drop degenerate ones. Two passes over fixed chunks (classify
     // and count, then write at the chunk's offset) give the serial order at any thread count.
     std::vector<uint32_t> T, origin;
+    // origin is the identity and left empty when nothing is dropped (the usual case); written out only
+    // where a triangle goes (origin_array) or for a caller that wants it whole.
+    bool origin_identity = false;
+    auto origin_array = [&]() -> std::vector<uint32_t>& {
+        if (origin_identity) {
+            huge_assign(origin, T.size() / 3, 0u);
+            for_chunks(static_cast<uint32_t>(origin.size()), [&](uint32_t, uint32_t begin, uint32_t end) {
+                for (uint32_t t = begin; t < end; ++t) origin[t] = t;
+            });
+            origin_identity = false;
+        }
+        return origin;
+    };
     std::vector<uint8_t> inert;  // kept triangles with a repeated index (drop_degenerate off), or empty
     {
         const uint32_t* I = mesh.triangles.data();
@@ -476,19 +509,30 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
         }
         const uint32_t nk = kept[chunks];
         rep.degenerate_triangles = nf - nk;
-        huge_assign(T, 3ull * nk, 0u);
-        huge_assign(origin, nk, 0u);
+        origin_identity = nk == nf;
         if (any_inert) inert.assign(nk, 0);
+        if (owned && nk == nf && rep.welded_vertices == 0) {
+            // Every triangle stays as it is (no vertex welded): the caller's array is T, no copy (192 MB
+            // of fresh pages for 16M triangles).
+            T = std::move(owned->triangles);
+            if (any_inert)
+                for_chunks(nf, [&](uint32_t, uint32_t begin, uint32_t end) {
+                    for (uint32_t t = begin; t < end; ++t) inert[t] = status[t] >> 1;
+                });
+        } else {
+        huge_assign(T, 3ull * nk, 0u);
+        if (!origin_identity) huge_assign(origin, nk, 0u);
         for_chunks(nf, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
             uint32_t w = kept[chunk];
             for (uint32_t t = begin; t < end; ++t) {
                 if (!status[t]) continue;
                 for (int c = 0; c < 3; ++c) T[3ull * w + c] = rep_of[I[3 * t + c]];
-                origin[w] = t;
+                if (!origin_identity) origin[w] = t;
                 if (any_inert) inert[w] = status[t] >> 1;
                 ++w;
             }
         });
+        }
     }
     // Fast path (see manifold_without_duplicates): one adjacency serves the checks, the orientation and,
     // handed out, the caller's later stages. Otherwise the general neighbour relation and the cuts.
@@ -496,7 +540,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     bool fast = false, searched = false;
     std::vector<uint32_t> src;  // current vertex -> input vertex (copies point at their original)
     uint32_t ncur = nv;
-    uint32_t nt = static_cast<uint32_t>(origin.size());
+    uint32_t nt = static_cast<uint32_t>(T.size() / 3);
     // Orientation and components by breadth-first search through the kept neighbours.
     std::vector<uint32_t> comp;
     std::vector<uint8_t> flip, comp_state;  // per component: bit 0 conflict, bit 1 open
@@ -585,6 +629,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
         const std::vector<uint32_t> dups = find_duplicates(T, inert, nbr);
         rep.duplicate_triangles = dups.size();
         if (!dups.empty()) {
+            origin_array();
             std::size_t w = 0, d = 0;
             for (std::size_t t = 0; t < origin.size(); ++t) {
                 if (d < dups.size() && dups[d] == t) {
@@ -602,7 +647,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             detail::vertex_triangles(nv, T, inert, nbr.off, nbr.vt);
         }
     }
-    nt = static_cast<uint32_t>(origin.size());
+    nt = static_cast<uint32_t>(T.size() / 3);
 
     // Cut non-manifold edges and vertices: one vertex copy per fan. Round 0 pairs the triangles of
     // each non-manifold edge; when a cut-off triangle still reaches its edge's kept pair around both
@@ -751,6 +796,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
                 for (uint32_t t = begin; t < end; ++t)
                     if (flip[t]) std::swap(T[3 * t + 1], T[3 * t + 2]);
             });
+        if (!owned) origin_array();  // else left empty for the identity (see clean_detail.hpp)
         out.triangles = std::move(T);
         res.triangle_origin = std::move(origin);
     } else {
@@ -769,7 +815,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             out.triangles.push_back(a);
             out.triangles.push_back(b);
             out.triangles.push_back(c);
-            res.triangle_origin.push_back(origin[t]);
+            res.triangle_origin.push_back(origin_identity ? t : origin[t]);
         }
     }
     // A vertex stays if it survived welding and a triangle uses it (or unreferenced ones are kept).
@@ -786,9 +832,15 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     uint32_t nout = 0;
     if (identity) {
         nout = ncur;
-        huge_reserve(out.positions, 3ull * nv);
-        out.positions.assign(P, P + 3ull * nv);
-        res.vertex_of_input_vertex = std::move(rep_of);  // the identity, as new_id is
+        if (owned) {
+            // The caller's positions, unchanged: no copy (96 MB of fresh pages for 8M vertices). The
+            // vertex map is the identity, left empty (see clean_detail.hpp).
+            out.positions = std::move(owned->positions);
+        } else {
+            huge_reserve(out.positions, 3ull * nv);
+            out.positions.assign(P, P + 3ull * nv);
+            res.vertex_of_input_vertex = std::move(rep_of);  // the identity, as new_id is
+        }
     } else {
         huge_assign(new_id, ncur, kInvalid);
         std::vector<uint8_t> used;

@@ -24,8 +24,11 @@ namespace meshcvd::detail {
 /// (num_triangles == 0). Likewise `comps` (when given) to triangle_components(result.mesh, *adj) where
 /// that comes for free too (besides, no triangle flipped), else emptied (count == 0). fast_path = false
 /// takes the general way even for a manifold mesh (for tests: both ways give the same result).
+/// `owned`, when given, is `mesh` itself handed over by the caller: clean may take its arrays instead
+/// of copying them (they are then left empty), and leaves result.triangle_origin empty where it is
+/// the identity (every triangle kept, in order) and result.vertex_of_input_vertex empty where that is.
 CleanResult clean(const Mesh& mesh, const CleanOptions& options, Adjacency* adj, Components* comps,
-                  bool fast_path = true);
+                  bool fast_path = true, Mesh* owned = nullptr);
 
 /// vertex -> triangles, ascending: vt[off[v] .. off[v+1]). Triangles with skip[t] != 0 are left out
 /// (skip may be empty). Counting sort; the count array doubles as the fill cursor.

@@ -102,7 +102,7 @@ double closest_point_on_triangle(const double p[3], const double a[3], const dou
 struct ClosestPointIndex::Impl {
     RTCDevice device = nullptr;
     RTCScene scene = nullptr;
-    const float* verts = nullptr;  // Embree's own (padded) copy, read by the callback
+    const float* verts = nullptr;  // Embree's own (padded) copy or the borrowed mesh's, read by the callbacks
     const uint32_t* tris = nullptr;
     std::size_t nf = 0;
     double diag = 0;
@@ -240,6 +240,15 @@ bool query_callback(RTCPointQueryFunctionArguments* args) {
 
 ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality)
     : impl_(std::make_unique<Impl>()) {
+    build(mesh, quality, false);
+}
+
+ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality, Borrow)
+    : impl_(std::make_unique<Impl>()) {
+    build(mesh, quality, true);
+}
+
+void ClosestPointIndex::build(const Mesh& mesh, IndexQuality quality, bool borrow) {
     Impl& m = *impl_;
     const std::size_t nv = mesh.num_vertices(), nf = mesh.num_triangles();
     m.nf = nf;
@@ -288,20 +297,37 @@ ClosestPointIndex::ClosestPointIndex(const Mesh& mesh, IndexQuality quality)
     // the BVH takes about half the memory (it is built on top of the pipeline's arrays, at the peak).
     rtcSetSceneFlags(m.scene, RTC_SCENE_FLAG_COMPACT);
     RTCGeometry geom = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_TRIANGLE);
-    auto* vb = static_cast<float*>(
-        rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
-    auto* ib = static_cast<uint32_t*>(
-        rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), nf));
+    // Borrowed arrays are handed to Embree as shared buffers (read in place); the vertex buffer only
+    // when one more float is readable past the last vertex (Embree loads 16 bytes per vertex).
+    const bool share_verts = borrow && mesh.positions.capacity() >= 3 * nv + 1;
+    const float* vb = nullptr;
+    const uint32_t* ib = nullptr;
+    if (share_verts) {
+        rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, mesh.positions.data(), 0,
+                                   3 * sizeof(float), nv);
+        vb = mesh.positions.data();
+    } else {
+        auto* v = static_cast<float*>(
+            rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
+        if (v) std::copy(mesh.positions.begin(), mesh.positions.begin() + 3 * nv, v);
+        vb = v;
+    }
+    if (borrow) {
+        rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, mesh.triangles.data(), 0,
+                                   3 * sizeof(uint32_t), nf);
+        ib = mesh.triangles.data();
+    } else {
+        auto* t = static_cast<uint32_t*>(
+            rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), nf));
+        if (t) std::copy(mesh.triangles.begin(), mesh.triangles.begin() + 3 * nf, t);
+        ib = t;
+    }
     if (!vb || !ib) {
         rtcReleaseGeometry(geom);
         throw JobError(
             "", "out of memory building the closest-point index (" + std::to_string(nf) + " triangles)");
     }
-    std::copy(mesh.positions.begin(), mesh.positions.begin() + 3 * nv, vb);
-    for (std::size_t i = 0; i < 3 * nf; ++i) {
-        assert(mesh.triangles[i] < nv);
-        ib[i] = mesh.triangles[i];
-    }
+    assert(std::all_of(mesh.triangles.begin(), mesh.triangles.end(), [nv](uint32_t x) { return x < nv; }));
     m.verts = vb;
     m.tris = ib;
     rtcSetGeometryBuildQuality(geom, bq);

@@ -28,6 +28,13 @@ public:
     /// Builds the BVH over all triangles of `mesh` (indices must be valid; copies what it needs, so
     /// `mesh` may go away afterwards). Throws JobError if Embree cannot build.
     explicit ClosestPointIndex(const Mesh& mesh, IndexQuality quality = IndexQuality::medium);
+    /// Tag for the constructor below.
+    struct Borrow {};
+    /// The same, but the index reads `mesh`'s arrays in place instead of copying them (the triangles
+    /// always, the positions when their vector has room for one more float: Embree reads 16 bytes per
+    /// vertex). `mesh` must then outlive the index, unchanged. For the pipeline, where the mesh stays
+    /// anyway: no copy and no fresh pages (12 to 18 B per triangle).
+    ClosestPointIndex(const Mesh& mesh, IndexQuality quality, Borrow);
     ~ClosestPointIndex();
     ClosestPointIndex(const ClosestPointIndex&) = delete;
     ClosestPointIndex& operator=(const ClosestPointIndex&) = delete;
@@ -81,6 +88,7 @@ public:
     struct Impl;
 
 private:
+    void build(const Mesh& mesh, IndexQuality quality, bool borrow);
     std::unique_ptr<Impl> impl_;
 };
 

@@ -8,6 +8,10 @@
 #include <cmath>
 #include <string>
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 #include "adjacency.hpp"
 #include "adjacency_components.hpp"
 #include "clean_detail.hpp"
@@ -233,13 +237,57 @@ uint64_t fix_zero_area(Mesh& out, const std::vector<float>& projected) {
     return moved;
 }
 
+// Hands the free pages of malloc's heap back to the system. Freed blocks inside the heap stay resident
+// (glibc only trims its top), and Embree maps the closest-point index afresh rather than reusing them:
+// without this, the index and the improve stage sit on top of the clustering's freed arrays (torus 1M ->
+// 100 000: 250 MB peak, 60 MB above the clustering's own; with it 184 MB, the clustering's peak). The
+// pages the later stages touch again are few (their arrays are per output vertex, plus the index).
+void release_free_memory() {
+#if defined(__GLIBC__)
+    malloc_trim(0);
+#endif
+}
+
+// An index map (work triangle -> input triangle, input vertex -> work vertex) that is usually the
+// identity: nothing dropped, cut or added. Then it is kept as its length alone, not as an array that
+// would sit under the clustering's peak (4 B per triangle and 2 per triangle for the vertices).
+struct IndexMap {
+    std::vector<uint32_t> map;  // the map, unless identity
+    bool identity = false;
+    std::size_t size = 0;       // of the identity
+
+    // `n`: the length of the identity if the map is empty (clean's way of saying identity).
+    void compress(std::size_t n) {
+        if (map.empty()) {
+            identity = true;
+            size = n;
+            return;
+        }
+        for (std::size_t i = 0; i < map.size(); ++i)
+            if (map[i] != i) return;
+        identity = true;
+        size = map.size();
+        std::vector<uint32_t>().swap(map);
+    }
+    // The map as an array, for the stages that change it.
+    std::vector<uint32_t>& expand() {
+        if (identity) {
+            map.resize(size);
+            for (std::size_t i = 0; i < size; ++i) map[i] = static_cast<uint32_t>(i);
+            identity = false;
+        }
+        return map;
+    }
+};
+
 }  // namespace
 
 // Refine below this share of options.min_items_per_vertex (see the refine stage).
 constexpr double kRefineSlack = 0.98;
 
-// `owned`, when given, is `input` itself, handed over by the caller: it is released once the clean-up has
-// made its own copy, so it does not sit under the clustering's peak (16 B per triangle and 12 per vertex).
+// `owned`, when given, is `input` itself, handed over by the caller: the clean-up takes over its arrays
+// where they pass unchanged (no copy, no fresh pages), and what is left is released after it, so it does
+// not sit under the clustering's peak (12 B per triangle and 12 per vertex).
 Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     const auto t_start = Clock::now();
     Result result;
@@ -267,12 +315,15 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // Clean hands out the adjacency of its output when it has it anyway (a manifold input).
     Adjacency adj0;
     Components comps;
-    CleanResult cleaned = detail::clean(input, copt, &adj0, &comps);
+    CleanResult cleaned = detail::clean(input, copt, &adj0, &comps, true, owned);
     if (owned) *owned = Mesh();  // from here on only st.input_* describe the input
     st.clean = cleaned.report;
     Mesh work = std::move(cleaned.mesh);
-    std::vector<uint32_t> tri_origin = std::move(cleaned.triangle_origin);   // work triangle -> input triangle
-    std::vector<uint32_t> vert_of_input = std::move(cleaned.vertex_of_input_vertex);  // input v -> work v
+    IndexMap tri_map, vert_map;
+    tri_map.map = std::move(cleaned.triangle_origin);        // work triangle -> input triangle
+    vert_map.map = std::move(cleaned.vertex_of_input_vertex);  // input v -> work v
+    tri_map.compress(work.num_triangles());
+    vert_map.compress(st.input_vertices);
     if (work.num_triangles() == 0) throw InputError("", "no triangles left after clean-up (all degenerate)");
     // Cutting a non-orientable band leaves dangling pieces: clean them again (no welding, or the cut
     // would close), a bounded number of times.
@@ -280,6 +331,8 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     for (int round = 0; round < 4 && options.clean && copt.orient && non_orientable > 0; ++round) {
         adj0 = Adjacency();
         comps = Components();
+        std::vector<uint32_t>& tri_origin = tri_map.expand();
+        std::vector<uint32_t>& vert_of_input = vert_map.expand();
         st.non_orientable_triangles_cut += cut_non_orientable(work, tri_origin, vert_of_input);
         CleanOptions again = copt;
         again.weld = false;
@@ -343,10 +396,10 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
                 boundary.swap(kept_boundary);
             }
             std::vector<uint32_t> vmap;
-            work = keep_triangles(work, keep, tri_origin, vmap);
+            work = keep_triangles(work, keep, tri_map.expand(), vmap);
             adj0 = Adjacency();
             if (!degree_kept && fill_holes) boundary = boundary_half_edges(build_adjacency(work));
-            for (auto& v : vert_of_input)
+            for (auto& v : vert_map.expand())
                 if (v != kInvalid) v = vmap[v];
             st.small_components_dropped = dropped;
             st.small_component_triangles_dropped = dropped_tris;
@@ -359,9 +412,12 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // Close holes too small to stay holes at this N (paper 6.3: the clustering filters small topology).
     if (fill_holes && !boundary.empty()) {
         const double edge = std::sqrt(2.0 * mesh_area(work) / (std::sqrt(3.0) * n));
-        st.holes_filled = fill_small_holes(work, 3.0 * edge, tri_origin, boundary);
+        st.holes_filled = fill_small_holes(work, 3.0 * edge, tri_map.expand(), boundary);
         if (st.holes_filled > 0) adj0 = Adjacency();
     }
+    // Neither is read again: released before the clustering's peak (4 + 3 B per triangle).
+    comps = Components();
+    std::vector<uint8_t>().swap(boundary);
     st.cleaned_vertices = work.num_vertices();
     st.cleaned_triangles = work.num_triangles();
     st.seconds_clean = since(t);
@@ -385,8 +441,9 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
         RefineResult r = refine(work, ropt);
         st.long_edge_splits = r.long_edge_splits;
         st.subdivisions = r.subdivisions;
+        const std::vector<uint32_t>& tri_origin = tri_map.expand();
         for (auto& o : r.triangle_origin) o = tri_origin[o];
-        tri_origin = std::move(r.triangle_origin);
+        tri_map.map = std::move(r.triangle_origin);
         work = std::move(r.mesh);
         (void)nv_before;  // refine keeps the first nv_before vertices as they were (vertex maps stay valid)
     }
@@ -419,19 +476,23 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     dopt.manifold = options.manifold;
     dopt.preserve_topology = options.preserve_topology;
     dopt.placement = options.placement;
+    // Placement (below) sets every vertex the dual places (the dual still places those of the fallback).
+    dopt.place_vertices = false;
     DualResult dual = build_dual(work, adj, clustering, dopt);
     st.dual = dual.stats;
     // Nothing after the dual reads the adjacency or the clustering: release them before the closest-point
     // index is built, which would otherwise sit on top of them at the peak (about 60 B per input triangle).
     adj = Adjacency();
     clustering = Clustering();
+    release_free_memory();
     st.seconds_dual = since(t);
 
     // place vertices (6.1 or better)
     t = Clock::now();
     report(options, "place", 0);
     // Low build quality: half the build time of medium for the same query speed here (closest_point.cpp).
-    ClosestPointIndex index(work, IndexQuality::low);
+    // Borrowing `work`'s arrays (it outlives the index, unchanged): no copy (12 to 18 B per triangle).
+    ClosestPointIndex index(work, IndexQuality::low, ClosestPointIndex::Borrow{});
     Mesh out = std::move(dual.mesh);
     {
         std::vector<float> placed = place_vertices(work, options.items, dual.cluster_of_item, n, options.placement,
@@ -489,7 +550,13 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     }
 
     // Cluster of every input item.
-    if (options.items == ItemKind::triangles) {
+    if (options.items == ItemKind::triangles && tri_map.identity) {
+        result.cluster_of_item = std::move(dual.cluster_of_item);
+    } else if (options.items == ItemKind::vertices && vert_map.identity) {
+        // Vertices added after clean (hole centres) come after the input's.
+        result.cluster_of_item.assign(dual.cluster_of_item.begin(), dual.cluster_of_item.begin() + st.input_vertices);
+    } else if (options.items == ItemKind::triangles) {
+        const std::vector<uint32_t>& tri_origin = tri_map.expand();
         result.cluster_of_item.assign(st.input_triangles, kInvalid);
         // An input triangle refined into several takes the cluster of its first piece.
         for (size_t w = 0; w < tri_origin.size(); ++w) {
@@ -498,6 +565,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
             if (result.cluster_of_item[o] == kInvalid) result.cluster_of_item[o] = dual.cluster_of_item[w];
         }
     } else {
+        const std::vector<uint32_t>& vert_of_input = vert_map.expand();
         result.cluster_of_item.assign(st.input_vertices, kInvalid);
         for (size_t v = 0; v < st.input_vertices; ++v)
             if (vert_of_input[v] != kInvalid) result.cluster_of_item[v] = dual.cluster_of_item[vert_of_input[v]];

@@ -639,6 +639,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
         st.repair_rounds = lr.rounds;
         st.violations_found = lr.violations;
         st.clusters_dissolved = lr.clusters_dissolved;
+        st.handles_cut = lr.ok ? lr.handles_cut : 0;  // the fallback keeps none of them
         seconds_local = seconds_since(t_local);
         st.seconds_repair += seconds_local;
         if (lr.ok) {

@@ -2,6 +2,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 #include <tbb/task_arena.h>
 
 // Eigen3 is not yet a CMake dependency (find_package(Eigen3)); its headers include each other relatively.
@@ -83,22 +84,56 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
         return tri_items ? cluster_of_item[code] : cluster_of_item[T[code]];
     };
     const uint32_t num_codes = tri_items ? nf : 3 * nf;
-    for (uint32_t code = 0; code < num_codes; ++code) {
-        uint32_t c = cluster_of_code(code);
-        if (c == kInvalid) continue;
-        if (c >= num_clusters)
-            throw JobError("", "placement: cluster id out of range", "item " + std::to_string(code));
-        ++off[c + 1];
+    // Counted and filled in two fixed halves at once, each into its own part of every cluster's list
+    // (first half's codes first): the lists come out ascending whatever the thread count.
+    const uint32_t mid = num_codes / 2;
+    std::vector<uint32_t> second(num_clusters, 0);
+    uint32_t bad_code[2] = {kInvalid, kInvalid};
+    auto count = [&](uint32_t b, uint32_t e, uint32_t* cnt, uint32_t& bad) {
+        for (uint32_t code = b; code < e; ++code) {
+            const uint32_t c = cluster_of_code(code);
+            if (c == kInvalid) continue;
+            if (c >= num_clusters) {
+                bad = code;
+                return;
+            }
+            ++cnt[c];
+        }
+    };
+    run_in_arena(threads, [&] {
+        tbb::parallel_invoke([&] { count(0, mid, off.data() + 1, bad_code[0]); },
+                             [&] { count(mid, num_codes, second.data(), bad_code[1]); });
+    });
+    for (uint32_t bad : bad_code)
+        if (bad != kInvalid)
+            throw JobError("", "placement: cluster id out of range", "item " + std::to_string(bad));
+    // off[c + 1] holds c's first-half count: off[c] becomes the first half's cursor, second[c] the
+    // second half's.
+    uint32_t run = 0;
+    for (uint32_t c = 0; c < num_clusters; ++c) {
+        const uint32_t first = off[c + 1];
+        off[c] = run;
+        const uint32_t sc = second[c];
+        second[c] = run + first;
+        run += first + sc;
     }
-    for (uint32_t c = 0; c < num_clusters; ++c) off[c + 1] += off[c];
-    codes.resize(off[num_clusters]);
+    codes.resize(run);
     {
         std::vector<uint32_t> fill(off.begin(), off.end() - 1);
-        for (uint32_t code = 0; code < num_codes; ++code) {
-            uint32_t c = cluster_of_code(code);
-            if (c != kInvalid) codes[fill[c]++] = code;
-        }
+        auto fill_half = [&](uint32_t b, uint32_t e, uint32_t* cur) {
+            for (uint32_t code = b; code < e; ++code) {
+                const uint32_t c = cluster_of_code(code);
+                if (c != kInvalid) codes[cur[c]++] = code;
+            }
+        };
+        run_in_arena(threads, [&] {
+            tbb::parallel_invoke([&] { fill_half(0, mid, fill.data()); },
+                                 [&] { fill_half(mid, num_codes, second.data()); });
+        });
     }
+    // Now second[c] is the end of c's list.
+    off[0] = 0;
+    for (uint32_t c = 0; c < num_clusters; ++c) off[c + 1] = second[c];
     // Vertex items: also each cluster's own vertices (a vertex may have no triangle yet a cluster).
     std::vector<uint32_t> voff, vlist;
     if (!tri_items) {

@@ -129,6 +129,7 @@ std::string stats_json(const Stats& s) {
         .add("fallback_fixes", d.fallback_fixes)
         .add("local_fixes", d.local_fixes)
         .add("clusters_dissolved", d.clusters_dissolved)
+        .add("handles_cut", d.handles_cut)
         .add("genus_in", d.genus_in)
         .add("genus_out", d.genus_out)
         .add("components_in", d.components_in)
@@ -206,9 +207,10 @@ std::string stats_text(const Stats& s) {
                   (unsigned long long)d.fallback_fixes, s.seconds_dual);
     t += b;
     if (d.genus_in >= 0 || d.genus_out >= 0) {
-        std::snprintf(b, sizeof b, "topology   genus %lld -> %lld, components %llu -> %llu, handles closed %llu\n",
+        std::snprintf(b, sizeof b, "topology   genus %lld -> %lld, components %llu -> %llu, handles closed %llu (%llu cut in the repair)\n",
                       (long long)d.genus_in, (long long)d.genus_out, (unsigned long long)d.components_in,
-                      (unsigned long long)d.components_out, (unsigned long long)d.handles_closed);
+                      (unsigned long long)d.components_out, (unsigned long long)d.handles_closed,
+                      (unsigned long long)d.handles_cut);
         t += b;
     }
     std::snprintf(b, sizeof b, "improve    %llu flips, %u smoothing steps (placement %.3f s, improve %.3f s)\n",

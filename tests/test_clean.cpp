@@ -642,6 +642,37 @@ TEST(Clean, FastPathMatchesGeneralPath) {
             const CleanResult general = detail::clean(m, {}, nullptr, nullptr, false);
             expect_same_clean(fast, general);
             expect_same_clean(fast, clean(m));
+            {
+                // Handed over: the same mesh and adjacency; a map left empty only where it is the identity.
+                Mesh copy = m;
+                Adjacency adj2;
+                Components comps2;
+                CleanResult owned = detail::clean(copy, {}, &adj2, &comps2, true, &copy);
+                EXPECT_EQ(owned.mesh.positions, fast.mesh.positions);
+                EXPECT_EQ(owned.mesh.triangles, fast.mesh.triangles);
+                EXPECT_EQ(owned.report.welded_vertices, fast.report.welded_vertices);
+                EXPECT_EQ(owned.report.flipped_triangles, fast.report.flipped_triangles);
+                EXPECT_EQ(owned.report.components, fast.report.components);
+                std::vector<uint32_t> iota_t(fast.mesh.num_triangles()), iota_v(m.num_vertices());
+                std::iota(iota_t.begin(), iota_t.end(), 0u);
+                std::iota(iota_v.begin(), iota_v.end(), 0u);
+                EXPECT_EQ(owned.triangle_origin.empty() ? iota_t : owned.triangle_origin, fast.triangle_origin);
+                EXPECT_EQ(owned.vertex_of_input_vertex.empty() ? iota_v : owned.vertex_of_input_vertex,
+                          fast.vertex_of_input_vertex);
+                if (std::string(name) == "torus") {  // nothing to do: nothing copied, no map written
+                    EXPECT_TRUE(copy.positions.empty());
+                    EXPECT_TRUE(copy.triangles.empty());
+                    EXPECT_TRUE(owned.triangle_origin.empty());
+                    EXPECT_TRUE(owned.vertex_of_input_vertex.empty());
+                }
+                if (std::string(name) == "dirty") {  // welded and dropped: the maps are written out
+                    EXPECT_FALSE(owned.triangle_origin.empty());
+                    EXPECT_FALSE(owned.vertex_of_input_vertex.empty());
+                }
+                expect_same_adjacency(adj2, adj);
+                EXPECT_EQ(comps2.of_triangle, comps.of_triangle);
+                EXPECT_EQ(comps2.area, comps.area);
+            }
             if (std::string(name) == "dirty") {  // every renumbering the hand-out has to follow
                 EXPECT_GT(fast.report.welded_vertices, 0u);
                 EXPECT_GT(fast.report.degenerate_triangles, 0u);

@@ -37,5 +37,31 @@ TEST(Coarsen, HandingTheInputOverGivesTheSameResult) {
     EXPECT_EQ(by_vertex.cluster_of_item.size(), torus.num_vertices());
 }
 
+// The same with something to clean (a triangle dropped, a vertex unused): the maps back to the input
+// are no longer the identity, and the overloads must still agree.
+TEST(Coarsen, HandingOverADirtyInputGivesTheSameResult) {
+    Mesh dirty = make_torus(20000, 0.35, 0.8, 3);
+    const uint32_t a = dirty.triangles[0], b = dirty.triangles[1];
+    dirty.triangles.insert(dirty.triangles.begin() + 30, {a, b, a});  // repeated index: dropped
+    dirty.positions.insert(dirty.positions.begin(), {9.f, 9.f, 9.f});  // unused vertex 0
+    for (auto& v : dirty.triangles) ++v;
+    for (ItemKind items : {ItemKind::triangles, ItemKind::vertices}) {
+        Options o;
+        o.num_vertices = 300;
+        o.items = items;
+        const Result borrowed = coarsen(dirty, o);
+        Mesh copy = dirty;
+        const Result owned = coarsen(std::move(copy), o);
+        EXPECT_EQ(owned.mesh.positions, borrowed.mesh.positions);
+        EXPECT_EQ(owned.mesh.triangles, borrowed.mesh.triangles);
+        EXPECT_EQ(owned.cluster_of_item, borrowed.cluster_of_item);
+        const size_t items_in = items == ItemKind::triangles ? dirty.num_triangles() : dirty.num_vertices();
+        ASSERT_EQ(owned.cluster_of_item.size(), items_in);
+        // The dropped triangle (10) and the unused vertex (0) belong to no cluster.
+        EXPECT_EQ(owned.cluster_of_item[items == ItemKind::triangles ? 10 : 0], kInvalid);
+        EXPECT_NE(owned.cluster_of_item[items == ItemKind::triangles ? 11 : 1], kInvalid);
+    }
+}
+
 }  // namespace
 }  // namespace meshcvd

@@ -137,6 +137,7 @@ TEST(Manifold, TinyHandleMayCloseByDefaultAndStaysWithPreserveTopology) {
         EXPECT_EQ(r.stats.genus_in, 1);
         EXPECT_EQ(r.stats.genus_out, genus_of(r.mesh));
         EXPECT_EQ(r.stats.handles_closed, uint64_t(1 - r.stats.genus_out));
+        EXPECT_LE(r.stats.handles_cut, r.stats.handles_closed);  // the cuts are among the closed handles
         std::printf("[ info ] tiny handle N %u: genus %lld -> %lld, fallback %llu\n", n,
                     (long long)r.stats.genus_in, (long long)r.stats.genus_out,
                     (unsigned long long)r.stats.fallback_fixes);
@@ -145,6 +146,7 @@ TEST(Manifold, TinyHandleMayCloseByDefaultAndStaysWithPreserveTopology) {
         DualResult k = build_dual(m, library_clustering(m, n), keep);
         expect_promise(k.mesh, n, what + " preserve", 1, 1);
         EXPECT_EQ(k.stats.handles_closed, 0u);
+        EXPECT_EQ(k.stats.handles_cut, 0u);
     }
 }
 

@@ -146,6 +146,31 @@ TEST(ClosestPointTriangle, DegenerateAndRandomAgainstSampling) {
     }
 }
 
+// An index that borrows the mesh's arrays answers exactly as one with its own copies, whether the
+// positions can be shared (spare capacity) or must still be copied.
+TEST(ClosestPoint, BorrowingIndexAnswersAsACopyingOne) {
+    for (bool spare : {true, false}) {
+        SCOPED_TRACE(spare);
+        Mesh m = make_torus(4000, 0.35, 0.8, 5);
+        if (spare) m.positions.reserve(m.positions.size() + 1);
+        else m.positions.shrink_to_fit();
+        const ClosestPointIndex own(m, IndexQuality::low);
+        const ClosestPointIndex borrowed(m, IndexQuality::low, ClosestPointIndex::Borrow{});
+        std::mt19937_64 rng(11);
+        std::uniform_real_distribution<double> U(-1.6, 1.6);
+        for (int i = 0; i < 200; ++i) {
+            const double p[3] = {U(rng), U(rng), U(rng)};
+            const ClosestPointIndex::HitD a = own.closest(p), b = borrowed.closest(p);
+            ASSERT_NE(a.triangle, kInvalid);
+            EXPECT_EQ(a.triangle, b.triangle);
+            EXPECT_EQ(a.distance2, b.distance2);
+            const ClosestPointIndex::HitD wa = own.closest_walk(p, 7, 0.5), wb = borrowed.closest_walk(p, 7, 0.5);
+            EXPECT_EQ(wa.triangle, wb.triangle);
+            EXPECT_EQ(wa.distance2, wb.distance2);
+        }
+    }
+}
+
 namespace {
 void check_index_against_brute_force(const Mesh& m, uint64_t seed) {
     ClosestPointIndex index(m);

@@ -3,6 +3,10 @@
 
 #include <unistd.h>
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 #include <CLI/CLI.hpp>
 #include <chrono>
 #include <cstdio>
@@ -83,6 +87,21 @@ void reexec_with_huge_pages(char** argv) {
     execv("/proc/self/exe", argv);  // returns only on failure: then run as we are
 }
 
+// malloc for a few large arrays per stage. One arena for all threads: blocks freed in a worker thread's
+// arena are never reused by the main thread's (and vice versa), so with one arena per thread the freed
+// arrays of one stage sit resident beside the next stage's (torus 1M -> 100 000: about 13 MB in the
+// second arena at the peak, 187-191 MB peak against 193-201). And large blocks from the heap, not from
+// mmap: glibc maps every block above 32 MB afresh and unmaps it on free, so each stage's arrays are
+// fresh pages the kernel must zero (slow on the target VM, see reexec_with_huge_pages), while heap
+// blocks are reused as they are (torus 16M -> 100 000: 22 000 -> 6 000 page faults, 5.3 -> 3.9 s of
+// system time, peak 2.46 -> 2.52 GB). Large blocks come from few threads, rarely: no contention.
+void configure_malloc() {
+#if defined(__GLIBC__) && defined(M_ARENA_MAX) && defined(M_MMAP_MAX)
+    mallopt(M_ARENA_MAX, 1);
+    mallopt(M_MMAP_MAX, 0);
+#endif
+}
+
 int fail(const std::string& message) {
     std::fprintf(stderr, "meshcvd: error: %s\n", message.c_str());
     return 1;
@@ -92,6 +111,7 @@ int fail(const std::string& message) {
 
 int main(int argc, char** argv) {
     reexec_with_huge_pages(argv);
+    configure_malloc();
     CLI::App app{"meshcvd " MESHCVD_VERSION
                  ": uniform coarsening and remeshing of triangle meshes with Approximated Centroidal Voronoi "
                  "Diagrams (Valette & Chassery 2004).\n"

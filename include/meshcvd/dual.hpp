@@ -44,6 +44,9 @@ struct DualStats {
     /// clusters by edge collapses in the dual under the link condition (manifold at every step)
     uint64_t local_fixes = 0;
     uint64_t clusters_dissolved = 0;  ///< clusters the local repair dissolved
+    /// small handles the local repair's merge-back cut along a 3-cycle and capped (never with
+    /// preserve_topology): part of handles_closed
+    uint64_t handles_cut = 0;
     int64_t genus_in = -1, genus_out = -1;
     uint64_t components_in = 0, components_out = 0;
     uint64_t handles_closed = 0;     ///< genus_in - genus_out when both are known
