@@ -1176,7 +1176,15 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     // it leaves at least kItemsPerCluster aggregates per cluster (fewer: the coarse clusters would be
     // too rough to start from; 8 against 6 and 12, measured on the 1M torus at N = 1k and 10k and on
     // the Dragon at 20k). With too few items per cluster, g alone is used, as before.
-    constexpr size_t kMaxLevels = 4;
+    //
+    // Only on surfaces with no more handles and holes than pieces (Euler characteristic V - E + F >= 0):
+    // on the Dragon (genus 55) the start from coarse clusters left more small handles inside clusters'
+    // reach but not swallowed (genus out 20 against 12 at seeds 1 and 2), and the Hausdorff distance
+    // went from 0.68-0.83 % to 1.05-1.91 % of the diagonal (seeds 0 to 2, N = 20000).
+    int64_t referenced = 0;
+    for (uint32_t v = 0; v < adj.num_vertices; ++v) referenced += adj.vt_offsets[v + 1] > adj.vt_offsets[v];
+    const int64_t euler = referenced - int64_t(adj.num_edges) + int64_t(adj.num_triangles);
+    const size_t kMaxLevels = euler >= 0 ? 4 : 0;
     constexpr uint64_t kItemsPerCluster = 8, kCoarsenIf = 2 * kItemsPerCluster;
     std::vector<Level> levels;
     levels.reserve(kMaxLevels);
@@ -1275,12 +1283,13 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     // Stop rules. Coarse levels (passes are cheap there) run to F changes below 5e-5 of F. The input
     // graph stops below 1.5e-4 rather than minimize()'s 8e-5: from the multilevel start it then ends
     // within -0.3 % to +0.16 % of the F the single level reached with 8e-5, in fewer passes (1M torus
-    // at N = 1k and 10k, Dragon at 20k, seeds 0 to 2; 2e-4 gave up to +0.23 % at N = 1k); without
-    // levels (N = 100k on 1M items) it saves the last one or two of 11 passes for +0.02 %. (The tail
+    // at N = 1k and 10k, Dragon at 20k, seeds 0 to 2; 2e-4 gave up to +0.23 % at N = 1k). Without levels
+    // (N = 100k on 1M items, or a negative Euler characteristic) minimize()'s 8e-5 stays: 1.5e-4 saved
+    // one or two of 11 passes at 100k for +0.02 % of F, but changed the Dragon's clustering. (The tail
     // is a slow drift of all clusters at once: ~0.01 % of F per pass.)
     MinimizeOptions mc = mo;
     mc.rel_tolerance = 5e-5;
-    mo.rel_tolerance = 1.5e-4;
+    if (!levels.empty()) mo.rel_tolerance = 1.5e-4;  // else minimize()'s own 8e-5, as before the levels
     MinimizeResult r = minimize(top, top_labels, num_clusters, levels.empty() ? mo : mc);
     st.passes += r.passes;
     st.moves += r.moves;

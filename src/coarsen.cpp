@@ -475,6 +475,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     DualOptions dopt;
     dopt.manifold = options.manifold;
     dopt.preserve_topology = options.preserve_topology;
+    dopt.cut_small_handles = options.cut_small_handles;
     dopt.placement = options.placement;
     // Placement (below) sets every vertex the dual places (the dual still places those of the fallback).
     dopt.place_vertices = false;

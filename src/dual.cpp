@@ -204,12 +204,13 @@ struct LocalRepair {
 /// repair rounds diverged there and the whole input was contracted. Atoms rebuild the input's tiny
 /// handles (the cleaned Dragon has genus 55), which link-condition merges can never close: the tubes
 /// survived as rings of three tiny clusters (13 of 72 merged-back clusters under a quarter of the mean
-/// area, all 12 output triangles under 10 degrees on them). Unless the topology is kept, merge_dual
-/// therefore cuts such handles (close_handles): Dragon at N = 20000, 9 cuts, genus out 11 -> 2, min
-/// angle 1.45 -> 3.60 degrees, triangles under 10 / 20 degrees 13 / 49 -> 4 / 15.
+/// area, all 12 output triangles under 10 degrees on them). With cut_handles (DualOptions::
+/// cut_small_handles, never with the topology kept) merge_dual cuts such handles (close_handles): Dragon
+/// at N = 20000, 9 cuts, genus out 11 -> 2, min angle 1.45 -> 3.60 degrees, triangles under 10 / 20
+/// degrees 13 / 49 -> 4 / 15; but the Hausdorff distance rises (see DualOptions), so it is off by default.
 LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::vector<double>& tri_area,
                            std::vector<uint32_t>& label, uint32_t n, const InputTopology& topo,
-                           bool preserve, const std::vector<uint8_t>& bad_cluster,
+                           bool preserve, bool cut_handles, const std::vector<uint8_t>& bad_cluster,
                            const std::vector<uint32_t>& defects, const std::vector<uint32_t>& dual,
                            const std::vector<uint32_t>& dual_vertex) {
     LocalRepair lr;
@@ -515,7 +516,7 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
     // the fallback is this merge without cuts, not the whole contraction), the merge is run again
     // without (and the result's check is handed to the caller, not done twice).
     DualMerge m;
-    if (!preserve) {
+    if (!preserve && cut_handles) {
         m = merge_dual(tris, num_labels, n, w, pairs, true);
         if (m.ok && m.cuts > 0) {
             Mesh dm;
@@ -635,6 +636,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
         const auto t_local = Clock::now();
         need_areas();
         LocalRepair lr = repair_locally(input, adj, tri_area, label, n, topo_in, options.preserve_topology,
+                                        options.cut_small_handles,
                                         bad_cluster, defects, dual_triangles, dual_vertex);
         st.repair_rounds = lr.rounds;
         st.violations_found = lr.violations;

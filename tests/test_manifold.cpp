@@ -137,7 +137,12 @@ TEST(Manifold, TinyHandleMayCloseByDefaultAndStaysWithPreserveTopology) {
         EXPECT_EQ(r.stats.genus_in, 1);
         EXPECT_EQ(r.stats.genus_out, genus_of(r.mesh));
         EXPECT_EQ(r.stats.handles_closed, uint64_t(1 - r.stats.genus_out));
-        EXPECT_LE(r.stats.handles_cut, r.stats.handles_closed);  // the cuts are among the closed handles
+        EXPECT_EQ(r.stats.handles_cut, 0u);  // cutting is off by default
+        DualOptions cut;
+        cut.cut_small_handles = true;
+        DualResult c = build_dual(m, library_clustering(m, n), cut);
+        expect_promise(c.mesh, n, what + " cut", -1, 1);
+        EXPECT_LE(c.stats.handles_cut, c.stats.handles_closed);  // the cuts are among the closed handles
         std::printf("[ info ] tiny handle N %u: genus %lld -> %lld, fallback %llu\n", n,
                     (long long)r.stats.genus_in, (long long)r.stats.genus_out,
                     (unsigned long long)r.stats.fallback_fixes);

@@ -155,6 +155,8 @@ int main(int argc, char** argv) {
         ->capture_default_str();
     app.add_flag("--preserve-topology", opt.preserve_topology,
                  "Keep genus and component count (error naming the smallest N if N is too small)");
+    app.add_flag("--cut-small-handles", opt.cut_small_handles,
+                 "Also close small handles met by the manifold repair (fewer slivers, larger distance)");
     app.add_flag("--keep-small-components", opt.keep_small_components,
                  "Keep every component, each with the few vertices it needs");
     bool no_clean = false, no_manifold = false;

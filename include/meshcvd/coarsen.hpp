@@ -22,6 +22,7 @@ struct Options {
     Placement placement = Placement::qem;  ///< where each cluster's vertex goes (README table)
     bool manifold = true;                  ///< make the clustering dual-friendly (manifold output)
     bool preserve_topology = false;        ///< keep genus and component count (JobError if N too small)
+    bool cut_small_handles = false;        ///< DualOptions::cut_small_handles (fewer slivers, more distance)
     bool clean = true;                     ///< run the clean-up stage (clean_options) first
     CleanOptions clean_options;
     /// Components too small to carry `min_component_vertices` output vertices (by their area share

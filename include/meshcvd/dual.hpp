@@ -28,6 +28,12 @@ struct DualOptions {
     /// that places them itself (the coarsening pipeline, src/placement.cpp); only the vertices of clusters
     /// left without items (possible after the whole-input contraction) are placed (6.1).
     bool place_vertices = true;
+    /// Without preserve_topology: also close the small handles the local repair's merge-back meets, by
+    /// cutting the dual along a 3-cycle around the handle and capping both sides (N unchanged). Off by
+    /// default: measured on dragon_vrip -> 20000, seeds 0 to 2, it lifts the smallest angle from
+    /// 1.2 / 0.65 / 1.2 to 1.3 / 8.2 / 4.6 degrees but the Hausdorff distance from 0.77 / 0.83 / 0.68 to
+    /// 1.52 / 1.70 / 1.42 % of the diagonal (genus out 11-13 -> 2).
+    bool cut_small_handles = false;
 };
 
 struct DualStats {
