@@ -47,22 +47,16 @@ void vertex_triangles_two_halves(uint32_t nv, const std::vector<uint32_t>& trian
     };
     tbb::parallel_invoke([&] { count(0, mid, offsets.data() + 1, lo_count ? lo_count->data() + 1 : nullptr); },
                          [&] { count(mid, nf, second, lo_second); });
-    // offsets[v + 1] holds v's first-half count: offsets[v] becomes the start of v's list (the first
-    // half's fill cursor), second[v] the start of its second-half part (that half's cursor).
-    uint32_t run = 0, lo_run = 0;
-    for (uint32_t v = 0; v < nv; ++v) {
-        const uint32_t first = offsets[v + 1];
-        offsets[v] = run;
-        const uint32_t s = second[v];
-        second[v] = run + first;
-        run += first + s;
-        if (lo_count) {
+    const uint32_t run = two_half_prefix(offsets.data(), second, nv);
+    if (lo_count) {
+        uint32_t lo_run = 0;
+        for (uint32_t v = 0; v < nv; ++v) {
             const uint32_t l = (*lo_count)[v + 1] + lo_second[v];
             (*lo_count)[v] = lo_run;
             lo_run += l;
         }
+        (*lo_count)[nv] = lo_run;
     }
-    if (lo_count) (*lo_count)[nv] = lo_run;
     huge_assign(tris, size_t(run), 0u);
     auto fill = [&](uint32_t b, uint32_t e, uint32_t* cur) {
         for (uint32_t t = b; t < e; ++t)

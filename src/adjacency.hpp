@@ -31,6 +31,22 @@ struct Adjacency {
 
 /// Builds the full adjacency. Indices must be < num_vertices (checked by the caller: readers and clean).
 Adjacency build_adjacency(const Mesh& mesh);
+
+/// The prefix step of a counting sort done in two halves (each half counts into its own array, in
+/// parallel): on entry first[k + 1] and second[k] hold key k's counts in the first and second half; on
+/// exit first[k] is where k's list starts (the first half's fill cursor) and second[k] where its
+/// second-half part starts (the second half's cursor). Returns the total. Serial; the order of every
+/// list is the items' order, as one pass would give.
+inline uint32_t two_half_prefix(uint32_t* first, uint32_t* second, uint32_t num_keys) {
+    uint32_t run = 0;
+    for (uint32_t k = 0; k < num_keys; ++k) {
+        const uint32_t a = first[k + 1], b = second[k];
+        first[k] = run;
+        second[k] = run + a;
+        run += a + b;
+    }
+    return run;
+}
 /// The same for a bare triangle array over `num_vertices` vertices (no positions needed).
 Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& triangles);
 

@@ -7,6 +7,7 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <type_traits>
 #include <cassert>
 #include <cmath>
 #include <mutex>
@@ -300,28 +301,19 @@ void ClosestPointIndex::build(const Mesh& mesh, IndexQuality quality, bool borro
     // Borrowed arrays are handed to Embree as shared buffers (read in place); the vertex buffer only
     // when one more float is readable past the last vertex (Embree loads 16 bytes per vertex).
     const bool share_verts = borrow && mesh.positions.capacity() >= 3 * nv + 1;
-    const float* vb = nullptr;
-    const uint32_t* ib = nullptr;
-    if (share_verts) {
-        rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, mesh.positions.data(), 0,
-                                   3 * sizeof(float), nv);
-        vb = mesh.positions.data();
-    } else {
-        auto* v = static_cast<float*>(
-            rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
-        if (v) std::copy(mesh.positions.begin(), mesh.positions.begin() + 3 * nv, v);
-        vb = v;
-    }
-    if (borrow) {
-        rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, mesh.triangles.data(), 0,
-                                   3 * sizeof(uint32_t), nf);
-        ib = mesh.triangles.data();
-    } else {
-        auto* t = static_cast<uint32_t*>(
-            rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), nf));
-        if (t) std::copy(mesh.triangles.begin(), mesh.triangles.begin() + 3 * nf, t);
-        ib = t;
-    }
+    // `count` triples from `src`, shared (read in place) or copied into a buffer Embree owns.
+    auto set_buffer = [&](RTCBufferType type, RTCFormat format, auto* src, size_t count, bool share) {
+        using T = std::remove_const_t<std::remove_pointer_t<decltype(src)>>;
+        if (share) {
+            rtcSetSharedGeometryBuffer(geom, type, 0, format, src, 0, 3 * sizeof(T), count);
+            return static_cast<const T*>(src);
+        }
+        auto* dst = static_cast<T*>(rtcSetNewGeometryBuffer(geom, type, 0, format, 3 * sizeof(T), count));
+        if (dst) std::copy(src, src + 3 * count, dst);
+        return static_cast<const T*>(dst);
+    };
+    const float* vb = set_buffer(RTC_BUFFER_TYPE_VERTEX, RTC_FORMAT_FLOAT3, mesh.positions.data(), nv, share_verts);
+    const uint32_t* ib = set_buffer(RTC_BUFFER_TYPE_INDEX, RTC_FORMAT_UINT3, mesh.triangles.data(), nf, borrow);
     if (!vb || !ib) {
         rtcReleaseGeometry(geom);
         throw JobError(

@@ -107,16 +107,7 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
     for (uint32_t bad : bad_code)
         if (bad != kInvalid)
             throw JobError("", "placement: cluster id out of range", "item " + std::to_string(bad));
-    // off[c + 1] holds c's first-half count: off[c] becomes the first half's cursor, second[c] the
-    // second half's.
-    uint32_t run = 0;
-    for (uint32_t c = 0; c < num_clusters; ++c) {
-        const uint32_t first = off[c + 1];
-        off[c] = run;
-        const uint32_t sc = second[c];
-        second[c] = run + first;
-        run += first + sc;
-    }
+    const uint32_t run = two_half_prefix(off.data(), second.data(), num_clusters);
     codes.resize(run);
     {
         std::vector<uint32_t> fill(off.begin(), off.end() - 1);
