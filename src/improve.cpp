@@ -238,16 +238,31 @@ public:
             if (dc >= 0 && dd >= 0 && s0 > 0 && s1 > 0 && (dc * dc > 0.0025 * s0 || dd * dd > 0.0025 * s1))
                 return 0;
         }
-        double lo0 = norm(o0), lo1 = norm(o1);
+        return flip_key_rest(ct, c0, d0, e_val, cos_max);
+    }
+
+    // The rest of flip_key, for the few edges (5% on torus 1M -> 100k) its pre-tests keep: apart, so
+    // that the pre-tests run in a small frame (flip_key was a fifth of the clean-up's instructions,
+    // mostly its prologue and spills around the pre-test). Recomputes the same values (same bits).
+    __attribute__((noinline)) uint64_t flip_key_rest(const CornerTable& ct, uint32_t c0, uint32_t d0, int e_val,
+                                                     double cos_max) const {
+        const std::vector<uint32_t>& T = ct.T;
+        uint32_t n0 = next_corner(c0), p0 = prev_corner(c0);
+        uint32_t vc = T[c0], va = T[n0], vb = T[p0], vd = T[d0];
+        V3 a = pos(va), b = pos(vb), c = pos(vc), d = pos(vd);
+        V3 o0 = cross(b - a, c - a), o1 = cross(a - b, d - b);
+        const bool delaunay_only = !(opt_.valence_flips && e_val < 0);
+        double lo0 = 0, lo1 = 0;
+        if (delaunay_only) lo0 = norm(o0), lo1 = norm(o1);
         // Unless the valences gain, only a flip of a non-Delaunay edge can raise the smaller angle
         // (Lawson: in the plane, the Delaunay diagonal of a convex quad maximizes it). An edge whose
         // opposite angles sum clearly under 180 degrees (cot c + cot d > 0.05) is skipped before the
         // two min_angle calls: most edges, and this was most of the flip time.
         if (delaunay_only && lo0 > 0 && lo1 > 0 && dot(a - c, b - c) / lo0 + dot(a - d, b - d) / lo1 > 0.05)
             return 0;
-        V3 w0 = cross(a - c, d - c), w1 = cross(b - d, c - d);
-        double lw0 = norm(w0), lw1 = norm(w1);
-        if (!(lw0 > 0) || !(lw1 > 0)) return 0;
+        // Every test below only rejects, so their order does not change the key: the angle test first,
+        // the square roots of the normal tests only for the flips that pass it (valence candidates
+        // skip the Delaunay pre-test above and were most of flip_key's time).
         // The old pair's smallest angles only now, for the few edges that get here (a pass over all
         // triangles at each of the ~20 flip calls cost more than the tests themselves).
         const double m_old0 = tri_min(T, c0 / 3), m_old1 = tri_min(T, d0 / 3);
@@ -267,6 +282,10 @@ public:
                 (e_val < 0 && q_new >= kValenceCost * q_old && (q_new >= valence_floor_ || q_new >= q_old)) ||
                 (e_val == 0 && q_new > q_old + 1e-4) || (q_new * kValenceCost > q_old + 1e-4);
         if (!better) return 0;
+        if (!delaunay_only) lo0 = norm(o0), lo1 = norm(o1);
+        V3 w0 = cross(a - c, d - c), w1 = cross(b - d, c - d);
+        double lw0 = norm(w0), lw1 = norm(w1);
+        if (!(lw0 > 0) || !(lw1 > 0)) return 0;
         // Never across a crease or a fold: the old and the new pair must both be nearly flat, and the
         // new triangles must face the way the old ones did. A sliver's normal says nothing about the
         // surface (three nearly collinear points on a curve span a plane across it), so slivers are
@@ -446,6 +465,7 @@ public:
             }
             active.swap(next);
             flips += round_flips;
+            if (round_flips) ++flip_epoch_;
         }
         flips_converged_ = active.empty();
         return flips;
@@ -524,7 +544,9 @@ public:
     // `again`: a further move of the same step (no flip since the last call): the vertex triangles,
     // the boundary and the vertices' kinds of the last call are kept (their computation was a third of
     // a move's cost), only the normals follow the new positions.
-    uint64_t smooth_step(const CornerTable& ct, bool project, bool again = false) {
+    // `keep`: the next call is such a further move: the check of the new positions below leaves their
+    // triangle normals, areas and corner sums for it (the same expressions, so the same bits).
+    uint64_t smooth_step(const CornerTable& ct, bool project, bool again = false, bool keep = false) {
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
         const std::vector<uint32_t>& T = m_.triangles;
@@ -533,16 +555,31 @@ public:
         std::vector<uint32_t>& vt_off = B.vt_off;
         std::vector<uint32_t>& vt = B.vt;
         again = again && vt_off.size() == std::size_t(nv) + 1 && B.kind.size() == nv;
-        if (!again) build_vertex_triangles(m_, vt_off, vt);
+        // The lists follow the triangles only: kept while no edge flipped since they were built.
+        if (!again && (vt_epoch_ != flip_epoch_ || vt_off.size() != std::size_t(nv) + 1)) {
+            build_vertex_triangles(m_, vt_off, vt);
+            vt_epoch_ = flip_epoch_;
+        }
 
         std::vector<V3>& tn = B.tn;  // area-weighted (unnormalized) triangle normals, old positions
         std::vector<double>& tarea = B.tarea;
+        // The uniform Laplacian's sum and the mean-ratio start from the same neighbour sums.
+        const bool laplacian = opt_.smoothing == Smoothing::laplacian || opt_.smoothing == Smoothing::mean_ratio;
+        // Per triangle the sum of its corners (the same a + b + c the move's loop would form, so the
+        // same bits): a move without edge lengths then reads one V3 per ring triangle instead of three
+        // indices and nine floats (the per-vertex move was a quarter of the clean-up's instructions).
+        std::vector<V3>& tsum = B.tsum;
+        const bool reuse_tn = again && tn_kept_ && tn.size() == nf;
+        tn_kept_ = false;
         tn.resize(nf), tarea.resize(nf);
-        parallel(nf, [&](uint32_t t) {
-            V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
-            tn[t] = cross(b - a, c - a);
-            tarea[t] = 0.5 * norm(tn[t]);
-        });
+        if (laplacian) tsum.resize(nf);
+        if (!reuse_tn)
+            parallel(nf, [&](uint32_t t) {
+                V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
+                tn[t] = cross(b - a, c - a);
+                tarea[t] = 0.5 * norm(tn[t]);
+                if (laplacian) tsum[t] = a + b + c;
+            });
         // Fixed vertices: locked, on a boundary, or on a crease. A crease shows in the spread of the
         // ring's unit normals weighted by area (slivers weigh little, so their odd normals do not
         // count): two sheets meeting at dihedral angle theta in equal parts give a second eigenvalue
@@ -569,7 +606,9 @@ public:
         // all kept the worst triangles of open meshes (bunny_zipper) at the holes.
         bnb.assign(2 * std::size_t(nv), kInvalid);
         bcount.assign(nv, 0);
-        for (uint32_t c = 0; c < 3 * nf; ++c) {
+        // (A serial scan of every corner; closed meshes skip it: flips keep the number of corners
+        // without an opposite, see has_open_corners_.)
+        for (uint32_t c = 0; has_open_corners_ && c < 3 * nf; ++c) {
             if (ct.opp[c] != kInvalid) continue;
             const uint32_t u = T[next_corner(c)], w = T[prev_corner(c)];
             for (auto [x, y] : {std::pair<uint32_t, uint32_t>{u, w}, {w, u}}) {
@@ -577,7 +616,7 @@ public:
                 bcount[x] = uint8_t(std::min(3, bcount[x] + 1));
             }
         }
-        for (uint32_t v = 0; v < nv; ++v)
+        for (uint32_t v = 0; has_open_corners_ && v < nv; ++v)
             if (bcount[v] != 0 && (bcount[v] != 2 || !opt_.slide_boundaries)) fixed[v] = 1;
         vn.assign(nv, V3{0, 0, 0});
         // 0: free (tangential), 1: slides along a crease line, 2: held (corner, boundary, locked),
@@ -636,8 +675,6 @@ public:
         std::vector<uint8_t>& ridge = B.ridge;
         held.assign(nv, 0), ridge.assign(nv, 0);
         crease_nb_.assign(2 * std::size_t(nv), kInvalid);
-        // The uniform Laplacian's sum and the mean-ratio start from the same neighbour sums.
-        const bool laplacian = opt_.smoothing == Smoothing::laplacian || opt_.smoothing == Smoothing::mean_ratio;
         parallel(nv, [&](uint32_t v) {
             if (kind[v] == 2 || vt_off[v] == vt_off[v + 1]) {
                 held[v] = 1;
@@ -647,6 +684,22 @@ public:
             double sa = 0, sl = 0;
             uint32_t ne = 0;
             const bool need_len = project || kind[v] == 3;
+            if (laplacian) {
+                // Same sums as the loop below. Of the edge lengths only the two edges at v: the third
+                // term there is |p - p| = 0, and x + 0 = x, so the same bits.
+                for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+                    const uint32_t t = vt[i];
+                    if (need_len) {
+                        const uint32_t* tv = &T[3 * t];
+                        const uint32_t k = tv[0] == v ? 0 : tv[1] == v ? 1 : 2;
+                        sl += norm(pos(tv[k == 0 ? 1 : 0]) - p) + norm(pos(tv[k == 2 ? 1 : 2]) - p);
+                    }
+                    ne += 2;
+                    if (!(tarea[t] > 0)) continue;
+                    g = g + 0.5 * (tsum[t] - p);
+                    sa += 1;
+                }
+            } else
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
                 uint32_t t = vt[i];
                 V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
@@ -845,7 +898,13 @@ public:
                 uint32_t i = T[3 * t], j = T[3 * t + 1], k = T[3 * t + 2];
                 V3 a = pos(i), b = pos(j), c = pos(k);
                 V3 nn = cross(b - a, c - a), ref = vn[i] + vn[j] + vn[k];
-                double l = norm(nn) * norm(ref);
+                const double lnn = norm(nn);
+                double l = lnn * norm(ref);
+                if (keep) {
+                    // tn, tarea and tsum are not read again in this call.
+                    tn[t] = nn, tarea[t] = 0.5 * lnn;
+                    if (laplacian) tsum[t] = a + b + c;
+                }
                 double m = min_angle(a, b, c);
                 // The old smallest angle (from `old`) only for the few that are slim now.
                 bad[t] = !(dot(nn, ref) > 0.5 * l) ||
@@ -867,7 +926,10 @@ public:
                 }
             }
             reverted += undone;
-            if (undone == 0) break;
+            if (undone == 0) {
+                tn_kept_ = keep;  // this round saw the final positions
+                break;
+            }
         }
         m_.positions.swap(next);
         return reverted;
@@ -886,8 +948,13 @@ public:
         const std::vector<uint32_t>& T = m_.triangles;
         if (kind_.size() != nv) return 0;
         stuck_.resize(nv, 0);
-        std::vector<uint32_t> vt_off, vt;
-        build_vertex_triangles(m_, vt_off, vt);
+        // The smoothing's lists, rebuilt only if an edge flipped since (the polish rounds' flips are few).
+        std::vector<uint32_t>& vt_off = sb_.vt_off;
+        std::vector<uint32_t>& vt = sb_.vt;
+        if (vt_epoch_ != flip_epoch_ || vt_off.size() != std::size_t(nv) + 1) {
+            build_vertex_triangles(m_, vt_off, vt);
+            vt_epoch_ = flip_epoch_;
+        }
         std::vector<double> tmin(nf);
         parallel(nf, [&](uint32_t t) {
             tmin[t] = min_angle(pos(T[3 * t]), pos(T[3 * t + 1]), pos(T[3 * t + 2]));
@@ -1129,6 +1196,8 @@ public:
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         if (m_.triangles.empty()) return st;
         CornerTable ct(m_.triangles, nv);
+        // A flip moves opposite-less slots between the quad's corners but never adds or removes one.
+        has_open_corners_ = std::find(ct.opp.begin(), ct.opp.end(), kInvalid) != ct.opp.end();
         drift_.assign(nv, 0.0);
         last_tri_.assign(nv, kInvalid);
         {
@@ -1164,7 +1233,7 @@ public:
             const bool project = (s + 1) % every == 0 || s + 1 == opt_.smoothing_steps;
             const uint32_t moves = std::max(1u, opt_.moves_per_step);
             for (uint32_t k = 0; k < moves; ++k)
-                st.reverted_moves += smooth_step(ct, project && k + 1 == moves, k > 0);
+                st.reverted_moves += smooth_step(ct, project && k + 1 == moves, k > 0, k + 1 < moves);
             st.seconds_smooth += clock() - s0;
             ++st.smoothing_steps;
             st.fixed_vertices = fixed_count_;
@@ -1191,6 +1260,10 @@ private:
     const ClosestPointIndex& index_;
     ImproveOptions opt_;
     uint32_t fixed_count_ = 0;
+    // Count of flip rounds that flipped, and its value when sb_'s vertex -> triangle lists were built.
+    uint64_t flip_epoch_ = 0, vt_epoch_ = ~uint64_t(0);
+    bool has_open_corners_ = true;  // some corner has no opposite (boundary, non-manifold, misoriented)
+    bool tn_kept_ = false;  // sb_'s tn, tarea, tsum are those of the current positions (smooth_step keep)
     std::vector<uint8_t> input_crease_;
     double valence_floor_ = 0;         // sine under which a valence flip may not lower the smaller angle
     std::vector<uint8_t> kind_;        // last smoothing step: 0 free, 1 crease, 2 held, 3 boundary
@@ -1198,7 +1271,7 @@ private:
     std::vector<uint32_t> crease_nb_;  // last smoothing step: the two crease neighbours of a kind-1 vertex
     struct SmoothBuffers {
         std::vector<uint32_t> vt_off, vt, bnb;
-        std::vector<V3> tn, vn;
+        std::vector<V3> tn, vn, tsum;
         std::vector<double> tarea, old_drift;
         std::vector<uint8_t> fixed, bcount, kind, held, ridge, bad;
         std::vector<float> old, next;

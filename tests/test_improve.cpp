@@ -449,10 +449,12 @@ TEST(Improve, PolishRaisesTheSmallestAngle) {
     Mesh input = make_sphere(40000, 0.0, 1);
     ClosestPointIndex index(input);
     Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
-    // Few smoothing steps, so that triangles under polish_angle_deg are left for the polish whatever
-    // the compiler's rounding (with 10 steps clang's build ends just above 35 degrees, g++'s below).
+    // Few smoothing moves, so that triangles under polish_angle_deg are left for the polish whatever
+    // the compiler's rounding (with 10 steps clang's build ends just above 35 degrees, g++'s below; with
+    // 2 steps of 2 moves, clang's ends at 35.9).
     ImproveOptions with;
     with.smoothing_steps = 2;
+    with.moves_per_step = 1;
     ImproveOptions none = with;
     none.polish_rounds = 0;
     Mesh a = coarse, b = coarse;

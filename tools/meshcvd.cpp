@@ -70,7 +70,7 @@ void cluster_colour(uint32_t id, uint8_t* rgb) {
 // backs large blocks with huge pages under the glibc.malloc.hugetlb=1 tunable (glibc >= 2.35; older
 // versions ignore it), but tunables are read only at process start, so the command re-executes itself
 // once with it set. Measured on the 1M-triangle torus -> 10 000: 22 500 -> 7 200 page faults,
-// 0.93 -> 0.80 s, same peak memory. MESHCVD_HUGE_PAGES=0 turns this off.
+// 0.93 -> 0.80 s, same peak memory. MESHCVD_HUGE_PAGES=0 turns this off (and configure_malloc).
 void reexec_with_huge_pages(char** argv) {
     const char* off = std::getenv("MESHCVD_HUGE_PAGES");
     if (off && std::string(off) == "0") return;
@@ -95,7 +95,11 @@ void reexec_with_huge_pages(char** argv) {
 // fresh pages the kernel must zero (slow on the target VM, see reexec_with_huge_pages), while heap
 // blocks are reused as they are (torus 16M -> 100 000: 22 000 -> 6 000 page faults, 5.3 -> 3.9 s of
 // system time, peak 2.46 -> 2.52 GB). Large blocks come from few threads, rarely: no contention.
+// MESHCVD_HUGE_PAGES=0 turns this off too: under valgrind (bench/callgrind.sh) a heap that never
+// maps large blocks overflows valgrind's brk segment.
 void configure_malloc() {
+    const char* off = std::getenv("MESHCVD_HUGE_PAGES");
+    if (off && std::string(off) == "0") return;
 #if defined(__GLIBC__) && defined(M_ARENA_MAX) && defined(M_MMAP_MAX)
     mallopt(M_ARENA_MAX, 1);
     mallopt(M_MMAP_MAX, 0);
