@@ -100,12 +100,25 @@ Check check(const Mesh& m) {
     return r;
 }
 
+// The irregular coarse sphere (high-valence poles, jittered) over a fine sphere it is improved against.
+struct BadSphere {
+    Mesh input = make_sphere(40000, 0.0, 1);
+    ClosestPointIndex index{input};
+    Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
+};
+
+// Every vertex of `m` lies on the input surface (moved vertices are projected onto it).
+void expect_on_input(const ClosestPointIndex& index, const Mesh& m) {
+    for (size_t v = 0; v < m.num_vertices(); ++v)
+        EXPECT_LT(std::sqrt(index.closest(&m.positions[3 * v]).distance2), 2e-3) << v;
+}
+
 }  // namespace
 
 TEST(Improve, BadSphereGetsBetterTopologyKept) {
-    Mesh input = make_sphere(40000, 0.0, 1);
-    ClosestPointIndex index(input);
-    Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
+    const BadSphere s;
+    const ClosestPointIndex& index = s.index;
+    const Mesh& coarse = s.coarse;
     Check before = check(coarse);
     ASSERT_TRUE(before.manifold_oriented);
     ASSERT_EQ(before.euler, 2);
@@ -121,11 +134,7 @@ TEST(Improve, BadSphereGetsBetterTopologyKept) {
     EXPECT_GE(after.min_valence, 3u);
     EXPECT_GT(after.mean_min_angle_deg, before.mean_min_angle_deg + 5) << before.mean_min_angle_deg;
     EXPECT_GT(after.min_min_angle_deg, before.min_min_angle_deg);
-    // Vertices stay on the input surface: moved ones are projected onto it.
-    for (size_t v = 0; v < out.num_vertices(); ++v) {
-        double p[3] = {out.positions[3 * v], out.positions[3 * v + 1], out.positions[3 * v + 2]};
-        EXPECT_LT(std::sqrt(index.closest(p).distance2), 2e-3) << v;
-    }
+    expect_on_input(index, out);
 }
 
 TEST(Improve, DeterministicAcrossThreads) {
@@ -374,9 +383,9 @@ TEST(Improve, CreaseVerticesSlideAlongTheCrease) {
 }
 
 TEST(Improve, EverySmoothingTargetImprovesAndKeepsTopology) {
-    Mesh input = make_sphere(40000, 0.0, 1);
-    ClosestPointIndex index(input);
-    const Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
+    const BadSphere s;
+    const ClosestPointIndex& index = s.index;
+    const Mesh& coarse = s.coarse;
     const double before = check(coarse).mean_min_angle_deg;
     double laplacian = 0, centroid = 0;
     for (Smoothing s :
@@ -446,9 +455,9 @@ TEST(Improve, BoundarySlidingStaysOnTheInputBoundary) {
 TEST(Improve, PolishRaisesTheSmallestAngle) {
     // The bad sphere after flips and smoothing still has its worst triangles around the poles (high
     // valence): the polish lifts the smallest angle, keeps the vertices on the input and the topology.
-    Mesh input = make_sphere(40000, 0.0, 1);
-    ClosestPointIndex index(input);
-    Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
+    const BadSphere s;
+    const ClosestPointIndex& index = s.index;
+    const Mesh& coarse = s.coarse;
     // Few smoothing moves, so that triangles under polish_angle_deg are left for the polish whatever
     // the compiler's rounding (with 10 steps clang's build ends just above 35 degrees, g++'s below; with
     // 2 steps of 2 moves, clang's ends at 35.9).
@@ -465,10 +474,7 @@ TEST(Improve, PolishRaisesTheSmallestAngle) {
     EXPECT_TRUE(cb.manifold_oriented);
     EXPECT_EQ(cb.euler, 2);
     EXPECT_GT(cb.min_min_angle_deg, ca.min_min_angle_deg + 1) << ca.min_min_angle_deg;
-    for (size_t v = 0; v < b.num_vertices(); ++v) {
-        const float* p = &b.positions[3 * v];
-        EXPECT_LT(std::sqrt(index.closest(p).distance2), 2e-3) << v;
-    }
+    expect_on_input(index, b);
     Mesh c = coarse;
     improve_mesh(c, index, with, 1);
     EXPECT_EQ(c.positions, b.positions);
@@ -523,9 +529,9 @@ TEST(Improve, SecondMovePerStepKeepsTheSurfaceAndRaisesQuality) {
     // The later moves of a step reuse the first move's vertex kinds and are not projected: the mesh
     // must still end on the input (the step's last move projects), keep its topology, and a second
     // move must not lose quality against one.
-    Mesh input = make_sphere(40000, 0.0, 1);
-    ClosestPointIndex index(input);
-    const Mesh coarse = make_bad_sphere(16, 24, 5, 0.8);
+    const BadSphere s;
+    const ClosestPointIndex& index = s.index;
+    const Mesh& coarse = s.coarse;
     ImproveOptions one;
     one.moves_per_step = 1;
     one.polish_rounds = 0;
@@ -538,8 +544,7 @@ TEST(Improve, SecondMovePerStepKeepsTheSurfaceAndRaisesQuality) {
     EXPECT_TRUE(cb.manifold_oriented);
     EXPECT_EQ(cb.euler, 2);
     EXPECT_GT(cb.mean_min_angle_deg, ca.mean_min_angle_deg + 0.3) << ca.mean_min_angle_deg;  // 52.3 -> 53.0
-    for (size_t v = 0; v < b.num_vertices(); ++v)
-        EXPECT_LT(std::sqrt(index.closest(&b.positions[3 * v]).distance2), 2e-3) << v;
+    expect_on_input(index, b);
     Mesh c = coarse;
     improve_mesh(c, index, two, 1);
     EXPECT_EQ(c.positions, b.positions);
