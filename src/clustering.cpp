@@ -844,7 +844,11 @@ uint64_t morton30(const float* p, const double* lo, double scale) {
         return x;
     };
     uint64_t q[3];
-    for (int k = 0; k < 3; ++k) q[k] = static_cast<uint64_t>(std::clamp((p[k] - lo[k]) * scale, 0.0, 1023.0));
+    for (int k = 0; k < 3; ++k) {
+        // Written so that a NaN (a non-finite point or box) lands in cell 0 instead of an undefined cast.
+        const double x = (p[k] - lo[k]) * scale;
+        q[k] = x > 0 ? static_cast<uint64_t>(x < 1023.0 ? x : 1023.0) : 0;
+    }
     return (spread(q[0]) << 2) | (spread(q[1]) << 1) | spread(q[2]);
 }
 
@@ -1047,8 +1051,11 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, Level& out) {
         for (uint32_t q = joff[a]; q < joff[a + 1]; ++q) take(jmem[q]);
         assert(members == size[a]);
         ItemGraph::Item& it = cg.item[a];
-        const double inv = 1.0 / (w > 0 ? w : double(members));
-        for (int k = 0; k < 3; ++k) it.p[k] = static_cast<float>((w > 0 ? s[k] : u[k]) * inv);
+        // Weights that overflowed (coordinates near the float limit) would make the weighted mean NaN;
+        // the plain mean of the members stays finite.
+        const bool weighted = w > 0 && std::isfinite(w) && std::isfinite(s[0] + s[1] + s[2]);
+        const double inv = 1.0 / (weighted ? w : double(members));
+        for (int k = 0; k < 3; ++k) it.p[k] = static_cast<float>((weighted ? s[k] : u[k]) * inv);
         it.w = static_cast<float>(w);
         out.fine_count[a] = count;
         cg.nbr_offsets[a + 1] = static_cast<uint32_t>(cg.nbrs.size());

@@ -2,7 +2,11 @@
 // as the one that borrows it, and really takes it (the caller's mesh is left empty).
 #include <gtest/gtest.h>
 
+#include <cfloat>
+#include <cmath>
 #include <utility>
+
+#include "meshcvd/error.hpp"
 
 #include "meshcvd/coarsen.hpp"
 #include "meshcvd/generate.hpp"
@@ -61,6 +65,30 @@ TEST(Coarsen, HandingOverADirtyInputGivesTheSameResult) {
         EXPECT_EQ(owned.cluster_of_item[items == ItemKind::triangles ? 10 : 0], kInvalid);
         EXPECT_NE(owned.cluster_of_item[items == ItemKind::triangles ? 11 : 1], kInvalid);
     }
+}
+
+// One triangle spanning nearly the float range (a fuzz_pipeline finding): refined to reach N, its item
+// weights overflow to infinity, and the coarse levels' weighted means became NaN, which the seeding's
+// Morton quantization then cast to an integer (undefined; UBSan stops there). Either a clear error or
+// exactly N finite vertices.
+TEST(Coarsen, ATriangleNearTheFloatLimit) {
+    Mesh m;
+    m.positions = {1.f, 0.f, FLT_MAX / 4, 2.875f, FLT_MAX / 4, 2.37f, -1e30f, 0.5f, -1e30f};
+    m.triangles = {0, 1, 2};
+    for (ItemKind items : {ItemKind::triangles, ItemKind::vertices})
+        for (uint32_t n : {3u, 7u, 20u}) {
+            Options o;
+            o.num_vertices = n;
+            o.items = items;
+            o.threads = 1;
+            try {
+                const Result r = coarsen(m, o);
+                EXPECT_EQ(r.mesh.num_vertices(), n);
+                for (float x : r.mesh.positions) EXPECT_TRUE(std::isfinite(x));
+            } catch (const Error& e) {
+                SUCCEED() << e.what();
+            }
+        }
 }
 
 }  // namespace
