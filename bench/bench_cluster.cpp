@@ -1,4 +1,5 @@
-// Clustering speed, stage by stage (plain driver, prints a table).
+// Clustering speed, stage by stage (plain driver, prints a table; the last column hashes the labels, so
+// equal hashes mean the same clustering: the check that a speed change left the output alone).
 // Usage: bench_cluster [--threads T] [--quick]   (quick: only the 1M torus)
 //        bench_cluster --file IN.ply -n N [--threads T] [--repeat R] [--seed S] [--vertices] [--gradation G]
 //                      (one mesh, as read: no clean-up)
@@ -81,15 +82,19 @@ void run(const char* name, const Mesh& mesh, uint32_t n, int threads, ItemKind k
     Clustering c = cluster(mesh, o);
     double total = now() - t0, cpu = cpu_now() - c0;
     const ClusterStats& s = c.stats;
+    // FNV-1a of the labels: equal hashes = the same clustering (for byte-identity checks of changes).
+    uint64_t hash = 1469598103934665603ull;
+    for (uint32_t l : c.cluster_of_item) hash = (hash ^ l) * 1099511628211ull;
     std::printf(
-        "%-22s %8zu %7u %s %4.1f %-8s %6.3f %6.3f %6.3f %6.3f %6.3f %5u %9llu %3u %12.6g %6.3f %6.3f\n", name,
+        "%-22s %8zu %7u %s %4.1f %-8s %6.3f %6.3f %6.3f %6.3f %6.3f %5u %9llu %3u %.10g %6.3f %6.3f %016llx\n", name,
         kind == ItemKind::triangles ? mesh.num_triangles() : mesh.num_vertices(), n,
         kind == ItemKind::triangles ? "tri" : "vtx", gradation,
         init == ClusterOptions::Init::spread_seeds     ? "spread"
         : init == ClusterOptions::Init::weighted_seeds ? "weighted"
                                                        : "random",
         s.seconds_adjacency, s.seconds_item_graph, s.seconds_init, s.seconds_minimize, s.seconds_connectivity,
-        s.passes, static_cast<unsigned long long>(s.moves), s.connectivity_rounds, s.energy, total, cpu);
+        s.passes, static_cast<unsigned long long>(s.moves), s.connectivity_rounds, s.energy, total, cpu,
+        static_cast<unsigned long long>(hash));
     std::fflush(stdout);
 }
 
@@ -121,9 +126,9 @@ int main(int argc, char** argv) {
         if (!std::strcmp(argv[a], "--vertices")) vertices = true;
         if (!std::strcmp(argv[a], "--gradation") && a + 1 < argc) gradation = std::atof(argv[++a]);
     }
-    std::printf("%-22s %8s %7s %s %4s %-8s %6s %6s %6s %6s %6s %5s %9s %3s %12s %6s %6s\n", "input", "items",
+    std::printf("%-22s %8s %7s %s %4s %-8s %6s %6s %6s %6s %6s %5s %9s %3s %12s %6s %6s %16s\n", "input", "items",
                 "N", "kind", "grad", "init", "adj", "graph", "init", "minim", "conn", "pass", "moves", "rnd",
-                "energy", "total", "cpu");
+                "energy", "total", "cpu", "labels");
     const auto S = ClusterOptions::Init::spread_seeds, W = ClusterOptions::Init::weighted_seeds,
                R = ClusterOptions::Init::random_seeds;
     const auto TRI = ItemKind::triangles;

@@ -13,6 +13,7 @@
 #include <limits>
 #include <numeric>
 #include <string>
+#include <type_traits>
 
 #include "meshcvd/error.hpp"
 
@@ -311,7 +312,9 @@ uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint
         for (uint32_t a = off[x]; a < off[x + 1]; ++a) {
             const uint32_t y = nb[a];
             const float fy = dist[y];
-            if (fy < 0 || (frozen && frozen[y])) continue;
+            // fy < fx: d (fx plus a length >= 0, rounded to float: never below fx) can neither beat
+            // nor tie fy, so skip the distance (about a third of all relaxations).
+            if (fy < 0 || fy < fx || (frozen && frozen[y])) continue;
             const float* py = g.point(y);
             const double ex = double(px[0]) - py[0], ey = double(px[1]) - py[1], ez = double(px[2]) - py[2];
             const float d = static_cast<float>(dx + std::sqrt(ex * ex + ey * ey + ez * ez));
@@ -434,23 +437,33 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     };
     std::vector<PartState> parts(kParts + 1);  // the last one is phase B's
 
-    // Tests the edges of item i (in part p, or, with p == kParts, only its edges between parts).
-    auto visit = [&](uint32_t p, uint32_t i, uint32_t at, bool phase_b) {
+    // Tests the edges of item i, labelled li (in part p, or, with p == kParts, only its edges between
+    // parts). Phase B is a template argument (std::bool_constant), so that each phase gets its own
+    // loop without the other's branches. li is kept locally: during phase A only part p moves the
+    // items of its clusters, and during phase B nothing else runs, so L[i] changes only when i moves.
+    const uint32_t* nb_off = g.nbr_offsets.data();
+    const uint32_t* nb = g.nbrs.data();
+    auto visit = [&](uint32_t p, uint32_t i, uint32_t li, auto phase_b_tag) {
+        constexpr bool phase_b = decltype(phase_b_tag)::value;
         PartState& ps = parts[p];
         uint64_t* my_cur = phase_b ? nullptr : &cur[size_t(p) * words];
-        auto enqueue = [&](uint32_t x) {
-            const uint32_t lx = load(x);
-            if (lx == kInvalid) return;
+        // Flags x (labelled lx, not kInvalid) for the next pass; in phase A also for this pass when x
+        // comes after i (Gauss-Seidel).
+        auto flag = [&](uint32_t x, uint32_t lx) {
             const uint32_t q = part_of(lx);
             const uint64_t bit = 1ull << (x & 63);
-            if (q == p) {
+            if (phase_b) {
                 own[size_t(q) * words + (x >> 6)] |= bit;
-                if (my_cur && x > at) my_cur[x >> 6] |= bit;
-            } else if (phase_b) {
+            } else if (q == p) {
                 own[size_t(q) * words + (x >> 6)] |= bit;
+                if (x > i) my_cur[x >> 6] |= bit;
             } else {
                 __atomic_fetch_or(&foreign[size_t(q) * words + (x >> 6)], bit, __ATOMIC_RELAXED);
             }
+        };
+        auto enqueue = [&](uint32_t x) {
+            const uint32_t lx = load(x);
+            if (lx != kInvalid) flag(x, lx);
         };
         auto mark = [&](uint32_t k) {
             if (!(changed[k] & kNow)) {
@@ -472,12 +485,13 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         // connectivity test allows is made. (Testing only i's own moves reads fewer points but, measured
         // on the 1M torus and the cleaned Dragon, needs 15-30 % more passes and ends at a higher F.)
         bool iface = false, tested = false;
-        uint32_t phase_edges = 0;
-        for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a) {
-            const uint32_t j = g.nbrs[a];
-            const uint32_t li = load(i), lj = load(j);
-            if (li == lj || li == kInvalid || lj == kInvalid) continue;
-            if ((part_of(li) != part_of(lj)) != phase_b) {
+        uint32_t phase_edges = 0, pi = part_of(li);
+        const uint32_t nb_begin = nb_off[i], nb_end = nb_off[i + 1];  // loaded once: stores below may alias
+        for (uint32_t a = nb_begin; a < nb_end; ++a) {
+            const uint32_t j = nb[a];
+            const uint32_t lj = load(j);
+            if (lj == li || lj == kInvalid) continue;
+            if ((part_of(lj) != pi) != phase_b) {
                 iface = true;
                 continue;
             }
@@ -511,24 +525,26 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 __atomic_store_n(L + x, to, __ATOMIC_RELAXED);
                 mark(from);
                 mark(to);
-                enqueue(x);
-                for (uint32_t b = g.nbr_offsets[x]; b < g.nbr_offsets[x + 1]; ++b) enqueue(g.nbrs[b]);
+                flag(x, to);
+                for (uint32_t b = nb_off[x], e = nb_off[x + 1]; b < e; ++b) enqueue(nb[b]);
                 ++ps.moves;
                 ps.gain -= try1 ? d1 : d2;
+                if (!try1) {
+                    li = to;
+                    pi = part_of(li);
+                }
                 break;
             }
         }
         if (phase_edges > 0) {
-            const uint32_t li = load(i);
             if (tested) {
-                enqueue(i);  // its clusters are changing: test again next pass
+                flag(i, li);  // its clusters are changing: test again next pass
             } else {
                 file_under(li);
                 uint32_t last = li;
-                for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a) {
-                    const uint32_t lj = load(g.nbrs[a]);
-                    if (lj == li || lj == kInvalid || lj == last || (part_of(li) != part_of(lj)) != phase_b)
-                        continue;
+                for (uint32_t a = nb_begin; a < nb_end; ++a) {
+                    const uint32_t lj = load(nb[a]);
+                    if (lj == li || lj == kInvalid || lj == last || (part_of(lj) != pi) != phase_b) continue;
                     file_under(lj);
                     last = lj;
                 }
@@ -546,7 +562,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 const uint32_t li = load(i);
                 // Moved to another part by phase B since it was flagged: that part has it too.
                 if (li == kInvalid || part_of(li) != p) continue;
-                visit(p, i, i, false);
+                visit(p, i, li, std::false_type{});
             }
     };
 
@@ -570,7 +586,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         for (uint32_t p = 0; p < kParts; ++p)
             iface.insert(iface.end(), parts[p].iface.begin(), parts[p].iface.end());
         std::sort(iface.begin(), iface.end());
-        for (uint32_t i : iface) visit(kParts, i, i, true);
+        for (uint32_t i : iface) visit(kParts, i, load(i), std::true_type{});
         uint64_t moves = 0;
         double gain = 0;
         for (const PartState& ps : parts) {
@@ -833,23 +849,26 @@ void pick_seeds(const ItemGraph& g, const uint32_t* items, uint32_t size, uint32
     }
 }
 
+// Bit b of a 10-bit x moved to bit 3b, for every x (a table: a third of morton30's work before).
+struct Spread10 {
+    uint32_t v[1024];
+    constexpr Spread10() : v() {
+        for (uint32_t x = 0; x < 1024; ++x)
+            for (uint32_t b = 0; b < 10; ++b) v[x] |= ((x >> b) & 1u) << (3 * b);
+    }
+};
+constexpr Spread10 kSpread10{};
+
 // Morton code of a point quantized to 10 bits per axis inside the box [lo, lo + 1023/scale]: bit b of
 // axis k at position 3b + 2 - k (x highest).
-uint64_t morton30(const float* p, const double* lo, double scale) {
-    auto spread = [](uint64_t x) {  // bit b of a 10-bit x to bit 3b
-        x = (x | (x << 16)) & 0x030000FFull;
-        x = (x | (x << 8)) & 0x0300F00Full;
-        x = (x | (x << 4)) & 0x030C30C3ull;
-        x = (x | (x << 2)) & 0x09249249ull;
-        return x;
-    };
+inline uint64_t morton30(const float* p, const double* lo, double scale) {
     uint64_t q[3];
     for (int k = 0; k < 3; ++k) {
         // Written so that a NaN (a non-finite point or box) lands in cell 0 instead of an undefined cast.
         const double x = (p[k] - lo[k]) * scale;
-        q[k] = x > 0 ? static_cast<uint64_t>(x < 1023.0 ? x : 1023.0) : 0;
+        q[k] = kSpread10.v[x > 0 ? static_cast<uint32_t>(x < 1023.0 ? x : 1023.0) : 0u];
     }
-    return (spread(q[0]) << 2) | (spread(q[1]) << 1) | spread(q[2]);
+    return (q[0] << 2) | (q[1] << 1) | q[2];
 }
 
 // Seeds spread evenly (5.4, improved): the component's items in Morton order, cut into `count` strata
