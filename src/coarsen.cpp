@@ -22,6 +22,7 @@
 #include "meshcvd/error.hpp"
 #include "meshcvd/quality.hpp"
 #include "placement.hpp"
+#include "relocate.hpp"
 
 namespace meshcvd {
 namespace {
@@ -520,6 +521,37 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
         st.flips = is.flips;
         st.smoothing_steps = is.smoothing_steps;
     }
+    const double seconds_improve = since(t);
+
+    // relocate (issue #4, off by default): a vertex of valence 3-4 at a triangle still under
+    // relocate_angle_deg is collapsed and re-inserted in the fan of a vertex of valence >= 7 (N and
+    // topology kept, relocate.hpp); a shorter clean-up then smooths again. Measured on the seven
+    // shared cases (bench/quality_table.sh): at 30 degrees no candidate passes the tests (the Dragon's
+    // worst triangles sit at a thin spike's tip and at creases, which relocate holds); at 60, 0-25
+    // vertices move per case and the angle gains (horse min 18.4 -> 26.8, igea 32.9 -> 34.1, mean
+    // min +0.05 to +0.1) are those of the second clean-up alone (run with the relocations left out:
+    // within 0.01 degree; run on every case it lifts max_planck's Hausdorff 1.01% -> 1.16%, over
+    // ACVD's 1.07%), while the relocations lift igea's Hausdorff 0.299% -> 0.313%. Before the
+    // clean-up, driven by valence alone (136 Dragon vertices, 3394 at torus -> 100 000): mean min
+    // angle -0.12 to +0.10 degree per case, elephant's min angle 34.6 -> 28.9, torus 53.42 -> 53.37.
+    t = Clock::now();
+    std::vector<Relocation> relocations;
+    if (options.relocate_angle_deg > 0 && (options.flip_passes > 0 || options.smoothing_steps > 0)) {
+        report(options, "relocate", 0);
+        RelocateOptions ropt;
+        ropt.target_angle_deg = options.relocate_angle_deg;
+        const RelocateStats rs = relocate_vertices(out, &index, ropt, &relocations);
+        st.relocations += rs.relocations;
+        if (rs.relocations > 0) {
+            ImproveOptions again;
+            again.flip_passes = std::min(options.flip_passes, 4u);
+            again.smoothing_steps = std::min(options.smoothing_steps, 4u);
+            const ImproveStats is = improve_mesh(out, index, again, options.threads);
+            st.flips += is.flips;
+        }
+        st.seconds_relocate = since(t);
+    }
+    t = Clock::now();
     {
         bool any = false;
         for (size_t k = 0; k < out.num_triangles() && !any; ++k) any = zero_area(out, k);
@@ -531,7 +563,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
             st.degenerate_fixes = fix_zero_area(out, projected);
         }
     }
-    st.seconds_improve = since(t);
+    st.seconds_improve = seconds_improve + since(t);
 
     // The promise is checked, never assumed: a mesh that breaks it is not returned.
     {
@@ -549,6 +581,10 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
             throw JobError("", "cannot build a valid mesh with " + std::to_string(n) + " vertices from this input: " +
                                    broken + " (try another N or --seed)");
     }
+
+    // The items of relocated vertices follow them (relocate.hpp: collapse target, nearer fan half).
+    if (!relocations.empty())
+        reassign_relocated_items(work, options.items, out, relocations, dual.cluster_of_item);
 
     // Cluster of every input item.
     if (options.items == ItemKind::triangles && tri_map.identity) {

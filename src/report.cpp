@@ -151,12 +151,14 @@ std::string stats_json(const Stats& s) {
         .add("flips", s.flips)
         .add("degenerate_fixes", s.degenerate_fixes)
         .add("smoothing_steps", s.smoothing_steps)
+        .add("relocations", s.relocations)
         .add("seconds_clean", s.seconds_clean)
         .add("seconds_refine", s.seconds_refine)
         .add("seconds_cluster", s.seconds_cluster)
         .add("seconds_dual", s.seconds_dual)
         .add("seconds_placement", s.seconds_placement)
         .add("seconds_improve", s.seconds_improve)
+        .add("seconds_relocate", s.seconds_relocate)
         .add("seconds_total", s.seconds_total);
     return o.str();
 }
@@ -216,6 +218,11 @@ std::string stats_text(const Stats& s) {
     std::snprintf(b, sizeof b, "improve    %llu flips, %u smoothing steps (placement %.3f s, improve %.3f s)\n",
                   (unsigned long long)s.flips, s.smoothing_steps, s.seconds_placement, s.seconds_improve);
     t += b;
+    if (s.seconds_relocate > 0) {  // the stage ran (Options::relocate_angle_deg)
+        std::snprintf(b, sizeof b, "relocate   %llu vertices moved from valence 3-4 to a high-valence fan (%.3f s)\n",
+                      (unsigned long long)s.relocations, s.seconds_relocate);
+        t += b;
+    }
     std::snprintf(b, sizeof b, "library    %.3f s in all\n", s.seconds_total);
     t += b;
     return t;

@@ -161,6 +161,10 @@ int main(int argc, char** argv) {
                  "Keep genus and component count (error naming the smallest N if N is too small)");
     app.add_flag("--cut-small-handles", opt.cut_small_handles,
                  "Also close small handles met by the manifold repair (fewer slivers, larger distance)");
+    app.add_option("--relocate", opt.relocate_angle_deg,
+                   "After the clean-up, move valence-3/4 vertices at triangles under this angle to high-valence fans (0 = off)")
+        ->check(CLI::Range(0.0, 90.0))
+        ->capture_default_str();
     app.add_flag("--keep-small-components", opt.keep_small_components,
                  "Keep every component, each with the few vertices it needs");
     bool no_clean = false, no_manifold = false;

@@ -39,6 +39,11 @@ struct Options {
     uint32_t flip_passes = 10;           ///< edge-flip passes of the clean-up (0: none)
     uint32_t smoothing_steps = 10;       ///< tangential smoothing steps projected to the input (0: none)
     uint32_t max_passes = 1000;          ///< safety cap on minimization passes
+    /// > 0: after the clean-up, move vertices of valence 3-4 at triangles under this angle (degrees)
+    /// into the fans of vertices of valence >= 7 (an edge collapse and a vertex split: N and topology
+    /// kept; the items follow, see src/relocate.hpp), then a shorter clean-up (4 flip sweeps, 4
+    /// smoothing steps). 0 (off): measured no gain of its own on the shared cases (src/coarsen.cpp).
+    double relocate_angle_deg = 0.0;
     ProgressFn progress;                 ///< optional; the library never prints
 };
 
@@ -57,16 +62,21 @@ struct Stats {
     DualStats dual;
     uint64_t flips = 0;
     uint64_t degenerate_fixes = 0;  ///< vertices moved off zero-area output triangles
+    uint64_t relocations = 0;       ///< vertices removed at a low valence and re-inserted at a high one
     uint32_t smoothing_steps = 0;
+    /// seconds_relocate: the relocation and its shorter clean-up (0 when off; not in seconds_improve).
     double seconds_clean = 0, seconds_refine = 0, seconds_cluster = 0, seconds_dual = 0,
-           seconds_placement = 0, seconds_improve = 0, seconds_total = 0;
+           seconds_placement = 0, seconds_relocate = 0, seconds_improve = 0,
+           seconds_total = 0;
 };
 
 struct Result {
     Mesh mesh;                              ///< exactly options.num_vertices vertices
     ItemKind items = ItemKind::triangles;
     /// Output vertex (= cluster) of every item of the mesh given to coarsen() (its triangles or its
-    /// vertices, as options.items), or kInvalid for an item the clean-up dropped.
+    /// vertices, as options.items), or kInvalid for an item the clean-up dropped. With
+    /// relocate_angle_deg, a relocated vertex's items go to the vertex it was collapsed into, and the
+    /// items of the vertex whose fan it split that are nearer to it (final positions) go to it.
     std::vector<uint32_t> cluster_of_item;
     Stats stats;
 };

@@ -1,0 +1,683 @@
+// Count-preserving vertex relocation (see relocate.hpp): collapse a low-valence vertex into a neighbour,
+// re-insert the same index by splitting the fan of a high-valence vertex. Both are local operations on
+// a corner table (Rossignac's: triangle t has corners 3t..3t+2, opp[c] is the corner across the edge
+// facing c). A collapse frees exactly the two triangle slots a split needs, so the arrays never grow.
+// Every write goes through a journal, so a relocation that fails a test (or does not lower the
+// valence energy) is undone exactly.
+
+#include "relocate.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include "meshcvd/quality.hpp"
+
+// Eigen3 headers include each other relatively (as in improve.cpp).
+#include <Eigen/Dense>
+
+namespace meshcvd {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+// Triangles whose smallest angle is under 10 degrees (this is its sine) have unreliable normals: the
+// coarse crease test ignores them (improve.cpp uses the same bound).
+constexpr double kReliableSine = 0.17364817766693033;
+
+struct V3 {
+    double x = 0, y = 0, z = 0;
+};
+inline V3 operator-(V3 a, V3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+inline V3 operator+(V3 a, V3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+inline V3 operator*(double s, V3 a) { return {s * a.x, s * a.y, s * a.z}; }
+inline double dot(V3 a, V3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+inline V3 cross(V3 a, V3 b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
+inline double norm(V3 a) { return std::sqrt(dot(a, a)); }
+inline V3 unit(V3 a) {
+    const double l = norm(a);
+    return l > 0 ? (1.0 / l) * a : V3{};
+}
+
+inline uint32_t nxt(uint32_t c) { return c % 3 == 2 ? c - 2 : c + 1; }
+inline uint32_t prv(uint32_t c) { return c % 3 == 0 ? c + 2 : c - 1; }
+
+// Sine of the smallest angle of triangle (a, b, c): 2 area / (product of the two longest edges).
+double min_angle_sine(V3 a, V3 b, V3 c) {
+    const double l0 = dot(b - a, b - a), l1 = dot(c - b, c - b), l2 = dot(a - c, a - c);
+    const double twice_area = norm(cross(b - a, c - a));
+    double m = std::max(l0, std::max(l1, l2)), s;
+    if (m == l0) s = std::max(l1, l2);
+    else if (m == l1) s = std::max(l0, l2);
+    else s = std::max(l0, l1);
+    const double d = std::sqrt(m * s);
+    return d > 0 ? twice_area / d : 0.0;
+}
+
+class Relocator {
+public:
+    Relocator(Mesh& m, const ClosestPointIndex* index, const RelocateOptions& opt)
+        : m_(m), index_(index), opt_(opt) {
+        cos_feature_ = std::cos(opt.feature_angle_deg * kPi / 180.0);
+        const double sh = std::sin(opt.feature_angle_deg * kPi / 360.0);
+        crease_lambda_ = 0.5 * sh * sh;
+        cos_change_ = std::cos(opt.max_normal_change_deg * kPi / 180.0);
+    }
+
+    // Corner table of a manifold, oriented mesh; false (and nothing to do) otherwise.
+    bool init(const Topology& top) {
+        const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
+        const uint32_t nc = static_cast<uint32_t>(m_.triangles.size());
+        if (nv < 8) return false;
+        if (!top.manifold || !top.oriented || top.unreferenced_vertices > 0 || top.degenerate_triangles > 0 ||
+            top.duplicate_triangles > 0)
+            return false;
+        const uint32_t* T = m_.triangles.data();
+        // vertex -> corners (CSR), then the opposite of each corner: the corner whose triangle runs the
+        // facing edge the other way.
+        std::vector<uint32_t> off(nv + 1, 0), vcs(nc);
+        for (uint32_t c = 0; c < nc; ++c) ++off[T[c] + 1];
+        for (uint32_t v = 0; v < nv; ++v) off[v + 1] += off[v];
+        {
+            std::vector<uint32_t> fill(off.begin(), off.end() - 1);
+            for (uint32_t c = 0; c < nc; ++c) vcs[fill[T[c]]++] = c;
+        }
+        opp_.assign(nc, kInvalid);
+        tc_.assign(nv, 0);
+        vc_.assign(nv, kInvalid);
+        boundary_.assign(nv, 0);
+        for (uint32_t v = 0; v < nv; ++v) {
+            tc_[v] = off[v + 1] - off[v];
+            if (tc_[v] > 0) vc_[v] = vcs[off[v]];
+        }
+        for (uint32_t c = 0; c < nc; ++c) {
+            // Edge facing c runs u -> w in c's triangle; its partner runs w -> u: a corner k of w with
+            // T[nxt(k)] == u, whose facing corner is prv(k).
+            const uint32_t u = T[nxt(c)], w = T[prv(c)];
+            for (uint32_t i = off[w]; i < off[w + 1]; ++i) {
+                const uint32_t k = vcs[i];
+                if (T[nxt(k)] == u) {
+                    opp_[c] = prv(k);
+                    break;
+                }
+            }
+            if (opp_[c] == kInvalid) boundary_[u] = boundary_[w] = 1;
+        }
+        // A boundary vertex's vc_ is its fan's first corner (no opposite behind it): not needed, as
+        // boundary vertices are never walked.
+        in_use_.assign(nv, 0);
+        held_cache_.assign(nv, 0);
+        return true;
+    }
+
+    RelocateStats run(std::vector<Relocation>* log) {
+        RelocateStats st;
+        const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
+        std::vector<std::pair<int, uint32_t>> remove, split;
+        for (uint32_t round = 0; round < opt_.max_rounds; ++round) {
+            remove.clear();
+            split.clear();
+            std::vector<uint8_t> near_bad;
+            if (opt_.target_angle_deg > 0) {
+                // Only the vertices of triangles whose smallest angle is under the target are removed.
+                const double sb = std::sin(opt_.target_angle_deg * kPi / 180.0);
+                near_bad.assign(nv, 0);
+                for (uint32_t t = 0; t < m_.num_triangles(); ++t)
+                    if (m_.triangles[3 * t] != kInvalid && tri_sine(t) < sb)
+                        for (int i = 0; i < 3; ++i) near_bad[m_.triangles[3 * t + i]] = 1;
+            }
+            for (uint32_t v = 0; v < nv; ++v) {
+                if (boundary_[v] || tc_[v] == 0) continue;
+                const int k = static_cast<int>(tc_[v]);
+                if (k <= opt_.max_remove_valence && (near_bad.empty() || near_bad[v]))
+                    remove.push_back({-energy_at(k, 6), v});
+                else if (k >= opt_.min_split_valence) split.push_back({best_split_gain(k), v});
+            }
+            if (remove.empty() || split.empty()) break;
+            std::sort(remove.begin(), remove.end());
+            std::sort(split.begin(), split.end());
+            ++epoch_;
+            uint64_t done = 0;
+            for (const auto& r : remove) {
+                const uint32_t a = r.second;
+                if (in_use_[a] == epoch_ || tc_[a] == 0 || static_cast<int>(tc_[a]) > opt_.max_remove_valence)
+                    continue;
+                if (held(a) || (opt_.hold_ring && ring_held(a))) continue;
+                uint32_t tries = 0;
+                for (const auto& s : split) {
+                    const uint32_t c = s.second;
+                    if (r.first + s.first >= 0) break;  // sorted: no later candidate gains
+                    if (c == a || in_use_[c] == epoch_ || split_failed_[c] == epoch_) continue;
+                    if (static_cast<int>(tc_[c]) < opt_.min_split_valence || held(c)) continue;
+                    if (++tries > 8) break;
+                    const int res = try_relocate(a, c);
+                    if (res == 1) {
+                        if (log) log->push_back(last_);
+                        ++done;
+                        break;
+                    }
+                    ++st.refused;
+                    if (res == -1) break;  // a cannot be collapsed: no split will help
+                }
+            }
+            st.relocations += done;
+            ++st.rounds;
+            if (done == 0) break;
+        }
+        return st;
+    }
+
+private:
+    // --- state and journal ---------------------------------------------------------------------
+    enum Kind : uint8_t { kT, kOpp, kVc, kTc, kPos };
+    struct Entry {
+        Kind kind;
+        uint32_t index, old;
+    };
+    void set_t(uint32_t c, uint32_t v) {
+        journal_.push_back({kT, c, m_.triangles[c]});
+        m_.triangles[c] = v;
+    }
+    void set_opp(uint32_t c, uint32_t o) {
+        if (c == kInvalid) return;
+        journal_.push_back({kOpp, c, opp_[c]});
+        opp_[c] = o;
+    }
+    void set_vc(uint32_t v, uint32_t c) {
+        journal_.push_back({kVc, v, vc_[v]});
+        vc_[v] = c;
+    }
+    void add_tc(uint32_t v, int d) {
+        journal_.push_back({kTc, v, tc_[v]});
+        tc_[v] = static_cast<uint32_t>(static_cast<int>(tc_[v]) + d);
+    }
+    void set_pos(uint32_t v, V3 p) {
+        const float f[3] = {static_cast<float>(p.x), static_cast<float>(p.y), static_cast<float>(p.z)};
+        for (int k = 0; k < 3; ++k) {
+            uint32_t bits;
+            std::memcpy(&bits, &m_.positions[3ull * v + k], 4);
+            journal_.push_back({kPos, 3 * v + static_cast<uint32_t>(k), bits});
+            m_.positions[3ull * v + k] = f[k];
+        }
+    }
+    void undo() {
+        for (size_t i = journal_.size(); i-- > 0;) {
+            const Entry& e = journal_[i];
+            switch (e.kind) {
+                case kT: m_.triangles[e.index] = e.old; break;
+                case kOpp: opp_[e.index] = e.old; break;
+                case kVc: vc_[e.index] = e.old; break;
+                case kTc: tc_[e.index] = e.old; break;
+                case kPos: std::memcpy(&m_.positions[e.index], &e.old, 4); break;
+            }
+        }
+        journal_.clear();
+    }
+
+    V3 pos(uint32_t v) const {
+        const float* p = &m_.positions[3ull * v];
+        return {p[0], p[1], p[2]};
+    }
+    V3 tri_cross(uint32_t t) const {
+        const uint32_t* T = &m_.triangles[3ull * t];
+        const V3 a = pos(T[0]);
+        return cross(pos(T[1]) - a, pos(T[2]) - a);
+    }
+    double tri_sine(uint32_t t) const {
+        const uint32_t* T = &m_.triangles[3ull * t];
+        return min_angle_sine(pos(T[0]), pos(T[1]), pos(T[2]));
+    }
+
+    // Corners of interior vertex v in ring order: cc[i] in triangle (v, w_i, w_{i+1}).
+    void ring_corners(uint32_t v, std::vector<uint32_t>& cc) const {
+        cc.clear();
+        uint32_t c = vc_[v];
+        const uint32_t limit = tc_[v];
+        for (uint32_t i = 0; i < limit; ++i) {
+            cc.push_back(c);
+            c = nxt(opp_[nxt(c)]);
+        }
+    }
+
+    static int energy_at(int valence, int target) { return (valence - target) * (valence - target); }
+    int energy(uint32_t v, uint32_t tc) const {
+        return boundary_[v] ? energy_at(static_cast<int>(tc) + 1, 4) : energy_at(static_cast<int>(tc), 6);
+    }
+    // Gain of splitting a fan of valence k into two balanced halves (the ring ends' +1 left out): only
+    // the sort key of the candidates; the real change is measured on the mesh.
+    static int best_split_gain(int k) {
+        const int j = k / 2;
+        return energy_at(j + 2, 6) + energy_at(k - j + 2, 6) - energy_at(k, 6);
+    }
+
+    // Crease vertex (held): a coarse edge at it between two reliable triangles bends by more than the
+    // feature angle, or the input's normals within half an edge of it spread by more than half of it
+    // from their mean (a crease of the input runs there). Cached per position (cleared when moved).
+    bool held(uint32_t v) {
+        if (boundary_[v]) return true;
+        if (held_cache_[v] != 0) return held_cache_[v] == 2;
+        bool crease = false;
+        ring_corners(v, scratch_cc_);
+        const size_t k = scratch_cc_.size();
+        double edge_sum = 0;
+        for (size_t i = 0; i < k && !crease; ++i) {
+            const uint32_t t0 = scratch_cc_[(i + k - 1) % k] / 3, t1 = scratch_cc_[i] / 3;
+            edge_sum += norm(pos(m_.triangles[nxt(scratch_cc_[i])]) - pos(v));
+            if (tri_sine(t0) < kReliableSine || tri_sine(t1) < kReliableSine) continue;
+            if (dot(unit(tri_cross(t0)), unit(tri_cross(t1))) < cos_feature_) crease = true;
+        }
+        if (!crease && index_ != nullptr && k > 0 && opt_.input_creases) {
+            // As improve.cpp's input_creases(): the area-weighted covariance of the input's unit
+            // normals within a third of the mean edge; its middle eigenvalue is large where the normals
+            // gather around two directions (a crease) or more (a corner), not for scan noise.
+            const V3 p = pos(v);
+            const double pd[3] = {p.x, p.y, p.z};
+            scratch_tris_.clear();
+            index_->triangles_within(pd, edge_sum / k / 3.0, scratch_tris_);
+            Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+            double sa = 0;
+            for (uint32_t t : scratch_tris_) {
+                double a[3], b[3], c[3];
+                index_->triangle(t, a, b, c);
+                const V3 n = cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
+                const double l = norm(n);
+                if (!(l > 0)) continue;
+                const Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
+                C += 0.5 * l * e * e.transpose();
+                sa += 0.5 * l;
+            }
+            if (sa > 0) {
+                Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+                es.computeDirect(C / sa, Eigen::EigenvaluesOnly);
+                crease = es.eigenvalues()[1] > crease_lambda_;
+            }
+        }
+        held_cache_[v] = crease ? 2 : 1;
+        return crease;
+    }
+
+    // Some vertex of a's ring is held: a sits at a crease or a thin part's edge, where removing it
+    // frees its neighbours' classification in the clean-up (measured on the Dragon: a neighbour then
+    // slid 1.4 edges and the Hausdorff distance rose from 0.77% to 1.06%).
+    bool ring_held(uint32_t a) {
+        ring_corners(a, ring_cc_);
+        for (uint32_t c : ring_cc_)
+            if (held(m_.triangles[nxt(c)])) return true;
+        return false;
+    }
+
+    // p onto the input; false where the nearest point is not on p's own sheet as seen from the fan
+    // (facing away from `fan`, or farther than `radius`: a thin part's other side).
+    bool project(V3& p, V3 fan, double radius) const {
+        if (!index_) return true;
+        const double pd[3] = {p.x, p.y, p.z};
+        const ClosestPointIndex::HitD h = index_->closest_within(pd, radius);
+        if (h.triangle == kInvalid) return false;
+        double a[3], b[3], c[3];
+        index_->triangle(h.triangle, a, b, c);
+        const V3 n = cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
+        if (!(norm(n) > 0) || dot(unit(n), fan) < 0.5) return false;
+        p = {h.point[0], h.point[1], h.point[2]};
+        return true;
+    }
+
+    // --- the operations ----------------------------------------------------------------------------
+
+    // Collapses interior vertex a into its best neighbour b (journaled). Tests: link condition (the
+    // common neighbours of a and b are exactly the two across the edge), every valence stays >= 3, the
+    // relabelled triangles turn no more than allowed from a's fan normal, and a is not a tip (its
+    // height over the new fan under a fifth of its mean edge). Returns false (nothing changed) if no
+    // neighbour passes.
+    bool collapse(uint32_t a, uint32_t& b_out) {
+        std::vector<uint32_t>& cc = col_cc_;
+        ring_corners(a, cc);
+        const uint32_t k = static_cast<uint32_t>(cc.size());
+        if (k < 3) return false;
+        std::vector<uint32_t>& w = col_w_;
+        w.resize(k);
+        V3 fan;
+        double min_old = 1.0, edge_sum = 0;
+        const V3 pa = pos(a);
+        for (uint32_t i = 0; i < k; ++i) {
+            w[i] = m_.triangles[nxt(cc[i])];
+            const V3 n = tri_cross(cc[i] / 3);
+            fan = fan + n;
+            edge_sum += norm(pos(w[i]) - pa);
+        }
+        fan = unit(fan);
+        for (uint32_t i = 0; i < k; ++i) min_old = std::min(min_old, dot(unit(tri_cross(cc[i] / 3)), fan));
+        const double thr = std::max(0.1, std::min(cos_change_, min_old));
+        int best_delta = 1 << 30;
+        uint32_t best_i = kInvalid;
+        for (uint32_t i = 0; i < k; ++i) {
+            const uint32_t b = w[i], x = w[(i + 1) % k], y = w[(i + k - 1) % k];
+            if (boundary_[b]) continue;
+            const int vb = static_cast<int>(tc_[b]) + static_cast<int>(k) - 4;
+            if (vb < 3) continue;
+            if (static_cast<int>(tc_[x]) + boundary_[x] - 1 < 3 || static_cast<int>(tc_[y]) + boundary_[y] - 1 < 3)
+                continue;
+            // Link condition.
+            ring_corners(b, scratch_cc_);
+            bool ok = true;
+            for (uint32_t c : scratch_cc_) {
+                const uint32_t u = m_.triangles[nxt(c)];
+                if (u == a || u == x || u == y) continue;
+                if (std::find(w.begin(), w.end(), u) != w.end()) {
+                    ok = false;
+                    break;
+                }
+            }
+            if (!ok) continue;
+            // Geometry of the triangles that a's fan becomes (all but the two around edge a-b).
+            // a's distance to the new fan (not to its planes: a sliver's plane can pass near a tip)
+            // bounds what the collapse takes away from the surface.
+            const V3 pb = pos(b);
+            double dist2 = 1e300;
+            const double pad[3] = {pa.x, pa.y, pa.z}, pbd[3] = {pb.x, pb.y, pb.z};
+            for (uint32_t j = 1; j + 1 < k && ok; ++j) {
+                const V3 q = pos(w[(i + j) % k]), r = pos(w[(i + j + 1) % k]);
+                const V3 n = cross(q - pb, r - pb);
+                if (norm(n) == 0 || dot(unit(n), fan) < thr) ok = false;
+                const double qd[3] = {q.x, q.y, q.z}, rd[3] = {r.x, r.y, r.z};
+                double out[3];
+                dist2 = std::min(dist2, closest_point_on_triangle(pad, pbd, qd, rd, out));
+            }
+            const double tol = opt_.max_removed_distance * edge_sum / k;
+            if (!ok || dist2 > tol * tol) continue;
+            const int delta = energy_at(vb, 6) - energy_at(static_cast<int>(tc_[b]), 6) +
+                              energy(x, tc_[x] - 1) - energy(x, tc_[x]) + energy(y, tc_[y] - 1) - energy(y, tc_[y]);
+            if (delta < best_delta) {
+                best_delta = delta;
+                best_i = i;
+            }
+        }
+        if (best_i == kInvalid) return false;
+        // Rotate so that cc[0] is triangle (a, b, x) and cc[k-1] is (a, y, b).
+        std::rotate(cc.begin(), cc.begin() + best_i, cc.end());
+        std::rotate(w.begin(), w.begin() + best_i, w.end());
+        const uint32_t b = w[0], x = w[1], y = w[k - 1];
+        const uint32_t c0 = cc[0], cl = cc[k - 1];
+        // Edge b-x (facing a in t0) and edge a-x (facing b in t0) become one edge.
+        const uint32_t o_bx = opp_[c0], o_ax = opp_[nxt(c0)];
+        set_opp(o_bx, o_ax);
+        set_opp(o_ax, o_bx);
+        // Edge y-b (facing a in tl) and edge a-y (facing b in tl) become one edge.
+        const uint32_t o_yb = opp_[cl], o_ay = opp_[prv(cl)];
+        set_opp(o_yb, o_ay);
+        set_opp(o_ay, o_yb);
+        for (uint32_t i = 1; i + 1 < k; ++i) set_t(cc[i], b);
+        for (uint32_t t : {c0 / 3, cl / 3}) {
+            for (uint32_t j = 0; j < 3; ++j) {
+                set_t(3 * t + j, kInvalid);
+                set_opp(3 * t + j, kInvalid);
+            }
+        }
+        free_[0] = c0 / 3;
+        free_[1] = cl / 3;
+        add_tc(b, static_cast<int>(k) - 4);
+        add_tc(x, -1);
+        add_tc(y, -1);
+        add_tc(a, -static_cast<int>(k));
+        set_vc(b, cc[1]);
+        set_vc(x, nxt(cc[1]));
+        set_vc(y, prv(cc[k - 2]));
+        set_vc(a, kInvalid);
+        b_out = b;
+        return true;
+    }
+
+    // Splits interior vertex c's fan in two (journaled), giving the triangles of one half to vertex a
+    // (which has none): c's ring w_s .. w_e goes to a, and triangles (a, w_e, c), (a, c, w_s) fill the
+    // two free slots. The halves are as even as the valence allows; among the rotations, the one whose
+    // two ring ends gain least energy, then the best smallest angle. a and c go a share of the way
+    // towards their half's ring and onto the input; the positions with the best smallest angle of the
+    // new fans win. Returns false (nothing changed) if no position keeps every triangle facing the
+    // fan's way.
+    bool split(uint32_t c, uint32_t a) {
+        std::vector<uint32_t>& cc = spl_cc_;
+        ring_corners(c, cc);
+        const uint32_t k = static_cast<uint32_t>(cc.size());
+        if (k < 4) return false;
+        std::vector<uint32_t>& w = spl_w_;
+        w.resize(k);
+        V3 fan;
+        for (uint32_t i = 0; i < k; ++i) {
+            w[i] = m_.triangles[nxt(cc[i])];
+            fan = fan + tri_cross(cc[i] / 3);
+        }
+        fan = unit(fan);
+        double min_old = 1.0;
+        for (uint32_t i = 0; i < k; ++i) min_old = std::min(min_old, dot(unit(tri_cross(cc[i] / 3)), fan));
+        if (min_old < opt_.min_split_flatness) return false;
+        const double thr = std::max(0.1, std::min(cos_change_, min_old));
+        const V3 pc = pos(c);
+        struct Choice {
+            uint32_t s, j;
+            V3 pa, pc;
+            double sine;
+            int delta;
+        };
+        Choice best{kInvalid, 0, {}, {}, -1.0, 1 << 30};
+        for (uint32_t j : {k / 2, (k + 1) / 2}) {
+            for (uint32_t s = 0; s < k; ++s) {
+                const uint32_t e = (s + j) % k;
+                const int delta = energy(w[s], tc_[w[s]] + 1) - energy(w[s], tc_[w[s]]) +
+                                  energy(w[e], tc_[w[e]] + 1) - energy(w[e], tc_[w[e]]);
+                if (delta > best.delta) continue;
+                // Means of the two halves' rings (ends shared).
+                V3 ma, mc;
+                for (uint32_t i = 0; i <= j; ++i) ma = ma + pos(w[(s + i) % k]);
+                for (uint32_t i = j; i <= k; ++i) mc = mc + pos(w[(s + i) % k]);
+                ma = (1.0 / (j + 1)) * ma;
+                mc = (1.0 / (k - j + 1)) * mc;
+                for (double f : {0.5, 0.3}) {
+                    V3 qa = pc + f * (ma - pc), qc = pc + f * (mc - pc);
+                    if (!project(qa, fan, 0.5 * norm(qa - qc)) || !project(qc, fan, 0.5 * norm(qa - qc))) continue;
+                    double sine = 1.0;
+                    bool ok = true;
+                    auto check = [&](V3 p0, V3 p1, V3 p2) {
+                        const V3 n = cross(p1 - p0, p2 - p0);
+                        if (norm(n) == 0 || dot(unit(n), fan) < thr) ok = false;
+                        sine = std::min(sine, min_angle_sine(p0, p1, p2));
+                    };
+                    for (uint32_t i = 0; i < j && ok; ++i) check(qa, pos(w[(s + i) % k]), pos(w[(s + i + 1) % k]));
+                    for (uint32_t i = j; i < k && ok; ++i) check(qc, pos(w[(s + i) % k]), pos(w[(s + i + 1) % k]));
+                    if (ok) check(qa, pos(w[e]), qc);
+                    if (ok) check(qa, qc, pos(w[s]));
+                    if (!ok) continue;
+                    if (delta < best.delta || (delta == best.delta && sine > best.sine)) best = {s, j, qa, qc, sine, delta};
+                }
+            }
+        }
+        if (best.s == kInvalid) return false;
+        const uint32_t s = best.s, j = best.j, e = (s + j) % k;
+        const uint32_t f1 = free_[0], f2 = free_[1];
+        const uint32_t t1 = 3 * f1, t2 = 3 * f2;
+        // T1 = (a, w_e, c), T2 = (a, c, w_s).
+        set_t(t1, a);
+        set_t(t1 + 1, w[e]);
+        set_t(t1 + 2, c);
+        set_t(t2, a);
+        set_t(t2 + 1, c);
+        set_t(t2 + 2, w[s]);
+        const uint32_t ce = cc[e], ce1 = cc[(e + k - 1) % k], cs = cc[s], cs1 = cc[(s + k - 1) % k];
+        set_opp(t1, prv(ce));
+        set_opp(prv(ce), t1);
+        set_opp(t1 + 2, nxt(ce1));
+        set_opp(nxt(ce1), t1 + 2);
+        set_opp(t1 + 1, t2 + 2);
+        set_opp(t2 + 2, t1 + 1);
+        set_opp(t2, nxt(cs1));
+        set_opp(nxt(cs1), t2);
+        set_opp(t2 + 1, prv(cs));
+        set_opp(prv(cs), t2 + 1);
+        for (uint32_t i = 0; i < j; ++i) set_t(cc[(s + i) % k], a);
+        add_tc(a, static_cast<int>(j) + 2);
+        add_tc(c, 2 - static_cast<int>(j));
+        add_tc(w[s], 1);
+        add_tc(w[e], 1);
+        set_vc(a, t1);
+        set_vc(c, t1 + 2);
+        set_pos(a, best.pa);
+        set_pos(c, best.pc);
+        return true;
+    }
+
+    // One relocation of a to c's fan: 1 done, 0 refused (undone; a may still go elsewhere), -1 a
+    // cannot be collapsed at all.
+    int try_relocate(uint32_t a, uint32_t c) {
+        journal_.clear();
+        uint32_t b = kInvalid;
+        if (!collapse(a, b)) return -1;
+        if (tc_[c] < 4 || !split(c, a)) {
+            undo();
+            split_failed_[c] = epoch_;
+            return 0;
+        }
+        // The exact change of the valence energy, from the first journal entry of each vertex's count.
+        int delta = 0;
+        touched_.clear();
+        for (const Entry& en : journal_) {
+            if (en.kind != kTc) continue;
+            if (std::find(touched_.begin(), touched_.end(), en.index) != touched_.end()) continue;
+            touched_.push_back(en.index);
+            delta += energy(en.index, tc_[en.index]) - energy(en.index, en.old);
+        }
+        if (delta >= 0) {
+            undo();
+            return 0;
+        }
+        // Neighbourhoods touched are off limits for the rest of the round; moved vertices' crease
+        // tests are redone when asked.
+        for (const Entry& en : journal_) {
+            if (en.kind != kT) continue;
+            const uint32_t t = en.index / 3;
+            for (uint32_t i = 0; i < 3; ++i) {
+                const uint32_t v = m_.triangles[3 * t + i];
+                if (v == kInvalid) continue;
+                in_use_[v] = epoch_;
+                held_cache_[v] = 0;  // its ring changed: the crease test is redone when asked
+            }
+        }
+        in_use_[a] = in_use_[b] = in_use_[c] = epoch_;
+        last_ = {a, b, c};
+        journal_.clear();
+        return 1;
+    }
+
+    Mesh& m_;
+    const ClosestPointIndex* index_;
+    RelocateOptions opt_;
+    double cos_feature_ = 0.5, crease_lambda_ = 0.125, cos_change_ = 0.7;
+    std::vector<uint32_t> opp_, vc_, tc_;
+    std::vector<uint8_t> boundary_, held_cache_;
+    std::vector<uint32_t> in_use_;
+    std::vector<uint32_t> split_failed_;
+    uint32_t epoch_ = 0;
+    uint32_t free_[2] = {kInvalid, kInvalid};
+    std::vector<Entry> journal_;
+    Relocation last_{kInvalid, kInvalid, kInvalid};
+    std::vector<uint32_t> ring_cc_, col_cc_, col_w_, spl_cc_, spl_w_, scratch_cc_, scratch_tris_, touched_;
+
+public:
+    void prepare_epochs() { split_failed_.assign(m_.num_vertices(), 0); }
+};
+
+bool same_topology(const Topology& a, const Topology& b) {
+    return a.vertices == b.vertices && a.triangles == b.triangles && a.edges == b.edges &&
+           a.components == b.components && a.boundary_loops == b.boundary_loops &&
+           a.boundary_edges == b.boundary_edges && a.euler == b.euler && a.genus == b.genus &&
+           b.manifold && b.oriented && b.nonmanifold_edges == 0 && b.nonmanifold_vertices == 0 &&
+           b.degenerate_triangles == 0 && b.duplicate_triangles == 0 && b.unreferenced_vertices == 0;
+}
+
+}  // namespace
+
+RelocateStats relocate_vertices(Mesh& coarse, const ClosestPointIndex* input_index, const RelocateOptions& opt,
+                                std::vector<Relocation>* log) {
+    RelocateStats st;
+    {
+        // Most meshes have no candidate at all once cleaned up (the shared cases at 30 degrees): a
+        // pass over the triangles says so before the topology check and the corner table are paid.
+        const uint32_t nv = static_cast<uint32_t>(coarse.num_vertices());
+        std::vector<uint32_t> count(nv, 0);
+        for (uint32_t v : coarse.triangles)
+            if (v < nv) ++count[v];
+        const double sb = opt.target_angle_deg > 0 ? std::sin(opt.target_angle_deg * kPi / 180.0) : 2.0;
+        bool any = false;
+        for (size_t t = 0; t < coarse.num_triangles() && !any; ++t) {
+            const uint32_t* T = &coarse.triangles[3 * t];
+            if (T[0] >= nv || T[1] >= nv || T[2] >= nv) return st;  // left to check_topology's callers
+            bool low = false;
+            for (int k = 0; k < 3; ++k) low |= static_cast<int>(count[T[k]]) <= opt.max_remove_valence;
+            if (!low) continue;
+            auto p = [&](uint32_t v) {
+                const float* q = &coarse.positions[3ull * v];
+                return V3{q[0], q[1], q[2]};
+            };
+            any = min_angle_sine(p(T[0]), p(T[1]), p(T[2])) < sb;
+        }
+        if (!any) return st;
+    }
+    Relocator r(coarse, input_index, opt);
+    const Topology before = check_topology(coarse);
+    if (!r.init(before)) return st;
+    r.prepare_epochs();
+    const Mesh backup = coarse;
+    const size_t log_size = log ? log->size() : 0;
+    st = r.run(log);
+    if (st.relocations == 0) return st;
+    // The promise is checked, not assumed: the same counts, manifold, oriented, no duplicate.
+    if (!same_topology(before, check_topology(coarse))) {
+        coarse = backup;
+        if (log) log->resize(log_size);
+        st.rolled_back = true;
+        st.relocations = 0;
+    }
+    return st;
+}
+
+void reassign_relocated_items(const Mesh& items_mesh, ItemKind items, const Mesh& coarse,
+                              const std::vector<Relocation>& log, std::vector<uint32_t>& cluster_of_item) {
+    if (log.empty()) return;
+    const uint32_t nv = static_cast<uint32_t>(coarse.num_vertices());
+    std::vector<uint8_t> involved(nv, 0);
+    for (const Relocation& r : log) involved[r.vertex] = involved[r.collapsed_into] = involved[r.split_from] = 1;
+    // The items of the clusters involved, gathered once (one pass over all items).
+    std::vector<uint32_t> list;
+    for (size_t i = 0; i < cluster_of_item.size(); ++i) {
+        const uint32_t c = cluster_of_item[i];
+        if (c != kInvalid && c < nv && involved[c]) list.push_back(static_cast<uint32_t>(i));
+    }
+    auto item_pos = [&](uint32_t i) {
+        V3 p;
+        if (items == ItemKind::triangles) {
+            for (int k = 0; k < 3; ++k) {
+                const float* q = &items_mesh.positions[3ull * items_mesh.triangles[3ull * i + k]];
+                p = p + (1.0 / 3.0) * V3{q[0], q[1], q[2]};
+            }
+        } else {
+            const float* q = &items_mesh.positions[3ull * i];
+            p = {q[0], q[1], q[2]};
+        }
+        return p;
+    };
+    auto vpos = [&](uint32_t v) {
+        const float* q = &coarse.positions[3ull * v];
+        return V3{q[0], q[1], q[2]};
+    };
+    for (const Relocation& r : log) {
+        const V3 pa = vpos(r.vertex), pc = vpos(r.split_from);
+        for (uint32_t i : list) {
+            uint32_t& c = cluster_of_item[i];
+            if (c == r.vertex) c = r.collapsed_into;
+        }
+        for (uint32_t i : list) {
+            uint32_t& c = cluster_of_item[i];
+            if (c != r.split_from) continue;
+            const V3 p = item_pos(i);
+            if (dot(p - pa, p - pa) < dot(p - pc, p - pc)) c = r.vertex;
+        }
+    }
+}
+
+}  // namespace meshcvd

@@ -1,0 +1,75 @@
+#pragma once
+// Count-preserving vertex relocation on the coarse mesh (issue #4): a vertex at a bad place (an
+// interior vertex of low valence, 3 or 4, squeezed between its neighbours) is removed by an edge
+// collapse and the same vertex index is re-inserted elsewhere by splitting the fan of a high-valence
+// vertex (a vertex split, the inverse of a collapse). Edge flips and smoothing (improve.cpp) cannot
+// do either: a flip never removes a vertex, and the worst triangles of the dual (paper, 6.2) sit at
+// valence-3 vertices next to vertices of valence 8 to 17. N, manifoldness, orientation and topology
+// stay as they were (the link condition, no fold-over, and a whole-mesh check with roll-back).
+
+#include <cstdint>
+#include <vector>
+
+#include "closest_point.hpp"
+#include "meshcvd/cluster.hpp"
+#include "meshcvd/mesh.hpp"
+
+namespace meshcvd {
+
+struct RelocateOptions {
+    /// Rounds of relocations (each round picks disjoint neighbourhoods; later rounds see the result).
+    uint32_t max_rounds = 8;
+    /// Interior vertices of at most this valence may be removed.
+    int max_remove_valence = 4;
+    /// Interior vertices of at least this valence may be split.
+    int min_split_valence = 7;
+    /// Coarse edges whose triangles' normals differ by more than this, or input normals spreading more
+    /// than this around a vertex, mark a crease: such vertices are never removed nor split (fandisk).
+    double feature_angle_deg = 60.0;
+    /// A new or changed triangle's normal may turn at most this far from the normal of the fan it
+    /// replaces (no fold-over; a tip of the surface is not flattened away).
+    double max_normal_change_deg = 45.0;
+    /// A vertex is removed only if it is within this share of its mean edge length of the fan that
+    /// replaces it (what the collapse takes off the surface: a needle's tip stays).
+    double max_removed_distance = 0.2;
+    /// A fan is split only if each of its triangles' normals is within acos(this) of the fan's mean
+    /// normal: the hubs where the dual closed a small handle are not surface discs.
+    double min_split_flatness = 0.5;
+    /// > 0: only vertices of triangles whose smallest angle is under this (degrees) are removed.
+    double target_angle_deg = 0.0;
+    /// Hold a vertex also when one of its ring's vertices is held (see relocate.cpp ring_held()).
+    bool hold_ring = true;
+    /// Use the input's normals in the crease test (else only the coarse mesh's dihedral angles).
+    bool input_creases = true;
+};
+
+/// One relocation: `vertex` was collapsed into `collapsed_into`, then re-inserted by splitting the fan
+/// of `split_from` (which keeps its index).
+struct Relocation {
+    uint32_t vertex, collapsed_into, split_from;
+};
+
+struct RelocateStats {
+    uint64_t relocations = 0;
+    uint64_t refused = 0;      ///< candidate pairs refused by the topological or geometric tests
+    uint32_t rounds = 0;
+    bool rolled_back = false;  ///< the whole-mesh check after the stage failed: the input was restored
+};
+
+/// Relocates vertices of `coarse` (closed or open, manifold and oriented; otherwise nothing is done)
+/// while the sum over vertices of (valence - 6)^2 (boundary vertices: - 4) strictly decreases. Boundary
+/// vertices and edges are never changed; crease vertices are held. Moved and new positions are
+/// projected onto the input with `input_index` (null: not projected). Deterministic (serial).
+/// Appends the relocations done, in order, to `log` if given.
+RelocateStats relocate_vertices(Mesh& coarse, const ClosestPointIndex* input_index, const RelocateOptions& opt,
+                                std::vector<Relocation>* log = nullptr);
+
+/// Keeps cluster_of_item meaningful after relocations (`log` in order): for each relocation, the items
+/// of `vertex` go to `collapsed_into` (its collapse target took its triangles), then the items of
+/// `split_from` whose position (triangle centroid or vertex of `items_mesh`) is nearer to `vertex`'s
+/// position in `coarse` than to `split_from`'s go to `vertex` (the fan half it took). Positions are
+/// those of `coarse` as given (the final ones). Items with kInvalid are left alone.
+void reassign_relocated_items(const Mesh& items_mesh, ItemKind items, const Mesh& coarse,
+                              const std::vector<Relocation>& log, std::vector<uint32_t>& cluster_of_item);
+
+}  // namespace meshcvd
