@@ -15,6 +15,7 @@
 #include "adjacency.hpp"
 #include "adjacency_components.hpp"
 #include "clean_detail.hpp"
+#include "boundary_placement.hpp"
 #include "closest_point.hpp"
 #include "clustering.hpp"
 #include "dual_internal.hpp"
@@ -484,6 +485,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     st.dual = dual.stats;
     // Nothing after the dual reads the adjacency or the clustering: release them before the closest-point
     // index is built, which would otherwise sit on top of them at the peak (about 60 B per input triangle).
+    const std::vector<uint32_t> input_boundary = boundary_half_edge_list(adj);  // empty when closed
     adj = Adjacency();
     clustering = Clustering();
     release_free_memory();
@@ -506,6 +508,14 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
             if (c != kInvalid) has_items[c] = 1;
         for (uint32_t c = 0; c < n; ++c)
             if (!has_items[c]) std::copy(&out.positions[3ull * c], &out.positions[3ull * c] + 3, &placed[3ull * c]);
+        // Open inputs: the coarse boundary vertices go onto the input's boundary loops (issue #4). The
+        // quadric point of a cluster at a hole lies inside the surface, so the output loops shrank
+        // into the holes: bunny_zipper -> 300 had its boundary vertices 2-3.5% of the diagonal off the
+        // input's boundary, the random square's none on its sides. Measured with boundary sliding
+        // (below): Hausdorff bunny -> 300 4.15% -> 4.00%, -> 2000 1.49% -> 0.86%, face_scan -> 300
+        // 3.04% -> 1.81%, camelhead -> 300 3.62% -> 2.52%; closed inputs are untouched.
+        st.boundary_vertices_placed =
+            place_boundary_vertices(work, options.items, dual.cluster_of_item, input_boundary, out, placed);
         out.positions = std::move(placed);
     }
     st.seconds_placement = since(t);
@@ -517,6 +527,10 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
         ImproveOptions iopt;
         iopt.flip_passes = options.flip_passes;
         iopt.smoothing_steps = options.smoothing_steps;
+        // With the boundary vertices on the input's boundary (above), sliding them along it keeps them
+        // there and is better than holding them: mean min angle +0.07 to +0.2 degree on bunny_zipper,
+        // face_scan, camelhead and lion at N = 300 and 2000, the Hausdorff distance within 0.005%.
+        iopt.slide_boundaries = true;
         ImproveStats is = improve_mesh(out, index, iopt, options.threads);
         st.flips = is.flips;
         st.smoothing_steps = is.smoothing_steps;

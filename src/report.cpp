@@ -150,6 +150,7 @@ std::string stats_json(const Stats& s) {
         .raw("dual", du.str())
         .add("flips", s.flips)
         .add("degenerate_fixes", s.degenerate_fixes)
+        .add("boundary_vertices_placed", s.boundary_vertices_placed)
         .add("smoothing_steps", s.smoothing_steps)
         .add("relocations", s.relocations)
         .add("seconds_clean", s.seconds_clean)
@@ -213,6 +214,11 @@ std::string stats_text(const Stats& s) {
                       (long long)d.genus_in, (long long)d.genus_out, (unsigned long long)d.components_in,
                       (unsigned long long)d.components_out, (unsigned long long)d.handles_closed,
                       (unsigned long long)d.handles_cut);
+        t += b;
+    }
+    if (s.boundary_vertices_placed > 0) {
+        std::snprintf(b, sizeof b, "boundary   %u coarse vertices placed on the input's boundary loops\n",
+                      s.boundary_vertices_placed);
         t += b;
     }
     std::snprintf(b, sizeof b, "improve    %llu flips, %u smoothing steps (placement %.3f s, improve %.3f s)\n",

@@ -62,6 +62,7 @@ struct Stats {
     DualStats dual;
     uint64_t flips = 0;
     uint64_t degenerate_fixes = 0;  ///< vertices moved off zero-area output triangles
+    uint32_t boundary_vertices_placed = 0;  ///< coarse boundary vertices put onto the input's boundary
     uint64_t relocations = 0;       ///< vertices removed at a low valence and re-inserted at a high one
     uint32_t smoothing_steps = 0;
     /// seconds_relocate: the relocation and its shorter clean-up (0 when off; not in seconds_improve).

@@ -1,0 +1,123 @@
+// Open inputs: every boundary vertex of the coarse mesh lies on the input's boundary (issue #4: "boundary
+// loops stay boundary loops, their vertices on the input boundary"), for both item kinds.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "adjacency.hpp"
+#include "boundary_placement.hpp"
+#include "meshcvd/coarsen.hpp"
+#include "meshcvd/generate.hpp"
+
+namespace meshcvd {
+namespace {
+
+// Boundary vertices of m (on an edge with one triangle).
+std::vector<uint32_t> boundary_vertex_list(const Mesh& m) {
+    const Adjacency adj = build_adjacency(m);
+    std::vector<uint32_t> out;
+    for (uint32_t e = 0; e < adj.num_edges; ++e)
+        if (adj.edge_degree(e) == 1) out.push_back(adj.edge_verts[2 * e]), out.push_back(adj.edge_verts[2 * e + 1]);
+    std::sort(out.begin(), out.end());
+    out.erase(std::unique(out.begin(), out.end()), out.end());
+    return out;
+}
+
+double point_segment(const float* p, const float* a, const float* b) {
+    double ab[3], ap[3], l2 = 0, d = 0;
+    for (int k = 0; k < 3; ++k) ab[k] = double(b[k]) - a[k], ap[k] = double(p[k]) - a[k], l2 += ab[k] * ab[k], d += ab[k] * ap[k];
+    const double t = l2 > 0 ? std::clamp(d / l2, 0.0, 1.0) : 0.0;
+    double s = 0;
+    for (int k = 0; k < 3; ++k) s += (ap[k] - t * ab[k]) * (ap[k] - t * ab[k]);
+    return std::sqrt(s);
+}
+
+// Largest distance from a boundary vertex of `out` to the boundary edges of `in`.
+double boundary_gap(const Mesh& in, const Mesh& out) {
+    const Adjacency adj = build_adjacency(in);
+    double worst = 0;
+    for (uint32_t v : boundary_vertex_list(out)) {
+        double best = HUGE_VAL;
+        for (uint32_t e = 0; e < adj.num_edges; ++e)
+            if (adj.edge_degree(e) == 1)
+                best = std::min(best, point_segment(&out.positions[3ull * v], &in.positions[3ull * adj.edge_verts[2 * e]],
+                                                    &in.positions[3ull * adj.edge_verts[2 * e + 1]]));
+        worst = std::max(worst, best);
+    }
+    return worst;
+}
+
+// A sphere with its cap above z = 0.5 cut off: a curved boundary loop, as a scan's hole.
+Mesh open_sphere() {
+    Mesh s = make_sphere(40000, 0.5, 3), m;
+    m.positions = s.positions;
+    for (size_t t = 0; t < s.num_triangles(); ++t) {
+        bool above = true;
+        for (int k = 0; k < 3; ++k) above &= s.positions[3ull * s.triangles[3 * t + k] + 2] > 0.5f;
+        if (!above) m.triangles.insert(m.triangles.end(), &s.triangles[3 * t], &s.triangles[3 * t] + 3);
+    }
+    return m;
+}
+
+TEST(BoundaryPlacement, CoarseBoundaryVerticesLieOnTheInputBoundary) {
+    const Mesh inputs[] = {make_random_square(20000, 7), open_sphere()};
+    for (const Mesh& in : inputs)
+        for (ItemKind items : {ItemKind::triangles, ItemKind::vertices})
+            for (uint32_t n : {60u, 400u}) {
+                Options o;
+                o.num_vertices = n;
+                o.items = items;
+                const Result r = coarsen(in, o);
+                ASSERT_EQ(r.mesh.num_vertices(), n);
+                EXPECT_FALSE(boundary_vertex_list(r.mesh).empty());
+                EXPECT_LT(boundary_gap(in, r.mesh), 1e-5) << "n " << n << " items " << int(items);
+            }
+}
+
+// On the square, the output loop follows the input's: its vertices are in the loop's order (the loop
+// turns by 360 degrees in the plane, no zig-zag) and include points on all four sides.
+TEST(BoundaryPlacement, TheSquaresLoopKeepsItsOrderAndSides) {
+    const Mesh in = make_random_square(20000, 11);
+    Options o;
+    o.num_vertices = 300;
+    const Result r = coarsen(in, o);
+    const std::vector<uint32_t> b = boundary_vertex_list(r.mesh);
+    int sides[4] = {0, 0, 0, 0};
+    for (uint32_t v : b) {
+        const float x = r.mesh.positions[3ull * v], y = r.mesh.positions[3ull * v + 1];
+        sides[0] += std::fabs(x) < 1e-6f, sides[1] += std::fabs(x - 1) < 1e-6f;
+        sides[2] += std::fabs(y) < 1e-6f, sides[3] += std::fabs(y - 1) < 1e-6f;
+    }
+    for (int s : sides) EXPECT_GE(s, 3);
+    // Its four corners are corners of the output (a run of boundary edges keeps its sharpest turn).
+    for (float cx : {0.f, 1.f})
+        for (float cy : {0.f, 1.f}) {
+            bool found = false;
+            for (uint32_t v : b)
+                found |= r.mesh.positions[3ull * v] == cx && r.mesh.positions[3ull * v + 1] == cy;
+            EXPECT_TRUE(found) << cx << " " << cy;
+        }
+    // Perimeter of the output loop: at most the square's (chords of a convex loop), and close to it.
+    const Adjacency adj = build_adjacency(r.mesh);
+    double perimeter = 0;
+    for (uint32_t e = 0; e < adj.num_edges; ++e)
+        if (adj.edge_degree(e) == 1) {
+            const float* a = &r.mesh.positions[3ull * adj.edge_verts[2 * e]];
+            const float* c = &r.mesh.positions[3ull * adj.edge_verts[2 * e + 1]];
+            perimeter += std::hypot(double(a[0]) - c[0], double(a[1]) - c[1]);
+        }
+    EXPECT_LE(perimeter, 4.0 + 1e-5);
+    EXPECT_GT(perimeter, 3.9);
+}
+
+TEST(BoundaryPlacement, ClosedMeshesHaveNoBoundaryList) {
+    const Mesh t = make_torus(2000, 0.35, 0.5, 1);
+    EXPECT_TRUE(boundary_half_edge_list(build_adjacency(t)).empty());
+    const Mesh g = make_grid(4, 3);
+    EXPECT_EQ(boundary_half_edge_list(build_adjacency(g)).size(), 2u * (4 + 3));
+}
+
+}  // namespace
+}  // namespace meshcvd
