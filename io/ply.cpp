@@ -1,6 +1,10 @@
 // PLY (Turk 1994; the format as documented by Bourke): ascii, binary little and big endian, any
 // scalar and list types, extra properties and elements skipped. Polygons are fan-triangulated.
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <atomic>
 #include <charconv>
 #include <cmath>
 #include <limits>
@@ -481,6 +485,34 @@ private:
             (ip.type == PType::i32 || ip.type == PType::u32)) {
             // The common layout (uchar count, int indices, nothing else): a tight loop.
             const bool is_signed = ip.type == PType::i32;
+            // All triangles (13-byte records) with valid indices, the usual file: checked and copied in
+            // parallel (the same array); anything else takes the loop below, which finds the culprit.
+            const std::size_t nfc = static_cast<std::size_t>(el.count);
+            if (nfc >= 65536 && nv_ <= 0xffffffffull && static_cast<std::size_t>(end - p) / 13 >= nfc) {
+                std::atomic<bool> ok{true};
+                using Range = tbb::blocked_range<std::size_t>;
+                const uint32_t nv = static_cast<uint32_t>(nv_);
+                tbb::parallel_for(Range(0, nfc, 32768), [&](const Range& r) {
+                    bool good = true;
+                    for (std::size_t i = r.begin(); i < r.end(); ++i) {
+                        const char* q = p + 13 * i;
+                        uint32_t idx[3];
+                        std::memcpy(idx, q + 1, 12);
+                        good &= static_cast<uint8_t>(q[0]) == 3 && idx[0] < nv && idx[1] < nv && idx[2] < nv;
+                    }
+                    if (!good) ok = false;
+                });
+                if (ok) {
+                    const std::size_t base = mesh_.triangles.size();
+                    mesh_.triangles.resize(base + 3 * nfc);
+                    uint32_t* out = mesh_.triangles.data() + base;
+                    tbb::parallel_for(Range(0, nfc, 32768), [&](const Range& r) {
+                        for (std::size_t i = r.begin(); i < r.end(); ++i)
+                            std::memcpy(out + 3 * i, p + 13 * i + 1, 12);
+                    });
+                    return p + 13 * nfc;
+                }
+            }
             for (uint64_t i = 0; i < el.count; ++i) {
                 if (p == end) truncated(el, i, p);
                 std::size_t n = static_cast<uint8_t>(*p);

@@ -25,10 +25,8 @@ inline bool first_of_its_index(const uint32_t* T, uint32_t t, uint32_t c) {
 // lo_count[v] is where v's half-edges start). The triangles are split into two fixed halves, each
 // counted and filled into its own part of every vertex's list: the lists come out ascending and the
 // same at any thread count, with both halves running at once.
-void vertex_triangles_two_halves(uint32_t nv, const std::vector<uint32_t>& triangles, std::vector<uint32_t>& offsets,
+void vertex_triangles_two_halves(uint32_t nv, const uint32_t* T, uint32_t nf, std::vector<uint32_t>& offsets,
                                  std::vector<uint32_t>& tris, std::vector<uint32_t>* lo_count) {
-    const uint32_t nf = static_cast<uint32_t>(triangles.size() / 3);
-    const uint32_t* T = triangles.data();
     const uint32_t mid = nf / 2;
     // Scratch per vertex, in one block (one large allocation takes huge pages, see cluster_memory.hpp):
     // the second half's corner counts (later its fill cursors), and its lower-vertex half-edge counts.
@@ -77,7 +75,13 @@ void build_vertex_triangles(const Mesh& mesh, std::vector<uint32_t>& offsets, st
 
 void build_vertex_triangles(uint32_t nv, const std::vector<uint32_t>& triangles, std::vector<uint32_t>& offsets,
                             std::vector<uint32_t>& tris) {
-    vertex_triangles_two_halves(nv, triangles, offsets, tris, nullptr);
+    vertex_triangles_two_halves(nv, triangles.data(), static_cast<uint32_t>(triangles.size() / 3), offsets,
+                                tris, nullptr);
+}
+
+void build_vertex_triangles(uint32_t num_vertices, const uint32_t* triangles, uint32_t num_triangles,
+                            std::vector<uint32_t>& offsets, std::vector<uint32_t>& tris) {
+    vertex_triangles_two_halves(num_vertices, triangles, num_triangles, offsets, tris, nullptr);
 }
 
 Adjacency build_adjacency(const Mesh& mesh) {
@@ -92,7 +96,7 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
     // Half-edge h = 3t + i goes from corner i to corner i+1. Its bucket is its lower vertex; off[v] is
     // where v's bucket starts (counted with the vertex -> triangles lists).
     std::vector<uint32_t> off;
-    vertex_triangles_two_halves(nv, triangles, a.vt_offsets, a.vt_tris, &off);
+    vertex_triangles_two_halves(nv, T, nf, a.vt_offsets, a.vt_tris, &off);
     const uint32_t nh = 3 * nf;
 
     // Each bucket, gathered from the vertex's triangles as keys (higher vertex, half-edge) and sorted:
@@ -106,23 +110,35 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
     const uint32_t chunks = static_cast<uint32_t>((uint64_t(nv) + kAdjGrain - 1) / kAdjGrain);
     std::vector<uint32_t> first_edge(size_t(chunks) + 1, 0);
     huge_assign(a.et_tris, nh, 0u);
-    auto higher = [T](uint32_t h) { return std::max(T[h], T[h - h % 3 + (h % 3 + 1) % 3]); };
+    auto higher = [T](uint32_t h) {
+        const uint32_t t3 = h / 3 * 3;  // the half-edge's triangle's first corner
+        return std::max(T[h], T[h - t3 == 2 ? t3 : h + 1]);
+    };
     tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t c) {
         const uint32_t v0 = c * kAdjGrain;
         const uint32_t v1 = static_cast<uint32_t>(std::min<uint64_t>(nv, uint64_t(v0) + kAdjGrain));
-        std::vector<uint64_t> keys;
+        // Keys on the stack for the usual bucket (a vertex of valence up to ~40), else on the heap.
+        constexpr std::size_t kLocal = 128;
+        uint64_t local[kLocal];
+        std::vector<uint64_t> big;
         uint32_t count = 0;
         for (uint32_t v = v0; v < v1; ++v) {
-            keys.clear();
-            for (uint32_t k = a.vt_offsets[v]; k < a.vt_offsets[v + 1]; ++k) {
+            const uint32_t kb = a.vt_offsets[v], ke = a.vt_offsets[v + 1];
+            uint64_t* keys = local;
+            if (3 * std::size_t(ke - kb) > kLocal) {
+                big.resize(3 * std::size_t(ke - kb));
+                keys = big.data();
+            }
+            std::size_t n = 0;
+            for (uint32_t k = kb; k < ke; ++k) {
                 const uint32_t t = a.vt_tris[k];
+                const uint32_t x[3] = {T[3 * t], T[3 * t + 1], T[3 * t + 2]};
                 for (uint32_t i = 0; i < 3; ++i) {
-                    const uint32_t x = T[3 * t + i], y = T[3 * t + (i + 1) % 3];
-                    if (std::min(x, y) != v) continue;
-                    const uint64_t key = uint64_t(std::max(x, y)) << 32 | (3 * t + i);
-                    // Insertion sort: buckets hold ~3 entries.
-                    keys.push_back(key);
-                    std::size_t j = keys.size() - 1;
+                    const uint32_t p = x[i], q = x[i == 2 ? 0 : i + 1];
+                    if (std::min(p, q) != v) continue;
+                    const uint64_t key = uint64_t(std::max(p, q)) << 32 | (3 * t + i);
+                    // Insertion sort: buckets hold ~6 entries, arriving in half-edge order.
+                    std::size_t j = n++;
                     while (j > 0 && keys[j - 1] > key) {
                         keys[j] = keys[j - 1];
                         --j;
@@ -131,8 +147,8 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
                 }
             }
             const uint32_t b = off[v];
-            assert(b + keys.size() == off[v + 1]);
-            for (std::size_t i = 0; i < keys.size(); ++i) {
+            assert(b + n == off[v + 1]);
+            for (std::size_t i = 0; i < n; ++i) {
                 a.et_tris[b + i] = static_cast<uint32_t>(keys[i]);
                 count += i == 0 || (keys[i] >> 32) != (keys[i - 1] >> 32);
             }
@@ -144,43 +160,42 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
     huge_assign(a.tri_edges, nh, 0u);
     huge_assign(a.edge_verts, 2ull * ne, 0u);
     huge_assign(a.et_offsets, size_t(ne) + 1, 0u);
+    // Every half-edge is in one bucket: the neighbour across it is written with its edge, in the same
+    // pass (a separate pass over the half-edges, reading each edge's triangles back, was a fifth of
+    // the build).
+    huge_assign(a.tri_neighbors, nh, kInvalid);
     tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t c) {
         const uint32_t v0 = c * kAdjGrain;
         const uint32_t v1 = static_cast<uint32_t>(std::min<uint64_t>(nv, uint64_t(v0) + kAdjGrain));
         uint32_t edge = first_edge[c];
         for (uint32_t v = v0; v < v1; ++v) {
             const uint32_t b = off[v], e = off[v + 1];
-            uint32_t prev = 0;
-            for (uint32_t i = b; i < e; ++i) {
-                const uint32_t h = a.et_tris[i], hv = higher(h);
-                if (i == b || hv != prev) {
-                    a.edge_verts[2ull * edge] = v;
-                    a.edge_verts[2ull * edge + 1] = hv;
-                    a.et_offsets[edge] = i;
-                    ++edge;
+            uint32_t next_hv = b < e ? higher(a.et_tris[b]) : 0;
+            for (uint32_t i = b; i < e;) {
+                // One edge: the run of equal higher vertices, its half-edges ascending.
+                const uint32_t h0 = a.et_tris[i], hv = next_hv;
+                uint32_t j = i + 1;
+                while (j < e && (next_hv = higher(a.et_tris[j])) == hv) ++j;
+                a.edge_verts[2ull * edge] = v;
+                a.edge_verts[2ull * edge + 1] = hv;
+                a.et_offsets[edge] = i;
+                // Neighbours across a manifold edge of two distinct triangles; degenerate edges (a == b)
+                // inside one triangle have degree 1 per triangle, and two half-edges of the same triangle
+                // on one edge are not a neighbour relation.
+                const uint32_t t0 = h0 / 3, t1 = j == i + 2 ? a.et_tris[i + 1] / 3 : t0;
+                for (uint32_t k = i; k < j; ++k) {
+                    const uint32_t h = a.et_tris[k];
+                    a.tri_edges[h] = edge;
+                    a.tri_neighbors[h] = t0 == t1 ? kInvalid : h / 3 == t0 ? t1 : t0;
+                    a.et_tris[k] = h / 3;
                 }
-                prev = hv;
-                a.tri_edges[h] = edge - 1;
-                a.et_tris[i] = h / 3;
+                ++edge;
+                i = j;
             }
         }
     });
     a.et_offsets[ne] = nh;
     a.num_edges = ne;
-
-    huge_assign(a.tri_neighbors, nh, kInvalid);
-    using Range = tbb::blocked_range<uint32_t>;
-    tbb::parallel_for(Range(0, nh, 3 * kAdjGrain), [&](const Range& r) {
-        for (uint32_t h = r.begin(); h < r.end(); ++h) {
-            const uint32_t e = a.tri_edges[h];
-            if (a.edge_degree(e) != 2) continue;
-            const uint32_t t = h / 3, t0 = a.et_tris[a.et_offsets[e]], t1 = a.et_tris[a.et_offsets[e] + 1];
-            // Degenerate edges (a == b) inside one triangle have degree 1 per triangle; two half-edges
-            // of the same triangle on one edge are not a neighbour relation.
-            if (t0 == t1) continue;
-            a.tri_neighbors[h] = t == t0 ? t1 : t0;
-        }
-    });
     return a;
 }
 

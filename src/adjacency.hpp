@@ -58,5 +58,8 @@ std::vector<uint8_t> boundary_half_edges(const Adjacency& adj);
 void build_vertex_triangles(const Mesh& mesh, std::vector<uint32_t>& offsets, std::vector<uint32_t>& tris);
 void build_vertex_triangles(uint32_t num_vertices, const std::vector<uint32_t>& triangles,
                             std::vector<uint32_t>& offsets, std::vector<uint32_t>& tris);
+/// The same over a bare array of 3 * num_triangles indices.
+void build_vertex_triangles(uint32_t num_vertices, const uint32_t* triangles, uint32_t num_triangles,
+                            std::vector<uint32_t>& offsets, std::vector<uint32_t>& tris);
 
 }  // namespace meshcvd

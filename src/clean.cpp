@@ -737,24 +737,77 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     std::vector<double> comp_area(ncomp, 0), comp_volume(ncomp, 0);
     std::vector<uint32_t> comp_size(ncomp, 0), comp_flips(ncomp, 0);
     double total_area = 0;
-    for (uint32_t t = 0; t < nt; ++t) {
-        const uint32_t id = comp[t];
-        if (id == kInvalid) continue;
-        const uint32_t* tv = &T[3ull * t];
-        const uint32_t x[3] = {src_or(src, tv[0]), src_or(src, tv[1]), src_or(src, tv[2])};
-        if (o.min_component_share > 0) comp_area[id] += triangle_area(P, x);  // only for dropping
-        ++comp_size[id];
-        comp_flips[id] += flip[t];
-        if (comp_state[id] == 0) {
-            const float* o3 = P + 3ull * comp_origin[id];
-            double m[3][3];
-            for (int r = 0; r < 3; ++r)
-                for (int k = 0; k < 3; ++k) m[r][k] = double(P[3ull * x[r] + k]) - o3[k];
-            const double det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) -
-                               m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) +
-                               m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
-            comp_volume[id] += flip[t] ? -det : det;
+    // 6 times the signed volume of the tetrahedron (origin of t's component, t), flipped with t.
+    auto signed_det = [&](uint32_t t, uint32_t id, const uint32_t* x) {
+        const float* o3 = P + 3ull * comp_origin[id];
+        double m[3][3];
+        for (int r = 0; r < 3; ++r)
+            for (int k = 0; k < 3; ++k) m[r][k] = double(P[3ull * x[r] + k]) - o3[k];
+        const double det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) -
+                           m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) +
+                           m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+        return flip[t] ? -det : det;
+    };
+    auto stats_in_order = [&] {
+        std::fill(comp_size.begin(), comp_size.end(), 0u);
+        std::fill(comp_flips.begin(), comp_flips.end(), 0u);
+        std::fill(comp_volume.begin(), comp_volume.end(), 0.0);
+        for (uint32_t t = 0; t < nt; ++t) {
+            const uint32_t id = comp[t];
+            if (id == kInvalid) continue;
+            const uint32_t* tv = &T[3ull * t];
+            const uint32_t x[3] = {src_or(src, tv[0]), src_or(src, tv[1]), src_or(src, tv[2])};
+            if (o.min_component_share > 0) comp_area[id] += triangle_area(P, x);  // only for dropping
+            ++comp_size[id];
+            comp_flips[id] += flip[t];
+            if (comp_state[id] == 0) comp_volume[id] += signed_det(t, id, x);
         }
+    };
+    // Few components (the usual case) and no areas wanted: the same counts from fixed chunks in
+    // parallel, the volumes summed per chunk. Only the sign of a closed component's volume is used, and
+    // any order of summation is within gamma_n * sum |det| of the exact sum (Higham, Accuracy and
+    // Stability, 4.2): a chunked sum beyond twice that (with a margin) has the sign the in-order sum
+    // has, else the in-order loop decides after all.
+    constexpr std::size_t kFewComponents = 16;
+    if (o.min_component_share > 0 || ncomp > kFewComponents || !o.orient) {
+        stats_in_order();
+    } else {
+        const uint32_t chunks = num_chunks(nt);
+        std::vector<uint32_t> size_c(std::size_t(chunks) * ncomp, 0), flips_c(std::size_t(chunks) * ncomp, 0);
+        std::vector<double> vol_c(std::size_t(chunks) * ncomp, 0.0), abs_c(std::size_t(chunks) * ncomp, 0.0);
+        for_chunks(nt, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+            const std::size_t base = std::size_t(chunk) * ncomp;
+            for (uint32_t t = begin; t < end; ++t) {
+                const uint32_t id = comp[t];
+                if (id == kInvalid) continue;
+                ++size_c[base + id];
+                flips_c[base + id] += flip[t];
+                if (comp_state[id] == 0) {
+                    const uint32_t* tv = &T[3ull * t];
+                    const uint32_t x[3] = {src_or(src, tv[0]), src_or(src, tv[1]), src_or(src, tv[2])};
+                    const double d = signed_det(t, id, x);
+                    vol_c[base + id] += d;
+                    abs_c[base + id] += std::abs(d);
+                }
+            }
+        });
+        std::vector<double> abs_sum(ncomp, 0.0);
+        for (uint32_t c = 0; c < chunks; ++c)
+            for (std::size_t id = 0; id < ncomp; ++id) {
+                const std::size_t i = std::size_t(c) * ncomp + id;
+                comp_size[id] += size_c[i];
+                comp_flips[id] += flips_c[i];
+                comp_volume[id] += vol_c[i];
+                abs_sum[id] += abs_c[i];
+            }
+        bool certain = true;
+        for (std::size_t id = 0; id < ncomp; ++id) {
+            if (comp_state[id] != 0) continue;
+            const double nu = double(comp_size[id]) * std::ldexp(1.0, -53);
+            const double gamma = nu / (1 - nu);
+            certain &= nu < 0.5 && std::abs(comp_volume[id]) > 4 * gamma * abs_sum[id];
+        }
+        if (!certain) stats_in_order();
     }
     // Per component: 0 keep the search's orientation, 1 invert it, 2 leave the input as it is.
     std::vector<uint8_t> action(ncomp, 0);
@@ -771,8 +824,17 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             action[c] = 2ull * comp_flips[c] > comp_size[c];  // open (or flat): fewest flips
         }
     }
-    for (uint32_t t = 0; t < nt; ++t)
-        if (comp[t] != kInvalid) flip[t] = action[comp[t]] == 2 ? 0 : flip[t] ^ action[comp[t]];
+    std::vector<uint32_t> flipped_in_chunk(num_chunks(nt), 0);
+    for_chunks(nt, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+        uint32_t n = 0;
+        for (uint32_t t = begin; t < end; ++t) {
+            if (comp[t] != kInvalid) flip[t] = action[comp[t]] == 2 ? 0 : flip[t] ^ action[comp[t]];
+            n += flip[t];
+        }
+        flipped_in_chunk[chunk] = n;
+    });
+    uint64_t flipped = 0;
+    for (uint32_t n : flipped_in_chunk) flipped += n;
     rep.components = comp_area.size();
 
     // Small components go; everything else keeps its order.
@@ -790,7 +852,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     Mesh& out = res.mesh;
     if (!any_drop) {
         // Every triangle stays (the usual case): T itself, flipped in place.
-        for (uint32_t t = 0; t < nt; ++t) rep.flipped_triangles += flip[t];
+        rep.flipped_triangles = flipped;
         if (rep.flipped_triangles > 0)
             for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
                 for (uint32_t t = begin; t < end; ++t)

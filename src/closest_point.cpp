@@ -7,13 +7,15 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
-#include <type_traits>
 #include <cassert>
 #include <cmath>
 #include <mutex>
 #include <string>
+#include <type_traits>
 #include <vector>
 
+#include "adjacency.hpp"
+#include "cluster_memory.hpp"
 #include "meshcvd/error.hpp"
 
 namespace meshcvd {
@@ -110,6 +112,15 @@ struct ClosestPointIndex::Impl {
     double abs_slack = 0;     // absolute widening of the search radius, so exact ties are never culled
     double start_radius = 0;  // first radius tried by closest(): twice the mean edge length
     std::size_t nv = 0;
+    // BVH primitive g holds the triangles at positions [prim_start[g], prim_start[g + 1]) of the order
+    // (up to 4, see build); empty when each primitive is one triangle (Embree's triangle geometry).
+    std::vector<uint32_t> prim_start;
+    std::vector<float> group_box;  // 6 floats per primitive (lower, upper), only during the build
+    // Triangle ids in the order of the primitives (empty: the index order), see build.
+    std::vector<uint32_t> order;
+    uint32_t triangle_at(std::size_t i) const { return order.empty() ? uint32_t(i) : order[i]; }
+    std::vector<float> own_verts;  // copies for a grouped index that does not borrow
+    std::vector<uint32_t> own_tris;
 
     // Boundary edges, gathered on first use, sorted by the x of their midpoint (a query scans the
     // slab |x - p.x| <= radius + the longest half edge).
@@ -153,28 +164,12 @@ struct ClosestPointIndex::Impl {
     std::once_flag vt_once;
     std::vector<uint32_t> vt_off, vt;
 
-    // In parallel (the other threads wait on the once_flag) over fixed vertex ranges: each range scans
-    // all corners and writes only its own vertices' slots, so no two threads share a counter (atomic
-    // counters were slower than a serial pass: cache lines bounced between the cores), and the lists
-    // come out in triangle order whatever the thread count.
+    // The adjacency's counting sort in two fixed halves (lists ascending, the same at any thread count;
+    // a triangle is listed once per distinct corner, which the walk does not tell from once per corner).
+    // The former pass per vertex range read every corner once per range: twice the work at 2 threads,
+    // and serial where the other threads wait on the once_flag.
     void gather_vertex_triangles() {
-        const std::size_t nc = 3 * nf;
-        vt_off.assign(nv + 1, 0);
-        vt.resize(nc);
-        const std::size_t parts = std::max(1, std::min(8, tbb::this_task_arena::max_concurrency()));
-        const std::size_t span = (nv + parts - 1) / parts;
-        tbb::parallel_for(std::size_t(0), parts, [&](std::size_t k) {
-            const uint32_t lo = uint32_t(k * span), hi = uint32_t(std::min(nv, (k + 1) * span));
-            for (std::size_t i = 0; i < nc; ++i)
-                if (tris[i] >= lo && tris[i] < hi) ++vt_off[tris[i] + 1];
-        });
-        for (std::size_t v = 0; v < nv; ++v) vt_off[v + 1] += vt_off[v];
-        std::vector<uint32_t> fill(vt_off.begin(), vt_off.end() - 1);
-        tbb::parallel_for(std::size_t(0), parts, [&](std::size_t k) {
-            const uint32_t lo = uint32_t(k * span), hi = uint32_t(std::min(nv, (k + 1) * span));
-            for (std::size_t i = 0; i < nc; ++i)
-                if (tris[i] >= lo && tris[i] < hi) vt[fill[tris[i]]++] = uint32_t(i / 3);
-        });
+        build_vertex_triangles(static_cast<uint32_t>(nv), tris, static_cast<uint32_t>(nf), vt_off, vt);
     }
 
     double to_triangle(const double p[3], uint32_t t, double out[3], double bary[3]) const {
@@ -201,10 +196,9 @@ struct QueryState {
     uint32_t best_tri;
 };
 
-bool query_callback(RTCPointQueryFunctionArguments* args) {
-    auto* q = static_cast<QueryState*>(args->userPtr);
+// One triangle of a query: true if it is the new best (then q holds it).
+inline bool query_triangle(QueryState* q, uint32_t t) {
     const auto* impl = q->impl;
-    uint32_t t = args->primID;
     const uint32_t* T = impl->tris + 3 * std::size_t(t);
     const float* a = impl->verts + 3 * std::size_t(T[0]);
     const float* b = impl->verts + 3 * std::size_t(T[1]);
@@ -226,15 +220,114 @@ bool query_callback(RTCPointQueryFunctionArguments* args) {
         q->best_d2 = d2;
         q->best_tri = t;
         q->best[0] = out[0], q->best[1] = out[1], q->best[2] = out[2];
+        return true;
+    }
+    return false;
+}
+
+// Every triangle of the primitive: the best, whatever the order, is the nearest with the lowest index
+// (a triangle at the best distance is never culled, see below), so grouping changes no answer.
+bool query_callback(RTCPointQueryFunctionArguments* args) {
+    auto* q = static_cast<QueryState*>(args->userPtr);
+    const auto* impl = q->impl;
+    const bool grouped = !impl->prim_start.empty();  // else primitive = triangle
+    const std::size_t first = grouped ? impl->prim_start[args->primID] : args->primID;
+    const std::size_t last = grouped ? impl->prim_start[args->primID + 1] : first + 1;
+    bool better = false;
+    for (std::size_t i = first; i < last; ++i) better |= query_triangle(q, impl->triangle_at(i));
+    if (better) {
         // Embree culls boxes farther than the radius in float; widen it a little so that a triangle at
         // exactly the same distance (shared edge or vertex) is still visited and the tie rule applies.
-        float r = static_cast<float>(std::sqrt(d2) * (1 + 1e-5) + impl->abs_slack);
+        float r = static_cast<float>(std::sqrt(q->best_d2) * (1 + 1e-5) + impl->abs_slack);
         if (r < args->query->radius) {
             args->query->radius = r;
             return true;
         }
     }
     return false;
+}
+
+// Read by Embree during the build (several times per primitive: from the array, not recomputed).
+void group_bounds(const RTCBoundsFunctionArguments* args) {
+    const auto* impl = static_cast<const ClosestPointIndex::Impl*>(args->geometryUserPtr);
+    const float* b = impl->group_box.data() + 6 * std::size_t(args->primID);
+    RTCBounds* o = args->bounds_o;
+    o->lower_x = b[0], o->lower_y = b[1], o->lower_z = b[2];
+    o->upper_x = b[3], o->upper_y = b[4], o->upper_z = b[5];
+}
+
+// Triangle ids sorted by the Morton code (8 bits per axis, cubic cells over the box lo..hi: a cell is
+// about an edge of the dragon's 871k triangles) of their centroids, ties by id: a stable LSD radix sort
+// of (code << 32 | id), two passes of 12 bits, each over fixed parts (counted, then scattered in part
+// order), so the order is the same at any thread count.
+std::vector<uint32_t> morton_order(const float* P, const uint32_t* T, std::size_t nf, const double lo[3],
+                                   const double hi[3]) {
+    constexpr int kBits = 8;
+    uint32_t spread[1 << kBits];  // the bits of x to every third bit
+    for (uint32_t x = 0; x < (1u << kBits); ++x) {
+        uint32_t y = 0;
+        for (int i = 0; i < kBits; ++i) y |= ((x >> i) & 1u) << (3 * i);
+        spread[x] = y;
+    }
+    const double ext = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
+    // Centroid sums (3 times the centroid) to cells.
+    const float scale = ext > 0 ? static_cast<float>((1 << kBits) / (3.0 * ext)) : 0.f;
+    const float l3[3] = {static_cast<float>(3 * lo[0]), static_cast<float>(3 * lo[1]),
+                         static_cast<float>(3 * lo[2])};
+    std::vector<uint64_t> a, b;
+    huge_assign(a, nf, uint64_t(0));
+    huge_assign(b, nf, uint64_t(0));
+    using Range = tbb::blocked_range<std::size_t>;
+    tbb::parallel_for(Range(0, nf, 8192), [&](const Range& r) {
+        for (std::size_t t = r.begin(); t < r.end(); ++t) {
+            const float* p0 = P + 3 * std::size_t(T[3 * t]);
+            const float* p1 = P + 3 * std::size_t(T[3 * t + 1]);
+            const float* p2 = P + 3 * std::size_t(T[3 * t + 2]);
+            uint32_t code = 0;
+            for (int k = 0; k < 3; ++k) {
+                // Clamped as a float (NaN goes to 0): the conversion is then defined.
+                const float x =
+                    std::min(float((1 << kBits) - 1), std::max(0.f, (p0[k] + p1[k] + p2[k] - l3[k]) * scale));
+                code |= spread[static_cast<int>(x)] << k;
+            }
+            a[t] = uint64_t(code) << 32 | t;
+        }
+    });
+    constexpr std::size_t kParts = 4, kDigits = 1 << 12;
+    const std::size_t span = (nf + kParts - 1) / kParts;
+    std::vector<uint32_t> cursor(kParts * kDigits);
+    for (int pass = 0; pass < 2; ++pass) {
+        const int shift = 32 + 12 * pass;
+        std::fill(cursor.begin(), cursor.end(), 0u);
+        tbb::parallel_for(std::size_t(0), kParts, [&](std::size_t p) {
+            uint32_t* h = cursor.data() + p * kDigits;
+            const uint64_t* x = a.data();
+            const std::size_t e = std::min(nf, (p + 1) * span);
+            for (std::size_t i = p * span; i < e; ++i) ++h[(x[i] >> shift) & (kDigits - 1)];
+        });
+        uint32_t run = 0;
+        for (std::size_t d = 0; d < kDigits; ++d)
+            for (std::size_t p = 0; p < kParts; ++p) {
+                const uint32_t c = cursor[p * kDigits + d];
+                cursor[p * kDigits + d] = run;
+                run += c;
+            }
+        tbb::parallel_for(std::size_t(0), kParts, [&](std::size_t p) {
+            uint32_t* h = cursor.data() + p * kDigits;
+            const uint64_t* x = a.data();
+            uint64_t* y = b.data();
+            const std::size_t e = std::min(nf, (p + 1) * span);
+            for (std::size_t i = p * span; i < e; ++i) y[h[(x[i] >> shift) & (kDigits - 1)]++] = x[i];
+        });
+        a.swap(b);
+    }
+    std::vector<uint64_t>().swap(b);
+    std::vector<uint32_t> order;
+    huge_assign(order, nf, 0u);
+    tbb::parallel_for(Range(0, nf, 8192), [&](const Range& r) {
+        for (std::size_t i = r.begin(); i < r.end(); ++i) order[i] = static_cast<uint32_t>(a[i]);
+    });
+    return order;
 }
 
 }  // namespace
@@ -265,6 +358,7 @@ void ClosestPointIndex::build(const Mesh& mesh, IndexQuality quality, bool borro
                            (hi[2] - lo[2]) * (hi[2] - lo[2]));
     m.abs_slack = 1e-7 * m.diag;
     if (nf == 0) return;
+    double mean_edge = 0;
     {
         // Mean edge length from a sample of triangles (a fixed stride: deterministic, O(1000)).
         const std::size_t stride = std::max<std::size_t>(1, nf / 1024);
@@ -279,6 +373,7 @@ void ClosestPointIndex::build(const Mesh& mesh, IndexQuality quality, bool borro
                 ++n;
             }
         m.start_radius = std::max(2 * sum / double(n), 1e-6 * m.diag);
+        mean_edge = sum / double(n);
     }
 
     // Huge pages: fresh 4 KiB pages are slow to fault in on the target VM (see cluster_memory.hpp).
@@ -297,36 +392,138 @@ void ClosestPointIndex::build(const Mesh& mesh, IndexQuality quality, bool borro
     // Compact leaves hold indices, not vertex copies: the callbacks read the vertices themselves, and
     // the BVH takes about half the memory (it is built on top of the pipeline's arrays, at the peak).
     rtcSetSceneFlags(m.scene, RTC_SCENE_FLAG_COMPACT);
-    RTCGeometry geom = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_TRIANGLE);
-    // Borrowed arrays are handed to Embree as shared buffers (read in place); the vertex buffer only
-    // when one more float is readable past the last vertex (Embree loads 16 bytes per vertex).
-    const bool share_verts = borrow && mesh.positions.capacity() >= 3 * nv + 1;
-    // `count` triples from `src`, shared (read in place) or copied into a buffer Embree owns.
-    auto set_buffer = [&](RTCBufferType type, RTCFormat format, auto* src, size_t count, bool share) {
-        using T = std::remove_const_t<std::remove_pointer_t<decltype(src)>>;
-        if (share) {
-            rtcSetSharedGeometryBuffer(geom, type, 0, format, src, 0, 3 * sizeof(T), count);
-            return static_cast<const T*>(src);
+    // Primitives of up to kGroup triangles near each other (user geometry, boxes computed here): the
+    // BVH has a quarter of the primitives. Measured (callgrind, whole command at --threads 1, low
+    // quality): Embree's instructions 572M -> 232M on the 1M-triangle torus (file order), 566M -> 283M
+    // on the dragon (Morton order, which costs ~90M itself), queries a little dearer (+20M / +70M:
+    // improve mostly walks the surface from its last triangle). The answers are the same (see
+    // query_callback). Groups are consecutive triangles where the file's order is spatially coherent
+    // (generated meshes), else consecutive along a Morton curve of the centroids (scans: the zippered
+    // dragon's file order gives groups of 70 edges). Small meshes keep Embree's triangles.
+    constexpr uint32_t kGroup = 4;
+    const std::size_t ng = (nf + kGroup - 1) / kGroup;
+    const float* P = mesh.positions.data();
+    const uint32_t* T = mesh.triangles.data();
+    // The box of the triangles at positions [first, last) of the order.
+    auto range_box = [&](std::size_t first, std::size_t last, float* b) {
+        float lo[3] = {HUGE_VALF, HUGE_VALF, HUGE_VALF}, hi[3] = {-HUGE_VALF, -HUGE_VALF, -HUGE_VALF};
+        const uint32_t* order = m.order.empty() ? nullptr : m.order.data();
+        for (std::size_t i = first; i < last; ++i) {
+            const uint32_t* tv = T + 3 * std::size_t(order ? order[i] : i);
+            const float* c0 = P + 3 * std::size_t(tv[0]);
+            const float* c1 = P + 3 * std::size_t(tv[1]);
+            const float* c2 = P + 3 * std::size_t(tv[2]);
+            for (int k = 0; k < 3; ++k) {
+                lo[k] = std::min(lo[k], std::min(c0[k], std::min(c1[k], c2[k])));
+                hi[k] = std::max(hi[k], std::max(c0[k], std::max(c1[k], c2[k])));
+            }
         }
-        auto* dst = static_cast<T*>(rtcSetNewGeometryBuffer(geom, type, 0, format, 3 * sizeof(T), count));
-        if (dst) std::copy(src, src + 3 * count, dst);
-        return static_cast<const T*>(dst);
+        double d2 = 0;
+        for (int k = 0; k < 3; ++k) {
+            b[k] = lo[k], b[3 + k] = hi[k];
+            d2 += double(hi[k] - lo[k]) * (hi[k] - lo[k]);
+        }
+        return d2;
     };
-    const float* vb = set_buffer(RTC_BUFFER_TYPE_VERTEX, RTC_FORMAT_FLOAT3, mesh.positions.data(), nv, share_verts);
-    const uint32_t* ib = set_buffer(RTC_BUFFER_TYPE_INDEX, RTC_FORMAT_UINT3, mesh.triangles.data(), nf, borrow);
-    if (!vb || !ib) {
-        rtcReleaseGeometry(geom);
-        throw JobError(
-            "", "out of memory building the closest-point index (" + std::to_string(nf) + " triangles)");
+    bool grouped = false;
+    std::size_t np = 0;  // primitives
+    if (nf >= 64 * kGroup) {
+        // Coherent: the groups' boxes span a few edges (4 triangles of a strip or a fan: about 2.3;
+        // the dragon's file order gives 70). A fixed sample of groups: the test decides the speed only.
+        const std::size_t stride = std::max<std::size_t>(1, ng / 4096);
+        double sum = 0;
+        std::size_t n = 0;
+        for (std::size_t g = 0; g < ng; g += stride, ++n) {
+            float b[6];
+            sum += std::sqrt(range_box(g * kGroup, std::min(nf, (g + 1) * kGroup), b));
+        }
+        if (sum > 4 * mean_edge * double(n)) m.order = morton_order(P, T, nf, lo, hi);
+        grouped = true;
+        // Groups of up to kGroup consecutive triangles of the order, formed per fixed chunk (the same at
+        // any thread count); a group whose box is far larger than an edge (a jump of the Morton curve,
+        // a seam of the file's order) would be visited by every query near it: its first triangle goes
+        // alone instead (on the dragon, the 1% of groups past 15 edges cost as much as the rest).
+        const double limit2 = 36 * mean_edge * mean_edge;
+        constexpr std::size_t kFormChunk = 4096;
+        const std::size_t nchunks = (nf + kFormChunk - 1) / kFormChunk;
+        std::vector<std::vector<uint32_t>> starts(nchunks);
+        std::vector<std::vector<float>> boxes(nchunks);
+        tbb::parallel_for(std::size_t(0), nchunks, [&](std::size_t c) {
+            const std::size_t end = std::min(nf, (c + 1) * kFormChunk);
+            starts[c].reserve(kFormChunk / kGroup + 16);
+            boxes[c].reserve(6 * (kFormChunk / kGroup + 16));
+            for (std::size_t i = c * kFormChunk; i < end;) {
+                std::size_t n = std::min<std::size_t>(kGroup, end - i);
+                float b[6];
+                if (range_box(i, i + n, b) > limit2 && n > 1) {
+                    n = 1;
+                    range_box(i, i + 1, b);
+                }
+                starts[c].push_back(static_cast<uint32_t>(i));
+                boxes[c].insert(boxes[c].end(), b, b + 6);
+                i += n;
+            }
+        });
+        for (const auto& v : starts) np += v.size();
+        m.prim_start.reserve(np + 1);
+        m.group_box.reserve(6 * np);
+        for (std::size_t c = 0; c < nchunks; ++c) {
+            m.prim_start.insert(m.prim_start.end(), starts[c].begin(), starts[c].end());
+            m.group_box.insert(m.group_box.end(), boxes[c].begin(), boxes[c].end());
+        }
+        m.prim_start.push_back(static_cast<uint32_t>(nf));
     }
-    assert(std::all_of(mesh.triangles.begin(), mesh.triangles.end(), [nv](uint32_t x) { return x < nv; }));
-    m.verts = vb;
-    m.tris = ib;
+    RTCGeometry geom = nullptr;
+    if (grouped) {
+        if (borrow) {
+            m.verts = mesh.positions.data();
+            m.tris = mesh.triangles.data();
+        } else {
+            m.own_verts = mesh.positions;
+            m.own_tris = mesh.triangles;
+            m.verts = m.own_verts.data();
+            m.tris = m.own_tris.data();
+        }
+        geom = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_USER);
+        rtcSetGeometryUserPrimitiveCount(geom, static_cast<unsigned>(np));
+        rtcSetGeometryUserData(geom, &m);
+        rtcSetGeometryBoundsFunction(geom, group_bounds, &m);
+    } else {
+        geom = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_TRIANGLE);
+        // Borrowed arrays are handed to Embree as shared buffers (read in place); the vertex buffer only
+        // when one more float is readable past the last vertex (Embree loads 16 bytes per vertex).
+        const bool share_verts = borrow && mesh.positions.capacity() >= 3 * nv + 1;
+        // `count` triples from `src`, shared (read in place) or copied into a buffer Embree owns.
+        auto set_buffer = [&](RTCBufferType type, RTCFormat format, auto* src, size_t count, bool share) {
+            using T = std::remove_const_t<std::remove_pointer_t<decltype(src)>>;
+            if (share) {
+                rtcSetSharedGeometryBuffer(geom, type, 0, format, src, 0, 3 * sizeof(T), count);
+                return static_cast<const T*>(src);
+            }
+            auto* dst = static_cast<T*>(rtcSetNewGeometryBuffer(geom, type, 0, format, 3 * sizeof(T), count));
+            if (dst) std::copy(src, src + 3 * count, dst);
+            return static_cast<const T*>(dst);
+        };
+        const float* vb =
+            set_buffer(RTC_BUFFER_TYPE_VERTEX, RTC_FORMAT_FLOAT3, mesh.positions.data(), nv, share_verts);
+        const uint32_t* ib =
+            set_buffer(RTC_BUFFER_TYPE_INDEX, RTC_FORMAT_UINT3, mesh.triangles.data(), nf, borrow);
+        if (!vb || !ib) {
+            rtcReleaseGeometry(geom);
+            throw JobError(
+                "", "out of memory building the closest-point index (" + std::to_string(nf) + " triangles)");
+        }
+        assert(
+            std::all_of(mesh.triangles.begin(), mesh.triangles.end(), [nv](uint32_t x) { return x < nv; }));
+        m.verts = vb;
+        m.tris = ib;
+    }
     rtcSetGeometryBuildQuality(geom, bq);
     rtcCommitGeometry(geom);
     rtcAttachGeometry(m.scene, geom);
     rtcReleaseGeometry(geom);
     rtcCommitScene(m.scene);
+    std::vector<float>().swap(m.group_box);
     RTCError err = rtcGetDeviceError(m.device);
     if (err != RTC_ERROR_NONE)
         throw JobError("", "Embree failed to build the closest-point index (error " +
@@ -346,11 +543,18 @@ struct GatherState {
 
 bool gather_callback(RTCPointQueryFunctionArguments* args) {
     auto* q = static_cast<GatherState*>(args->userPtr);
-    const uint32_t* T = q->impl->tris + 3 * std::size_t(args->primID);
-    double v[3][3], out[3];
-    for (int i = 0; i < 3; ++i)
-        for (int k = 0; k < 3; ++k) v[i][k] = q->impl->verts[3 * std::size_t(T[i]) + k];
-    if (closest_point_on_triangle(q->p, v[0], v[1], v[2], out) <= q->r2) q->out->push_back(args->primID);
+    const auto* impl = q->impl;
+    const bool grouped = !impl->prim_start.empty();  // else primitive = triangle
+    const std::size_t first = grouped ? impl->prim_start[args->primID] : args->primID;
+    const std::size_t last = grouped ? impl->prim_start[args->primID + 1] : first + 1;
+    for (std::size_t i = first; i < last; ++i) {
+        const uint32_t t = impl->triangle_at(i);
+        const uint32_t* T = impl->tris + 3 * std::size_t(t);
+        double v[3][3], out[3];
+        for (int i = 0; i < 3; ++i)
+            for (int k = 0; k < 3; ++k) v[i][k] = impl->verts[3 * std::size_t(T[i]) + k];
+        if (closest_point_on_triangle(q->p, v[0], v[1], v[2], out) <= q->r2) q->out->push_back(t);
+    }
     return false;  // the radius never shrinks: all triangles within it are wanted
 }
 

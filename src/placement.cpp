@@ -251,11 +251,23 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
                             Eigen::Vector3d vi = es.eigenvectors().col(i);
                             y += vi * (vi.dot(r) / lam[i]);
                         }
-                double r2 = 0;
-                for_each_point([&](uint32_t v) { r2 = std::max(r2, d2_to(v, cen)); });
                 // Kept inside the cluster: a minimizer beyond the cluster's radius is the quadric being
-                // ill-conditioned, not a feature of this cluster.
-                if (y.squaredNorm() <= r2 && std::isfinite(y.squaredNorm()))
+                // ill-conditioned, not a feature of this cluster. |y|^2 <= max_v |v - cen|^2 holds as soon
+                // as one point is that far: the scan stops there (usually within a few points) instead of
+                // measuring the radius (a fifth of the placement's instructions).
+                const double y2 = y.squaredNorm();
+                bool inside = y2 <= 0;
+                if (!inside && std::isfinite(y2)) {
+                    if (tri_items) {
+                        for (uint32_t i = b; i < e && !inside; ++i)
+                            for (int k = 0; k < 3 && !inside; ++k)
+                                inside = d2_to(T[3 * std::size_t(codes[i]) + k], cen) >= y2;
+                    } else {
+                        for (uint32_t i = voff[c]; i < voff[c + 1] && !inside; ++i)
+                            inside = d2_to(vlist[i], cen) >= y2;
+                    }
+                }
+                if (inside && std::isfinite(y2))
                     for (int k = 0; k < 3; ++k) pos[k] = cen[k] + y[k];
             }
             ClosestPointIndex::HitD h = index->closest(pos);

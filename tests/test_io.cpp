@@ -589,6 +589,33 @@ TEST_F(IoTest, BadBinaryPly) {
     expect_parse_error(b.s.substr(0, b.s.size() - 13), Format::ply, "more data than the file holds");
 }
 
+// Large binary PLYs of triangles (uchar count, int indices) are checked and copied in parallel; a
+// quad or a bad index anywhere sends the file through the record-by-record loop: same mesh, same error.
+TEST_F(IoTest, LargeBinaryPlyAllTrianglesOrNot) {
+    Mesh t = make_torus(140000);
+    ASSERT_GE(t.num_triangles(), 65536u);
+    write_mesh(path("t.ply"), t);
+    const std::string good = read_file(path("t.ply"));
+    expect_same(t, parse(good, Format::ply), "all triangles");
+    const std::size_t body = good.find("end_header\n") + 11, faces = body + 12 * t.num_vertices();
+    // a late face with an index out of range: the byte of its record
+    const std::size_t late = 100000;
+    std::string range = good;
+    const int32_t big = int32_t(t.num_vertices());
+    std::memcpy(&range[faces + late * 13 + 1 + 8], &big, 4);
+    expect_parse_error(range, Format::ply, "out of range", "byte " + std::to_string(faces + late * 13));
+    // a quad in the middle (the records after it shift by 4 bytes): fan-triangulated in place
+    std::string quad = good.substr(0, faces + late * 13);
+    quad += char(4);
+    const uint32_t* f = &t.triangles[3 * late];
+    const uint32_t four[4] = {f[0], f[1], f[2], f[1]};
+    quad.append(reinterpret_cast<const char*>(four), 16);
+    quad += good.substr(faces + (late + 1) * 13);
+    Mesh want = t;
+    want.triangles.insert(want.triangles.begin() + 3 * (late + 1), {f[0], f[2], f[1]});
+    expect_same(want, parse(quad, Format::ply), "one quad");
+}
+
 TEST_F(IoTest, BadObj) {
     expect_parse_error("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", Format::obj, "out of range", "line 4");
     expect_parse_error("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n", Format::obj, "index 0", "line 4");

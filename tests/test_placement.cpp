@@ -2,10 +2,11 @@
 
 #include <gtest/gtest.h>
 
-#include <cstdio>
-
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
+#include <memory>
 #include <random>
 #include <string>
 #include <vector>
@@ -237,6 +238,62 @@ TEST(ClosestPointIndex, TrianglesWithinMatchesBruteForce) {
         index.triangle(7, a, b, c);
         EXPECT_EQ(a[0], P[3 * m.triangles[21]]);
         EXPECT_EQ(c[2], P[3 * m.triangles[23] + 2]);
+    }
+}
+
+// The index groups triangles into BVH primitives: consecutive ones when the file's order is coherent,
+// along a Morton curve when it is not (a shuffled mesh), none for small meshes; a group far larger
+// than an edge is split. Whatever the grouping, the answer is the brute-force one exactly, ties
+// (points at shared vertices and edges) included: the nearest triangle with the lowest index.
+TEST(ClosestPointIndex, EveryGroupingMatchesBruteForceWithTies) {
+    Mesh coherent = make_torus(4000, 0.35, 0.5, 4);
+    Mesh shuffled = coherent;
+    {
+        std::vector<uint32_t> perm(shuffled.num_triangles());
+        for (uint32_t t = 0; t < perm.size(); ++t) perm[t] = t;
+        std::shuffle(perm.begin(), perm.end(), std::mt19937_64(9));
+        for (uint32_t t = 0; t < perm.size(); ++t)
+            for (int c = 0; c < 3; ++c) shuffled.triangles[3 * t + c] = coherent.triangles[3 * perm[t] + c];
+    }
+    Mesh with_sliver = coherent;  // one long triangle across the hole: its group is split
+    with_sliver.triangles.insert(with_sliver.triangles.begin() + 3 * 1000, {0u, 1000u, 1500u});
+    Mesh small = make_torus(120, 0.35, 0.5, 4);
+    for (const Mesh* m : {&coherent, &shuffled, &with_sliver, &small}) {
+        SCOPED_TRACE(m->num_triangles());
+        for (bool borrow : {false, true}) {
+            std::unique_ptr<ClosestPointIndex> own;
+            if (borrow)
+                own = std::make_unique<ClosestPointIndex>(*m, IndexQuality::low, ClosestPointIndex::Borrow{});
+            else
+                own = std::make_unique<ClosestPointIndex>(*m, IndexQuality::low);
+            const ClosestPointIndex& index = *own;
+            const float* P = m->positions.data();
+            std::mt19937_64 rng(5);
+            std::uniform_real_distribution<double> U(-1.5, 1.5);
+            for (int i = 0; i < 160; ++i) {
+                double p[3];
+                const uint32_t v = m->triangles[(37 * i) % m->triangles.size()];
+                for (int k = 0; k < 3; ++k) p[k] = i % 2 ? U(rng) : double(P[3 * v + k]);  // vertices: ties
+                double best = HUGE_VAL;
+                uint32_t best_t = kInvalid;
+                std::vector<uint32_t> want;
+                const double r = 0.1;
+                for (uint32_t t = 0; t < m->num_triangles(); ++t) {
+                    double q[3][3], out[3];
+                    for (int c = 0; c < 3; ++c)
+                        for (int k = 0; k < 3; ++k) q[c][k] = P[3 * m->triangles[3 * t + c] + k];
+                    const double d = closest_point_on_triangle(p, q[0], q[1], q[2], out);
+                    if (d < best) best = d, best_t = t;
+                    if (d <= r * r) want.push_back(t);
+                }
+                const ClosestPointIndex::HitD h = index.closest(p);
+                EXPECT_EQ(h.triangle, best_t) << i;
+                EXPECT_EQ(h.distance2, best) << i;
+                std::vector<uint32_t> got;
+                index.triangles_within(p, r, got);
+                EXPECT_EQ(got, want) << i;
+            }
+        }
     }
 }
 
