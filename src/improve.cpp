@@ -223,8 +223,12 @@ public:
         uint32_t n0 = next_corner(c0), p0 = prev_corner(c0);
         uint32_t vc = T[c0], va = T[n0], vb = T[p0], vd = T[d0];
         assert(T[next_corner(d0)] == vb && T[prev_corner(d0)] == va);
+        double* lim = fc_lim_.data() + c0;
+        // Rejections by the topology alone hold until a flip near the edge (which clears lim).
+        *lim = HUGE_VAL;
         if (vc == vd || ct.locked[va] || ct.locked[vb] || ct.locked[vc] || ct.locked[vd]) return 0;
         if (ct.valence[va] <= 3 || ct.valence[vb] <= 3) return 0;
+        *lim = -1;
         V3 a = pos(va), b = pos(vb), c = pos(vc), d = pos(vd);
         // Old pair (a, b, c), (b, a, d); new pair (c, a, d), (d, b, c).
         V3 o0 = cross(b - a, c - a), o1 = cross(a - b, d - b);
@@ -235,10 +239,46 @@ public:
             // The usual case first, without square roots: both opposite angles acute and one
             // cotangent alone over 0.05 passes the test below (was about a third of the flip time).
             const double dc = dot(a - c, b - c), dd = dot(a - d, b - d), s0 = dot(o0, o0), s1 = dot(o1, o1);
-            if (dc >= 0 && dd >= 0 && s0 > 0 && s1 > 0 && (dc * dc > 0.0025 * s0 || dd * dd > 0.0025 * s1))
+            if (dc >= 0 && dd >= 0 && s0 > 0 && s1 > 0 && (dc * dc > 0.0025 * s0 || dd * dd > 0.0025 * s1)) {
+                if (fc_compute_) *lim = rejection_limit(a, b, c, d, dc, dd, s0, s1, va, vb, vc, vd);
                 return 0;
+            }
         }
         return flip_key_rest(ct, c0, d0, e_val, cos_max);
+    }
+
+    // How far the pre-test's rejection above holds: it stays a rejection while the sum of the four
+    // vertices' displacements since now (fc_disp_, summed the same way) stays under the returned
+    // value (-1: not kept). Most edges are far from flipping and the smoothing's later moves are
+    // small, so most edges are not judged again at each flip call (the judging of all edges after
+    // every smoothing step was a fifth of the clean-up's instructions). Conservative bound, so the
+    // same flips as judging every edge: the rejection region is theta_c, theta_d in (0, 90] degrees
+    // with one of them under theta0 = atan(20) (cot theta > 0.05); its margin m is bounded below with
+    // x >= sin x (the sines and cosines of the two angles), and a displacement sum S turns each side
+    // of an angle by at most asin(S / L) (L the shortest of the four sides), so the angles change by
+    // at most 2 asin(S / L): S < L sin(m / 2) keeps them in the region. A factor 0.9 (in the 0.45)
+    // and the 1e-8 absorb the rounding of the test and of these sums (the test's own rounding
+    // matters only within about 1e-15 of its thresholds).
+    double rejection_limit(V3 a, V3 b, V3 c, V3 d, double dc, double dd, double s0, double s1, uint32_t va,
+                           uint32_t vb, uint32_t vc, uint32_t vd) const {
+        const double lac = norm(a - c), lbc = norm(b - c), lad = norm(a - d), lbd = norm(b - d);
+        const double pc = lac * lbc, pd = lad * lbd;
+        if (!(pc > 0) || !(pd > 0)) return -1;
+        const double cos_c = dc / pc, sin_c = std::sqrt(s0) / pc, cos_d = dd / pd, sin_d = std::sqrt(s1) / pd;
+        // sin and cos of theta0 = atan(20).
+        constexpr double kSin0 = 0.99875233887784, kCos0 = 0.049937616943892;
+        const double below0 = std::max(kSin0 * cos_c - kCos0 * sin_c, kSin0 * cos_d - kCos0 * sin_d);
+        const double m = std::min({sin_c, sin_d, cos_c, cos_d, below0}) - 1e-8;
+        if (!(m > 1e-8)) return -1;
+        // L sin(m / 2) >= L m (1 - m^2 / 24) / 2, m <= 1.
+        const double slack = 0.45 * std::min({lac, lbc, lad, lbd}) * m * (1 - m * m * (1.0 / 24));
+        const double base = disp_sum(va, vb, vc, vd);
+        if (!(slack > 1e-9 * base)) return -1;
+        return base + slack;
+    }
+
+    double disp_sum(uint32_t va, uint32_t vb, uint32_t vc, uint32_t vd) const {
+        return ((fc_disp_[va] + fc_disp_[vb]) + fc_disp_[vc]) + fc_disp_[vd];
     }
 
     // The rest of flip_key, for the few edges (5% on torus 1M -> 100k) its pre-tests keep: apart, so
@@ -323,6 +363,7 @@ public:
         if (x1 != kInvalid) ct.opp[x1] = d0;
         ct.opp[n0] = n1;
         ct.opp[n1] = n0;
+        if (!tri_dirty_.empty()) tri_dirty_[c0 / 3] = tri_dirty_[d0 / 3] = 1;
         --ct.valence[va];
         --ct.valence[vb];
         ++ct.valence[vc];
@@ -346,6 +387,30 @@ public:
         std::vector<uint32_t>& active = fr_active_;
         active.clear();
         emark_.resize(nc, 0);  // zero between calls: every use clears its marks
+        // Displacements since the last call (the triangle inequality bounds the displacement since any
+        // earlier call by their sum); the 1 + 1e-9 covers their rounding.
+        ++fc_calls_;
+        if (fc_snap_.size() != m_.positions.size()) {
+            fc_snap_ = m_.positions;
+            fc_disp_.assign(nv, 0.0);
+            fc_lim_.assign(nc, -1.0);
+        } else {
+            parallel(nv, [&](uint32_t v) {
+                float* q = fc_snap_.data() + 3 * std::size_t(v);
+                const V3 p = pos(v), o{q[0], q[1], q[2]};
+                if (p.x == o.x && p.y == o.y && p.z == o.z) return;
+                fc_disp_[v] += norm(p - o) * (1 + 1e-9);
+                q[0] = float(p.x), q[1] = float(p.y), q[2] = float(p.z);
+            });
+        }
+        // An edge whose last rejection still holds would get key 0: left out of the rounds (key-0
+        // edges take no part in them).
+        auto held_back = [&](uint32_t c) {
+            if (!opt_.flip_rejection_cache) return false;
+            const double l = fc_lim_[c];
+            if (l < 0) return false;
+            return disp_sum(T[next_corner(c)], T[prev_corner(c)], T[c], T[ct.opp[c]]) < l;
+        };
         if (moved && flips_converged_) {
             std::vector<uint8_t>& ring = fr_ring_;
             ring.assign(nv, 0);
@@ -357,9 +422,13 @@ public:
                     for (uint32_t y = c; y < c + 3; ++y)
                         if (ct.opp[y] != kInvalid) emark_[std::min(y, ct.opp[y])] = 1;
             for (uint32_t c = 0; c < nc; ++c)
-                if (emark_[c]) emark_[c] = 0, active.push_back(c);
+                if (emark_[c]) emark_[c] = 0, held_back(c) ? void() : active.push_back(c);
         } else {
-            compact(nc, active, [&](uint32_t c) { return ct.opp[c] != kInvalid && c < ct.opp[c]; });
+            // (A mask first: compact() tests each slot twice.)
+            std::vector<uint8_t>& judge = fr_judge_;
+            judge.resize(nc);
+            parallel(nc, [&](uint32_t c) { judge[c] = ct.opp[c] != kInvalid && c < ct.opp[c] && !held_back(c); });
+            compact(nc, active, [&](uint32_t c) { return judge[c] != 0; });
         }
         // Per-vertex scratch kept across calls (zero between rounds: every round clears what it set);
         // fresh arrays cost page faults at each of the ~20 calls (large N).
@@ -380,6 +449,11 @@ public:
         uint64_t flips = 0;
         for (uint32_t round = 0; round < max_rounds && !active.empty(); ++round) {
             const uint32_t na = static_cast<uint32_t>(active.size());
+            judged_ += na;
+            // Limits only where they pay: not in the first call (the first smoothing moves are large:
+            // 0.3% of its limits held) nor in the later rounds of a call (edges near flips, whose
+            // limits the next flips clear); torus 1M -> 100k: -2.5% of the clean-up's instructions.
+            fc_compute_ = fc_calls_ > 1 && round == 0;
             key.assign(na, 0);
             sel.assign(na, 0);
             parallel(na, [&](uint32_t i) {
@@ -394,16 +468,22 @@ public:
                     }
                 }
             });
-            parallel(na, [&](uint32_t i) {
-                if (!key[i]) return;
+            // The candidates (nonzero keys: a few percent of the judged edges), ascending: the passes
+            // below skipped every other slot.
+            std::vector<uint32_t>& cand = fr_cand_;
+            cand.clear();
+            compact(na, cand, [&](uint32_t i) { return key[i] != 0; });
+            const uint32_t ncand = static_cast<uint32_t>(cand.size());
+            parallel(ncand, [&](uint32_t j) {
+                const uint32_t i = cand[j];
                 uint32_t v[4];
                 quad(active[i], v);
                 bool win = true;
                 for (uint32_t x : v) win = win && vmax[x].load(std::memory_order_relaxed) == key[i];
                 sel[i] = win;
             });
-            parallel(na, [&](uint32_t i) {
-                if (!key[i]) return;
+            parallel(ncand, [&](uint32_t j) {
+                const uint32_t i = cand[j];
                 uint32_t v[4];
                 quad(active[i], v);
                 for (uint32_t x : v) vmax[x].store(0, std::memory_order_relaxed);
@@ -411,16 +491,17 @@ public:
                 for (uint32_t x : v) touched[x] = 1;  // distinct per selected flip: no race
             });
             uint64_t round_flips = 0;
-            parallel(na, [&](uint32_t i) {
-                if (sel[i]) apply_flip(ct, active[i]);
+            parallel(ncand, [&](uint32_t j) {
+                if (sel[cand[j]]) apply_flip(ct, active[cand[j]]);
             });
             // Next round: the waiting candidates away from this round's flips, and every edge of the
             // triangles around a flipped quad's vertices (their valences, triangles or edges changed).
             // (The test of the waiting candidates is parallel, its gathering a serial scan of bytes: the
             // first round of each call is over all edges.)
             wait.assign(na, 0);
-            parallel(na, [&](uint32_t i) {
-                if (!key[i] || sel[i]) return;
+            parallel(ncand, [&](uint32_t j) {
+                const uint32_t i = cand[j];
+                if (sel[i]) return;
                 uint32_t v[4];
                 quad(active[i], v);
                 wait[i] = !touched[v[0]] && !touched[v[1]] && !touched[v[2]] && !touched[v[3]];
@@ -429,8 +510,11 @@ public:
             next.clear();
             std::vector<uint32_t>& flipped = fr_flipped_;
             flipped.clear();
-            compact(na, flipped, [&](uint32_t i) { return sel[i] != 0; });
-            compact(na, next, [&](uint32_t i) { return wait[i] != 0; });
+            // Both in ascending order of the judged slot, as cand is.
+            for (uint32_t i : cand)
+                if (sel[i]) flipped.push_back(i);
+            for (uint32_t i : cand)
+                if (wait[i]) next.push_back(i);
             for (uint32_t& e : next) e = active[e], emark_[e] = 1;
             round_flips = flipped.size();
             for (uint32_t i : flipped) {
@@ -445,6 +529,7 @@ public:
                             uint32_t o = ct.opp[y];
                             if (o == kInvalid) continue;
                             const uint32_t e = std::min(y, o);
+                            fc_lim_[y] = fc_lim_[o] = -1;  // its quad or valences changed
                             if (!emark_[e]) emark_[e] = 1, next.push_back(e);
                         }
                     });
@@ -544,9 +629,9 @@ public:
     // `again`: a further move of the same step (no flip since the last call): the vertex triangles,
     // the boundary and the vertices' kinds of the last call are kept (their computation was a third of
     // a move's cost), only the normals follow the new positions.
-    // `keep`: the next call is such a further move: the check of the new positions below leaves their
-    // triangle normals, areas and corner sums for it (the same expressions, so the same bits).
-    uint64_t smooth_step(const CornerTable& ct, bool project, bool again = false, bool keep = false) {
+    // The check of the new positions below leaves their triangle normals, areas and corner sums for
+    // the next call (the same expressions, so the same bits).
+    uint64_t smooth_step(const CornerTable& ct, bool project, bool again = false) {
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
         const std::vector<uint32_t>& T = m_.triangles;
@@ -569,17 +654,23 @@ public:
         // same bits): a move without edge lengths then reads one V3 per ring triangle instead of three
         // indices and nine floats (the per-vertex move was a quarter of the clean-up's instructions).
         std::vector<V3>& tsum = B.tsum;
-        const bool reuse_tn = again && tn_kept_ && tn.size() == nf;
+        // The last call's check left them for the current positions (flips do not move vertices): only
+        // the triangles flipped since (tri_dirty_) are computed again.
+        const bool reuse_tn = tn_kept_ && tn.size() == nf && tri_dirty_.size() == nf;
         tn_kept_ = false;
         tn.resize(nf), tarea.resize(nf);
         if (laplacian) tsum.resize(nf);
-        if (!reuse_tn)
+        if (!reuse_tn || !again) {
+            tri_dirty_.resize(nf);
             parallel(nf, [&](uint32_t t) {
+                if (reuse_tn && !tri_dirty_[t]) return;
+                tri_dirty_[t] = 0;
                 V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
                 tn[t] = cross(b - a, c - a);
                 tarea[t] = 0.5 * norm(tn[t]);
                 if (laplacian) tsum[t] = a + b + c;
             });
+        }
         // Fixed vertices: locked, on a boundary, or on a crease. A crease shows in the spread of the
         // ring's unit normals weighted by area (slivers weigh little, so their odd normals do not
         // count): two sheets meeting at dihedral angle theta in equal parts give a second eigenvalue
@@ -667,15 +758,21 @@ public:
             return V3{q[0], q[1], q[2]};
         };
         std::vector<double>& old_drift = B.old_drift;
-        old.assign(m_.positions.begin(), m_.positions.end());
-        next.assign(m_.positions.begin(), m_.positions.end());
-        old_drift.assign(drift_.begin(), drift_.end());
+        // Filled per vertex in the move's parallel loop below (serial copies and fills of these were
+        // a few percent of a move's time at 2 threads).
+        old.resize(m_.positions.size()), next.resize(m_.positions.size());
+        old_drift.resize(nv);
         const double wgt = opt_.smoothing_weight;
         std::vector<uint8_t>& held = B.held;
         std::vector<uint8_t>& ridge = B.ridge;
-        held.assign(nv, 0), ridge.assign(nv, 0);
-        crease_nb_.assign(2 * std::size_t(nv), kInvalid);
+        held.resize(nv), ridge.resize(nv);
+        crease_nb_.resize(2 * std::size_t(nv));
         parallel(nv, [&](uint32_t v) {
+            const std::size_t i3 = 3 * std::size_t(v);
+            for (std::size_t k = i3; k < i3 + 3; ++k) old[k] = next[k] = m_.positions[k];
+            old_drift[v] = drift_[v];
+            held[v] = ridge[v] = 0;
+            crease_nb_[2 * std::size_t(v)] = crease_nb_[2 * std::size_t(v) + 1] = kInvalid;
             if (kind[v] == 2 || vt_off[v] == vt_off[v + 1]) {
                 held[v] = 1;
                 return;
@@ -900,8 +997,8 @@ public:
                 V3 nn = cross(b - a, c - a), ref = vn[i] + vn[j] + vn[k];
                 const double lnn = norm(nn);
                 double l = lnn * norm(ref);
-                if (keep) {
-                    // tn, tarea and tsum are not read again in this call.
+                {
+                    // tn, tarea and tsum are not read again in this call: left for the next one.
                     tn[t] = nn, tarea[t] = 0.5 * lnn;
                     if (laplacian) tsum[t] = a + b + c;
                 }
@@ -927,7 +1024,7 @@ public:
             }
             reverted += undone;
             if (undone == 0) {
-                tn_kept_ = keep;  // this round saw the final positions
+                tn_kept_ = true;  // this round saw the final positions
                 break;
             }
         }
@@ -943,6 +1040,7 @@ public:
     // (no two adjacent: the worst first among its neighbours), so the result does not depend on the
     // order or the thread count. Returns the number of vertices moved.
     uint64_t polish(const CornerTable& ct, bool* progress) {
+        tn_kept_ = false;  // it moves vertices
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
         const std::vector<uint32_t>& T = m_.triangles;
@@ -1072,9 +1170,10 @@ public:
 
     // Middle eigenvalue of the area-weighted spread of the unit normals of v's triangles (0: flat).
     double ring_spread(const std::vector<uint32_t>& T, const std::vector<uint32_t>& vt_off,
-                       const std::vector<uint32_t>& vt, uint32_t v) const {
+                       const std::vector<uint32_t>& vt, uint32_t v, double below = -1) const {
         Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
         double sa = 0;
+        V3 sn{0, 0, 0};
         for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
             uint32_t t = vt[i];
             V3 a = pos(T[3 * t]);
@@ -1084,8 +1183,20 @@ public:
             Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
             C += 0.5 * l * e * e.transpose();
             sa += 0.5 * l;
+            sn = sn + n;
         }
         if (!(sa > 0)) return 0;
+        if (below > 0) {
+            // The eigen solver only when the answer can be over `below` (most rings are nearly flat):
+            // C / sa has trace 1 and is positive semi-definite, so its middle eigenvalue is at most
+            // 1 - u^T (C / sa) u for any unit u (the largest is at least that), u the mean normal. The
+            // 1e-4 is far above the solver's rounding (the caller compares with `below` only).
+            const double ls = norm(sn);
+            if (ls > 0) {
+                const Eigen::Vector3d u(sn.x / ls, sn.y / ls, sn.z / ls);
+                if (1 - u.dot(C * u) / sa < below - 1e-4) return 0;
+            }
+        }
         Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
         es.computeDirect(C / sa, Eigen::EigenvaluesOnly);
         return es.eigenvalues()[1];
@@ -1108,7 +1219,7 @@ public:
         input_crease_.assign(nv, 0);
         parallel(nv, [&](uint32_t v) {
             if (vt_off[v] == vt_off[v + 1]) return;
-            if (ring_spread(T, vt_off, vt, v) <= 0.5 * crease_lambda) return;
+            if (ring_spread(T, vt_off, vt, v, 0.5 * crease_lambda) <= 0.5 * crease_lambda) return;
             V3 p = pos(v);
             double sl = 0;
             uint32_t ne = 0;
@@ -1233,7 +1344,7 @@ public:
             const bool project = (s + 1) % every == 0 || s + 1 == opt_.smoothing_steps;
             const uint32_t moves = std::max(1u, opt_.moves_per_step);
             for (uint32_t k = 0; k < moves; ++k)
-                st.reverted_moves += smooth_step(ct, project && k + 1 == moves, k > 0, k + 1 < moves);
+                st.reverted_moves += smooth_step(ct, project && k + 1 == moves, k > 0);
             st.seconds_smooth += clock() - s0;
             ++st.smoothing_steps;
             st.fixed_vertices = fixed_count_;
@@ -1252,6 +1363,7 @@ public:
             if (moved == 0 && !more) break;
             if (moved > 0) flips(between, &polish_moved_);
         }
+        st.judged_edges = judged_;
         return st;
     }
 
@@ -1263,7 +1375,8 @@ private:
     // Count of flip rounds that flipped, and its value when sb_'s vertex -> triangle lists were built.
     uint64_t flip_epoch_ = 0, vt_epoch_ = ~uint64_t(0);
     bool has_open_corners_ = true;  // some corner has no opposite (boundary, non-manifold, misoriented)
-    bool tn_kept_ = false;  // sb_'s tn, tarea, tsum are those of the current positions (smooth_step keep)
+    bool tn_kept_ = false;  // sb_'s tn, tarea, tsum are those of the current positions (but tri_dirty_)
+    std::vector<uint8_t> tri_dirty_;  // triangles flipped since sb_'s tn, tarea, tsum were computed
     std::vector<uint8_t> input_crease_;
     double valence_floor_ = 0;         // sine under which a valence flip may not lower the smaller angle
     std::vector<uint8_t> kind_;        // last smoothing step: 0 free, 1 crease, 2 held, 3 boundary
@@ -1281,10 +1394,19 @@ private:
     // flip_rounds() scratch, kept across calls.
     std::unique_ptr<std::atomic<uint64_t>[]> vmax_;
     uint32_t vmax_size_ = 0;
-    std::vector<uint8_t> touched_, fr_sel_, fr_wait_, emark_, fr_ring_, polish_moved_;
+    std::vector<uint8_t> touched_, fr_judge_, fr_sel_, fr_wait_, emark_, fr_ring_, polish_moved_;
     bool flips_converged_ = false;  // the last flip_rounds() call left no edge to judge
+    // Judging edges again only where they can have changed (flip_key's rejection_limit): per vertex
+    // the sum of its displacements between flip_rounds() calls (from the positions of the last call,
+    // fc_snap_), per corner of an edge the limit under which its rejection holds (-1: judge it).
+    std::vector<double> fc_disp_;
+    std::vector<float> fc_snap_;
+    mutable std::vector<double> fc_lim_;
+    uint64_t judged_ = 0;
+    bool fc_compute_ = true;  // this round's rejections record their limits
+    uint32_t fc_calls_ = 0;   // flip_rounds() calls so far  // flip_key() calls of flip_rounds()
     std::vector<uint64_t> fr_key_;
-    std::vector<uint32_t> fr_next_, fr_flipped_, fr_active_;
+    std::vector<uint32_t> fr_next_, fr_flipped_, fr_active_, fr_cand_;
 };
 
 }  // namespace

@@ -82,6 +82,12 @@ struct ImproveOptions {
     /// An edge flips only if its two triangles' normals are within this angle, before and after the
     /// flip, so creases (fandisk) and thin parts are never flipped across.
     double flip_max_normal_angle_deg = 30.0;
+    /// Judge again, at each flip sweep, only the edges whose last rejection can have changed (their
+    /// quad's vertices moved far enough for the angles to leave the rejection's region, or a flip
+    /// changed their quad or valences). The same flips as judging every edge (a conservative bound);
+    /// off only to check that (tests, bench_improve replay cache=0). Edge judgements: torus 1M -> 100k
+    /// 3.95M -> 2.07M, -> 10k 349k -> 137k, Dragon -> 20k 727k -> 320k.
+    bool flip_rejection_cache = true;
     /// Coarse edges whose triangles' normals differ by more than this are crease lines (their vertices
     /// slide along them, or are held); also the threshold of the input's normal spread. 60 (was 45):
     /// at 45 the organic cases (max_planck, elephant) hold many false creases, min angle 14-23 degrees
@@ -94,6 +100,7 @@ struct ImproveStats {
     uint32_t smoothing_steps = 0;
     uint64_t reverted_moves = 0;  ///< smoothing moves undone because a triangle would fold
     uint64_t polished = 0;        ///< vertex moves of the smallest-angle polish
+    uint64_t judged_edges = 0;    ///< edge flip judgements, over all flip rounds (flip_rejection_cache)
     /// Vertices held in place in the last smoothing step: boundary, locked, crease ends and junctions
     /// (every crease vertex when !slide_creases).
     uint32_t fixed_vertices = 0;

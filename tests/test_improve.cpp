@@ -171,6 +171,38 @@ TEST(Improve, DeterministicAcrossThreads) {
     EXPECT_GT(after.mean_min_angle_deg, before.mean_min_angle_deg);
 }
 
+// Edges whose last rejection provably still holds are not judged again (flip_rejection_cache): the
+// same mesh as judging every edge at every flip sweep, with fewer judgements. On the jittered bad
+// sphere (many flips, large early moves), the torus, and an open sphere (boundary sliding).
+TEST(Improve, FlipRejectionCacheChangesNothing) {
+    const BadSphere s;
+    Mesh open = make_bad_sphere(14, 20, 7, 0.6);
+    open.triangles.resize(open.triangles.size() - 3 * 40);  // the last two rings of triangles: a hole
+    Mesh torus_in = make_torus(20000, 0.35, 0.5, 3);
+    ClosestPointIndex torus_index(torus_in);
+    struct Case {
+        const ClosestPointIndex* index;
+        Mesh coarse;
+        bool slide;
+    };
+    for (const Case& c : {Case{&s.index, s.coarse, false}, Case{&s.index, open, true},
+                          Case{&torus_index, make_torus(1500, 0.35, 1.0, 9), false}}) {
+        ImproveOptions on, off;
+        on.slide_boundaries = off.slide_boundaries = c.slide;
+        off.flip_rejection_cache = false;
+        Mesh a = c.coarse, b = c.coarse;
+        ImproveStats sa = improve_mesh(a, *c.index, on, 2);
+        ImproveStats sb = improve_mesh(b, *c.index, off, 2);
+        EXPECT_EQ(sa.flips, sb.flips);
+        EXPECT_EQ(sa.reverted_moves, sb.reverted_moves);
+        EXPECT_EQ(sa.polished, sb.polished);
+        EXPECT_EQ(a.triangles, b.triangles);
+        EXPECT_EQ(a.positions, b.positions);
+        EXPECT_GT(sa.flips, 0u);
+        EXPECT_LT(sa.judged_edges, sb.judged_edges * 9 / 10);
+    }
+}
+
 TEST(Improve, FlipsNeverDuplicateEdges) {
     // Triangular bipyramid with tall poles: flipping an equator edge joins the poles; a second such flip
     // would create the pole-pole edge again. With all geometric guards off, only topology stops it.
