@@ -12,6 +12,7 @@
 #include <mutex>
 #include <string>
 #include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "adjacency.hpp"
@@ -119,6 +120,11 @@ struct ClosestPointIndex::Impl {
     // Triangle ids in the order of the primitives (empty: the index order), see build.
     std::vector<uint32_t> order;
     uint32_t triangle_at(std::size_t i) const { return order.empty() ? uint32_t(i) : order[i]; }
+    // Positions [first, last) in `order` of the triangles of BVH primitive `prim`.
+    std::pair<std::size_t, std::size_t> primitive_range(unsigned prim) const {
+        if (prim_start.empty()) return {prim, std::size_t(prim) + 1};  // primitive = triangle
+        return {prim_start[prim], prim_start[prim + 1]};
+    }
     std::vector<float> own_verts;  // copies for a grouped index that does not borrow
     std::vector<uint32_t> own_tris;
 
@@ -230,9 +236,7 @@ inline bool query_triangle(QueryState* q, uint32_t t) {
 bool query_callback(RTCPointQueryFunctionArguments* args) {
     auto* q = static_cast<QueryState*>(args->userPtr);
     const auto* impl = q->impl;
-    const bool grouped = !impl->prim_start.empty();  // else primitive = triangle
-    const std::size_t first = grouped ? impl->prim_start[args->primID] : args->primID;
-    const std::size_t last = grouped ? impl->prim_start[args->primID + 1] : first + 1;
+    const auto [first, last] = impl->primitive_range(args->primID);
     bool better = false;
     for (std::size_t i = first; i < last; ++i) better |= query_triangle(q, impl->triangle_at(i));
     if (better) {
@@ -544,9 +548,7 @@ struct GatherState {
 bool gather_callback(RTCPointQueryFunctionArguments* args) {
     auto* q = static_cast<GatherState*>(args->userPtr);
     const auto* impl = q->impl;
-    const bool grouped = !impl->prim_start.empty();  // else primitive = triangle
-    const std::size_t first = grouped ? impl->prim_start[args->primID] : args->primID;
-    const std::size_t last = grouped ? impl->prim_start[args->primID + 1] : first + 1;
+    const auto [first, last] = impl->primitive_range(args->primID);
     for (std::size_t i = first; i < last; ++i) {
         const uint32_t t = impl->triangle_at(i);
         const uint32_t* T = impl->tris + 3 * std::size_t(t);
