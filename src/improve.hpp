@@ -70,7 +70,9 @@ struct ImproveOptions {
     /// angle 17.4 -> 16.4 (17.4 with the polish), mean min angle 50.85 -> 50.5: the worst triangles
     /// have all three vertices on a hole's coarse boundary, which turns by more than the feature angle
     /// at each vertex (held corners); holding corners only above 130 degrees: min 24.1 but Hausdorff
-    /// 3.95% (over ACVD's 3.80%).
+    /// 3.95% (over ACVD's 3.80%). Those figures predate boundary placement (boundary_placement.hpp), which
+    /// now puts the boundary vertices on the input's boundary before improve; coarsen() turns sliding on
+    /// since then (see coarsen.cpp for the measurement). The default stays off for direct callers.
     bool slide_boundaries = false;
     /// Rounds of the final smallest-angle polish: free vertices of triangles whose smallest angle is
     /// under polish_angle_deg move (in their tangent plane, then onto the input) to where their
