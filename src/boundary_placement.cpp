@@ -29,23 +29,12 @@ constexpr double kCornerCos = 0.5;
 // Smallest angle (degrees) a boundary move may leave in a triangle at the moved vertex.
 constexpr double kFlatDeg = 3.0;
 
-// Vertices of `m` on an edge of one triangle: the undirected edges, sorted, counted.
+// Vertices of the coarse mesh on an edge of one triangle.
 std::vector<uint8_t> boundary_vertices(const Mesh& m) {
-    std::vector<uint64_t> edges;
-    edges.reserve(m.triangles.size());
-    for (size_t t = 0; t < m.num_triangles(); ++t)
-        for (int i = 0; i < 3; ++i) {
-            const uint64_t a = m.triangles[3 * t + i], b = m.triangles[3 * t + (i + 1) % 3];
-            edges.push_back(a < b ? (a << 32) | b : (b << 32) | a);
-        }
-    std::sort(edges.begin(), edges.end());
+    const Adjacency adj = build_adjacency(m);
     std::vector<uint8_t> on(m.num_vertices(), 0);
-    for (size_t i = 0; i < edges.size();) {
-        size_t j = i;
-        while (j < edges.size() && edges[j] == edges[i]) ++j;
-        if (j - i == 1) on[edges[i] >> 32] = on[edges[i] & 0xffffffffu] = 1;
-        i = j;
-    }
+    for (uint32_t e = 0; e < adj.num_edges; ++e)
+        if (adj.edge_degree(e) == 1) on[adj.edge_verts[2 * e]] = on[adj.edge_verts[2 * e + 1]] = 1;
     return on;
 }
 
@@ -195,14 +184,8 @@ uint32_t place_boundary_vertices(const Mesh& input, ItemKind kind, const std::ve
     // where placement put it: a near-degenerate triangle is worse than a vertex off the boundary, and
     // improve's smoothing cannot open it (boundary vertices stay or slide along the boundary). In
     // cluster order, each test against the positions as they are then: one fixed result.
-    std::vector<uint32_t> vt_off(num_clusters + 1, 0), vt;
-    for (uint32_t v : coarse.triangles) ++vt_off[v + 1];
-    for (uint32_t c = 0; c < num_clusters; ++c) vt_off[c + 1] += vt_off[c];
-    vt.resize(vt_off[num_clusters]);
-    {
-        std::vector<uint32_t> fill(vt_off.begin(), vt_off.end() - 1);
-        for (size_t i = 0; i < coarse.triangles.size(); ++i) vt[fill[coarse.triangles[i]]++] = uint32_t(i / 3);
-    }
+    std::vector<uint32_t> vt_off, vt;
+    build_vertex_triangles(coarse, vt_off, vt);
     auto min_angle_cos = [&](uint32_t t) {  // cosine of the smallest angle of coarse triangle t
         const float* p[3];
         for (int k = 0; k < 3; ++k) p[k] = &positions[3 * size_t(coarse.triangles[3 * size_t(t) + k])];
