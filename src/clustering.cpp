@@ -363,6 +363,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     assert(labels.size() == n);
     const uint8_t* frozen = opt.frozen && !opt.frozen->empty() ? opt.frozen->data() : nullptr;
     auto movable = [&](uint32_t i) { return !frozen || !frozen[i]; };
+    tbb::task_arena arena(opt.threads > 0 ? opt.threads : tbb::task_arena::automatic);
 
     // 5.4: items of the null cluster are given to a neighbour's cluster without an energy test. Done
     // first, from all clusters at once by distance travelled over the surface (shortest paths), so
@@ -401,7 +402,6 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     constexpr uint32_t kParts = 8;
     const uint64_t tolerance = static_cast<uint64_t>(opt.move_tolerance * n);
     const double rel_tolerance = opt.rel_tolerance;
-    double f = energy_of(g, labels, sums);  // the sums just made: one pass over the items saved
     const uint32_t words = (n + 63) / 64;
     std::vector<uint8_t> part_table(num_clusters);
     for (uint32_t k = 0; k < num_clusters; ++k)
@@ -410,11 +410,50 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     auto part_of = [part_tab](uint32_t k) { return uint32_t(part_tab[k]); };
     uint32_t* L = labels.data();
     auto load = [&](uint32_t i) { return __atomic_load_n(L + i, __ATOMIC_RELAXED); };
-    // cur: to visit this pass; own: flagged by the part itself; foreign: flagged by other parts.
-    std::vector<uint64_t> cur(size_t(kParts) * words, 0), own(size_t(kParts) * words, 0),
-        foreign(size_t(kParts) * words, 0);
-    for (uint32_t i = 0; i < n; ++i)
-        if (L[i] != kInvalid) cur[size_t(part_of(L[i])) * words + (i >> 6)] |= 1ull << (i & 63);
+    // cur: to visit this pass; own: flagged for the next pass. Items of other parts flagged in phase A
+    // go to the flagging part's `foreign` list instead (no atomics, no third bitmap: they are few, at
+    // the parts' interfaces) and into `own` at the end of the pass.
+    std::vector<uint64_t> cur(size_t(kParts) * words, 0), own(size_t(kParts) * words, 0);
+    const uint32_t* nb_off = g.nbr_offsets.data();
+    const uint32_t* nb = g.nbrs.data();
+    // The first pass visits the boundary items only: visiting an interior item (every neighbour in its
+    // cluster or null) does nothing, and one that becomes a boundary item during the pass is flagged
+    // by the move that made it one, as before. In the same sweep, F (eq. 7) from the sums just made.
+    // Fixed blocks of 64-item words in parallel: each block writes its own words and its own share of
+    // F, and the shares are added in block order, so F does not depend on the thread count.
+    constexpr uint32_t kBlockWords = 256;
+    const uint32_t blocks = (words + kBlockWords - 1) / kBlockWords;
+    std::vector<double> f_block(blocks, 0.0);
+    arena.execute([&] {
+        tbb::parallel_for(
+            tbb::blocked_range<uint32_t>(0, blocks, 1),
+            [&](const tbb::blocked_range<uint32_t>& r) {
+                for (uint32_t bl = r.begin(); bl < r.end(); ++bl) {
+                    double fb = 0;
+                    for (uint32_t w = bl * kBlockWords, we = std::min(words, w + kBlockWords); w < we; ++w) {
+                        const uint32_t e = std::min(n, (w + 1) * 64);
+                        for (uint32_t i = w * 64; i < e; ++i) {
+                            const uint32_t li = L[i];
+                            if (li == kInvalid) continue;
+                            const Sums::Centre& c = sums.centre[li];
+                            const float* p = g.point(i);
+                            const double dx = p[0] - c.x, dy = p[1] - c.y, dz = p[2] - c.z;
+                            fb += g.weight(i) * (dx * dx + dy * dy + dz * dz);
+                            bool boundary = false;
+                            for (uint32_t a = nb_off[i]; a < nb_off[i + 1] && !boundary; ++a) {
+                                const uint32_t lj = L[nb[a]];
+                                boundary = lj != li && lj != kInvalid;
+                            }
+                            if (boundary) cur[size_t(part_of(li)) * words + w] |= 1ull << (i & 63);
+                        }
+                    }
+                    f_block[bl] = fb;
+                }
+            },
+            tbb::simple_partitioner());
+    });
+    double f = 0;
+    for (double fb : f_block) f += fb;
     // Per cluster: kPrev = changed in the previous pass, kNow = changed in this one.
     constexpr uint8_t kPrev = 1, kNow = 2;
     std::vector<uint8_t> changed_flags(num_clusters, kPrev);
@@ -430,7 +469,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     };
     std::vector<uint32_t> dormant_head(num_clusters, kInvalid);
     struct PartState {
-        std::vector<uint32_t> changed, iface;
+        std::vector<uint32_t> changed, iface, foreign;
         std::vector<Dormant> dormant;  // filed under this part's clusters
         uint64_t moves = 0;
         double gain = 0;  // F lost by this part's moves in this pass
@@ -441,8 +480,6 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     // parts). Phase B is a template argument (std::bool_constant), so that each phase gets its own
     // loop without the other's branches. li is kept locally: during phase A only part p moves the
     // items of its clusters, and during phase B nothing else runs, so L[i] changes only when i moves.
-    const uint32_t* nb_off = g.nbr_offsets.data();
-    const uint32_t* nb = g.nbrs.data();
     auto visit = [&](uint32_t p, uint32_t i, uint32_t li, auto phase_b_tag) {
         constexpr bool phase_b = decltype(phase_b_tag)::value;
         PartState& ps = parts[p];
@@ -458,7 +495,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 own[size_t(q) * words + (x >> 6)] |= bit;
                 if (x > i) my_cur[x >> 6] |= bit;
             } else {
-                __atomic_fetch_or(&foreign[size_t(q) * words + (x >> 6)], bit, __ATOMIC_RELAXED);
+                ps.foreign.push_back(x);
             }
         };
         auto enqueue = [&](uint32_t x) {
@@ -487,16 +524,22 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         bool iface = false, tested = false;
         uint32_t phase_edges = 0, pi = part_of(li);
         const uint32_t nb_begin = nb_off[i], nb_end = nb_off[i + 1];  // loaded once: stores below may alias
+        // The arrays read per edge, as locals of their own: reached through the lambdas' captures, each
+        // was loaded again (two dependent loads) at every edge, since the stores below may alias.
+        const uint32_t* const nbv = nb;
+        const uint32_t* const Lv = L;
+        const uint8_t* const ptv = part_tab;
+        const uint8_t* const chv = changed;
         for (uint32_t a = nb_begin; a < nb_end; ++a) {
-            const uint32_t j = nb[a];
-            const uint32_t lj = load(j);
+            const uint32_t j = nbv[a];
+            const uint32_t lj = __atomic_load_n(Lv + j, __ATOMIC_RELAXED);
             if (lj == li || lj == kInvalid) continue;
-            if ((part_of(lj) != pi) != phase_b) {
+            if ((uint32_t(ptv[lj]) != pi) != phase_b) {
                 iface = true;
                 continue;
             }
             ++phase_edges;
-            if (!(changed[li] | changed[lj])) continue;
+            if (!(chv[li] | chv[lj])) continue;
             tested = true;
             double d1 = 0, d2 = 0, s1 = 0, s2 = 0;
             const bool m1 = movable(j) && sums.count(lj) > 1, m2 = movable(i) && sums.count(li) > 1;
@@ -566,7 +609,6 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
             }
     };
 
-    tbb::task_arena arena(opt.threads > 0 ? opt.threads : tbb::task_arena::automatic);
     for (uint32_t pass = 1; pass <= opt.max_passes; ++pass) {
         for (PartState& ps : parts) {
             ps.moves = 0;
@@ -623,11 +665,17 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
             }
             std::fill(dormant_head.begin(), dormant_head.end(), kInvalid);
         }
-        // Next pass: own | foreign flags; `cur` is all zero now (every flag was cleared when visited).
-        for (size_t w = 0; w < cur.size(); ++w) {
-            cur[w] = own[w] | foreign[w];
-            own[w] = foreign[w] = 0;
+        // Next pass: own plus the foreign lists, filed by the item's label now (phase B may have moved
+        // it to another part since: then it flagged it there too, and the part it left would skip it).
+        // `cur` is all zero now (every flag was cleared when visited): it becomes the next `own`.
+        for (PartState& ps : parts) {
+            for (uint32_t x : ps.foreign) {
+                const uint32_t lx = L[x];
+                if (lx != kInvalid) own[size_t(part_of(lx)) * words + (x >> 6)] |= 1ull << (x & 63);
+            }
+            ps.foreign.clear();
         }
+        cur.swap(own);
         if (moves <= tolerance || gain < rel_tolerance * f) break;
     }
     return res;
@@ -979,7 +1027,7 @@ struct Level {
 // the items left over, each next to a star, join the smallest adjacent aggregate (ties: the lower id).
 // Items of the input graph: stars of 4 triangles, or 7 vertices, ~5 and ~9 with the joiners.
 // fine_below: input items per item of g (null: one each).
-void aggregate(const ItemGraph& g, const uint32_t* fine_below, Level& out) {
+void aggregate(const ItemGraph& g, const uint32_t* fine_below, Level& out, tbb::task_arena& arena) {
     const uint32_t n = g.num_items();
     const uint32_t* off = g.nbr_offsets.data();
     const uint32_t* nb = g.nbrs.data();
@@ -1037,48 +1085,74 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, Level& out) {
     huge_assign(cg.item, m, ItemGraph::Item{{0.f, 0.f, 0.f}, 0.f});
     out.fine_count.assign(m, 0);
     huge_assign(cg.nbr_offsets, size_t(m) + 1, 0u);
-    huge_reserve(cg.nbrs, size_t(m) * 8);
-    for (uint32_t a = 0; a < m; ++a) {
-        double w = 0, s[3] = {0, 0, 0}, u[3] = {0, 0, 0};
-        uint32_t count = 0, members = 0;
-        const uint32_t start = static_cast<uint32_t>(cg.nbrs.size());
-        auto take = [&](uint32_t x) {
-            const double wx = g.weight(x);
-            const float* p = g.point(x);
-            w += wx;
-            for (int k = 0; k < 3; ++k) {
-                s[k] += wx * p[k];
-                u[k] += p[k];
+    // The aggregates' points, weights and neighbour lists in fixed chunks in parallel (each chunk lists
+    // its neighbours apart, then the lists are joined in chunk order): the same graph for any thread
+    // count.
+    constexpr uint32_t kChunk = 4096;
+    const uint32_t chunks = (m + kChunk - 1) / kChunk;
+    std::vector<std::vector<uint32_t>> chunk_nbrs(chunks);
+    auto build = [&](uint32_t c) {
+        std::vector<uint32_t>& list = chunk_nbrs[c];
+        list.reserve(size_t(kChunk) * 8);
+        for (uint32_t a = c * kChunk, a_end = std::min(m, a + kChunk); a < a_end; ++a) {
+            double w = 0, s[3] = {0, 0, 0}, u[3] = {0, 0, 0};
+            uint32_t count = 0, members = 0;
+            const size_t start = list.size();
+            auto take = [&](uint32_t x) {
+                const double wx = g.weight(x);
+                const float* p = g.point(x);
+                w += wx;
+                for (int k = 0; k < 3; ++k) {
+                    s[k] += wx * p[k];
+                    u[k] += p[k];
+                }
+                count += fine_below ? fine_below[x] : 1u;
+                ++members;
+                for (uint32_t e = off[x]; e < off[x + 1]; ++e) {
+                    const uint32_t b = up[nb[e]];
+                    if (b == a) continue;
+                    bool seen = false;
+                    for (size_t r = start; r < list.size() && !seen; ++r) seen = list[r] == b;
+                    if (!seen) list.push_back(b);
+                }
+            };
+            const uint32_t r = root[a];
+            take(r);
+            for (uint32_t e = off[r]; e < off[r + 1]; ++e) {
+                bool first = nb[e] != r;
+                for (uint32_t q = off[r]; q < e && first; ++q) first = nb[q] != nb[e];
+                if (first) take(nb[e]);
             }
-            count += fine_below ? fine_below[x] : 1u;
-            ++members;
-            for (uint32_t e = off[x]; e < off[x + 1]; ++e) {
-                const uint32_t b = up[nb[e]];
-                if (b == a) continue;
-                bool seen = false;
-                for (size_t r = start; r < cg.nbrs.size() && !seen; ++r) seen = cg.nbrs[r] == b;
-                if (!seen) cg.nbrs.push_back(b);
-            }
-        };
-        const uint32_t r = root[a];
-        take(r);
-        for (uint32_t e = off[r]; e < off[r + 1]; ++e) {
-            bool first = nb[e] != r;
-            for (uint32_t q = off[r]; q < e && first; ++q) first = nb[q] != nb[e];
-            if (first) take(nb[e]);
+            for (uint32_t q = joff[a]; q < joff[a + 1]; ++q) take(jmem[q]);
+            assert(members == size[a]);
+            ItemGraph::Item& it = cg.item[a];
+            // Weights that overflowed (coordinates near the float limit) would make the weighted mean
+            // NaN; the plain mean of the members stays finite.
+            const bool weighted = w > 0 && std::isfinite(w) && std::isfinite(s[0] + s[1] + s[2]);
+            const double inv = 1.0 / (weighted ? w : double(members));
+            for (int k = 0; k < 3; ++k) it.p[k] = static_cast<float>((weighted ? s[k] : u[k]) * inv);
+            it.w = static_cast<float>(w);
+            out.fine_count[a] = count;
+            cg.nbr_offsets[a + 1] = static_cast<uint32_t>(list.size() - start);  // a count, summed below
         }
-        for (uint32_t q = joff[a]; q < joff[a + 1]; ++q) take(jmem[q]);
-        assert(members == size[a]);
-        ItemGraph::Item& it = cg.item[a];
-        // Weights that overflowed (coordinates near the float limit) would make the weighted mean NaN;
-        // the plain mean of the members stays finite.
-        const bool weighted = w > 0 && std::isfinite(w) && std::isfinite(s[0] + s[1] + s[2]);
-        const double inv = 1.0 / (weighted ? w : double(members));
-        for (int k = 0; k < 3; ++k) it.p[k] = static_cast<float>((weighted ? s[k] : u[k]) * inv);
-        it.w = static_cast<float>(w);
-        out.fine_count[a] = count;
-        cg.nbr_offsets[a + 1] = static_cast<uint32_t>(cg.nbrs.size());
-    }
+    };
+    auto for_chunks = [&](auto&& f) {
+        arena.execute([&] {
+            tbb::parallel_for(
+                tbb::blocked_range<uint32_t>(0, chunks, 1),
+                [&](const tbb::blocked_range<uint32_t>& rg) {
+                    for (uint32_t c = rg.begin(); c < rg.end(); ++c) f(c);
+                },
+                tbb::simple_partitioner());
+        });
+    };
+    for_chunks(build);
+    for (uint32_t a = 0; a < m; ++a) cg.nbr_offsets[a + 1] += cg.nbr_offsets[a];
+    huge_assign(cg.nbrs, cg.nbr_offsets[m], 0u);
+    for_chunks([&](uint32_t c) {
+        std::copy(chunk_nbrs[c].begin(), chunk_nbrs[c].end(), cg.nbrs.begin() + cg.nbr_offsets[c * kChunk]);
+        std::vector<uint32_t>().swap(chunk_nbrs[c]);
+    });
 }
 
 // True if every non-empty cluster is one connected piece (5.5's check, the common case: the local test
@@ -1214,11 +1288,12 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     constexpr uint64_t kItemsPerCluster = 8, kCoarsenIf = 2 * kItemsPerCluster;
     std::vector<Level> levels;
     levels.reserve(kMaxLevels);
+    tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
     auto graph_at = [&](size_t l) -> const ItemGraph& { return l == 0 ? g : levels[l - 1].g; };
     while (levels.size() < kMaxLevels && graph_at(levels.size()).num_items() >= kCoarsenIf * num_clusters) {
         const uint32_t* below = levels.empty() ? nullptr : levels.back().fine_count.data();
         levels.emplace_back();
-        aggregate(graph_at(levels.size() - 1), below, levels.back());
+        aggregate(graph_at(levels.size() - 1), below, levels.back(), arena);
         if (levels.back().g.num_items() < kItemsPerCluster * num_clusters) {
             levels.pop_back();
             break;
@@ -1264,7 +1339,6 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     uint32_t next_label = 0;
     std::vector<uint32_t> scratch;
     std::vector<uint64_t> keys, tmp;
-    tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
     for (uint32_t c = 0; c < comps.count; ++c) {
         if (alloc[c] == 0) ++st.components_without_cluster;
         if (options.init == ClusterOptions::Init::spread_seeds) {
@@ -1327,7 +1401,13 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
         std::vector<uint32_t> src;
         src.swap(coarse_labels);
         huge_assign(dst, up.size(), kInvalid);
-        for (size_t i = 0; i < up.size(); ++i) dst[i] = src[up[i]];
+        const uint32_t fine_n = static_cast<uint32_t>(up.size());
+        arena.execute([&] {
+            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, fine_n, 16384),
+                              [&](const tbb::blocked_range<uint32_t>& r) {
+                                  for (uint32_t i = r.begin(); i < r.end(); ++i) dst[i] = src[up[i]];
+                              });
+        });
         r = minimize(graph_at(l), dst, num_clusters, l == 0 ? mo : mc);
         st.passes += r.passes;
         st.moves += r.moves;
