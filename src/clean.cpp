@@ -4,6 +4,9 @@
 // fan of triangles, which removes non-manifold edges and vertices alike. Fast path: a mesh that is
 // manifold once welded (nearly every real one) is checked, oriented and measured on one adjacency
 // (adjacency.hpp), which is then handed on to the pipeline (detail::clean) instead of being rebuilt.
+// Components come from a parallel union-find; only a mesh with neighbours running a shared edge the
+// same way (something to flip) takes the serial orienting search. Hot loops capture raw pointers by
+// value: through captured references every store forces the compiler to reload them.
 #include "meshcvd/clean.hpp"
 
 #include <tbb/parallel_for.h>
@@ -14,6 +17,7 @@
 #include <cassert>
 #include <cmath>
 #include <cstring>
+#include <memory>
 #include <string>
 
 #include "adjacency.hpp"
@@ -55,10 +59,9 @@ uint64_t mix64(uint64_t z) {
 
 // Bits identifying a coordinate for welding: -0 and +0 are the same position.
 uint32_t coord_bits(float f) {
-    if (f == 0.0f) return 0;
     uint32_t u;
     std::memcpy(&u, &f, sizeof u);
-    return u;
+    return (u << 1) == 0 ? 0 : u;  // f == 0 exactly when only the sign bit may be set
 }
 
 std::size_t table_size(std::size_t n) {
@@ -77,7 +80,8 @@ std::vector<uint32_t> weld_vertices(const float* P, uint32_t nv, uint64_t& welde
     huge_assign(table, table_size(nv), kInvalid);
     const std::size_t mask = table.size() - 1;
     uint32_t* tab = table.data();
-    auto slot_of = [&](uint32_t v) {
+    uint32_t* R = rep.data();
+    auto slot_of = [=](uint32_t v) {
         const uint32_t x = coord_bits(P[3 * v]), y = coord_bits(P[3 * v + 1]), z = coord_bits(P[3 * v + 2]);
         return mix64((uint64_t(x) << 32 | y) ^ mix64(z + 0x9E3779B97F4A7C15ull)) & mask;
     };
@@ -85,16 +89,17 @@ std::vector<uint32_t> weld_vertices(const float* P, uint32_t nv, uint64_t& welde
     // vertex kPrefetch ahead is computed early and its cache line prefetched, so the misses overlap.
     // The slots are kept in rep (the first pass's own output) to be computed once.
     constexpr uint32_t kPrefetch = 16;
-    for_chunks(nv, [&](uint32_t, uint32_t begin, uint32_t end) {
-        for (uint32_t v = begin; v < std::min(end, begin + kPrefetch); ++v) rep[v] = static_cast<uint32_t>(slot_of(v));
+    // By value: the pointers stay in registers across the stores and compare-and-swaps.
+    for_chunks(nv, [=](uint32_t, uint32_t begin, uint32_t end) {
+        for (uint32_t v = begin; v < std::min(end, begin + kPrefetch); ++v) R[v] = static_cast<uint32_t>(slot_of(v));
         for (uint32_t v = begin; v < end; ++v) {
             if (v + kPrefetch < end) {
                 const std::size_t ahead = slot_of(v + kPrefetch);
-                rep[v + kPrefetch] = static_cast<uint32_t>(ahead);
+                R[v + kPrefetch] = static_cast<uint32_t>(ahead);
                 __builtin_prefetch(&tab[ahead], 1);
             }
             const uint32_t x = coord_bits(P[3 * v]), y = coord_bits(P[3 * v + 1]), z = coord_bits(P[3 * v + 2]);
-            std::size_t i = rep[v];
+            std::size_t i = R[v];
             for (;;) {
                 uint32_t u = __atomic_load_n(&tab[i], __ATOMIC_RELAXED);
                 if (u == kInvalid) {
@@ -110,19 +115,20 @@ std::vector<uint32_t> weld_vertices(const float* P, uint32_t nv, uint64_t& welde
                 }
                 i = (i + 1) & mask;
             }
-            rep[v] = static_cast<uint32_t>(i);
+            R[v] = static_cast<uint32_t>(i);
         }
     });
     // Joined in chunk order after the parallel loop: all compare-and-swaps are finished.
     std::vector<uint32_t> count(num_chunks(nv), 0);
-    for_chunks(nv, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+    uint32_t* cnt = count.data();
+    for_chunks(nv, [=](uint32_t chunk, uint32_t begin, uint32_t end) {
         uint32_t c = 0;
         for (uint32_t v = begin; v < end; ++v) {
-            if (v + kPrefetch < end) __builtin_prefetch(&tab[rep[v + kPrefetch]]);
-            rep[v] = tab[rep[v]];
-            c += rep[v] != v;
+            if (v + kPrefetch < end) __builtin_prefetch(&tab[R[v + kPrefetch]]);
+            R[v] = tab[R[v]];
+            c += R[v] != v;
         }
-        count[chunk] = c;
+        cnt[chunk] = c;
     });
     for (uint32_t c : count) welded += c;
     return rep;
@@ -135,14 +141,182 @@ bool zero_area(const float* P, uint32_t a, uint32_t b, uint32_t c) {
                  vz = double(P[3 * c + 2]) - P[3 * a + 2];
     return uy * vz - uz * vy == 0 && uz * vx - ux * vz == 0 && ux * vy - uy * vx == 0;
 }
-
-double triangle_area(const float* P, const uint32_t* t) {
+inline __attribute__((always_inline)) double triangle_area(const float* P, const uint32_t* t) {
     const double ux = double(P[3 * t[1]]) - P[3 * t[0]], uy = double(P[3 * t[1] + 1]) - P[3 * t[0] + 1],
                  uz = double(P[3 * t[1] + 2]) - P[3 * t[0] + 2];
     const double vx = double(P[3 * t[2]]) - P[3 * t[0]], vy = double(P[3 * t[2] + 1]) - P[3 * t[0] + 1],
                  vz = double(P[3 * t[2] + 2]) - P[3 * t[0] + 2];
     const double cx = uy * vz - uz * vy, cy = uz * vx - ux * vz, cz = ux * vy - uy * vx;
     return 0.5 * std::sqrt(cx * cx + cy * cy + cz * cz);
+}
+
+uint32_t src_or(const std::vector<uint32_t>& src, uint32_t v) {
+    return src.empty() ? v : src[v];
+}
+
+// Union-find over triangles for connected_components. Every link hangs the higher root under the
+// lower one and path halving only lowers a parent, so parent[x] <= x throughout and each set's root is
+// its lowest triangle, whatever the order in which the (parallel) unions happen. Lock-free: a link is a
+// compare-and-swap on a root, retried when another link got there first.
+uint32_t uf_find(uint32_t* parent, uint32_t x) {
+    for (;;) {
+        const uint32_t p = __atomic_load_n(&parent[x], __ATOMIC_RELAXED);
+        if (p == x) return x;
+        const uint32_t g = __atomic_load_n(&parent[p], __ATOMIC_RELAXED);
+        if (g != p) __atomic_store_n(&parent[x], g, __ATOMIC_RELAXED);
+        x = g;
+    }
+}
+
+void uf_unite(uint32_t* parent, uint32_t a, uint32_t b) {
+    for (;;) {
+        a = uf_find(parent, a);
+        b = uf_find(parent, b);
+        if (a == b) return;
+        if (a > b) std::swap(a, b);
+        uint32_t expected = b;
+        if (__atomic_compare_exchange_n(&parent[b], &expected, a, false, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) return;
+    }
+}
+
+// Components through NB (3 per triangle, kInvalid for none; symmetric), triangles with skip[t] left
+// out (comp kInvalid; skip may be empty): comp[t] numbered in order of each component's first
+// triangle, first[c] that triangle, open[c] = 1 where the component has a half-edge without a
+// neighbour. A parallel union-find; the result is the one a breadth-first search gives.
+// With check_orientation, gives up (returns false, outputs unspecified) where two neighbours run their
+// shared edge the same way: only a consistently oriented mesh is done here, where the orienting
+// search would flip nothing and meet no conflict, so that its components are just these.
+bool connected_components(const uint32_t* T, uint32_t nt, const uint32_t* NB, const std::vector<uint8_t>& skip,
+                          bool check_orientation, std::vector<uint32_t>& comp, std::vector<uint32_t>& first,
+                          std::vector<uint8_t>& open) {
+    huge_assign(comp, nt, 0u);
+    uint32_t* parent = comp.data();
+    const uint8_t* sk = skip.empty() ? nullptr : skip.data();
+    const uint32_t chunks = num_chunks(nt);
+    std::vector<std::vector<uint32_t>> open_tris(chunks);
+    std::atomic<bool> inconsistent{false};
+    for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
+        for (uint32_t t = begin; t < end; ++t) parent[t] = t;
+    });
+    // By value: the captured pointers stay in registers across the atomic stores.
+    for_chunks(nt, [=, &open_tris, &inconsistent](uint32_t chunk, uint32_t begin, uint32_t end) {
+        if (check_orientation && inconsistent.load(std::memory_order_relaxed)) return;  // given up already
+        for (uint32_t t = begin; t < end; ++t) {
+            if (sk && sk[t]) continue;
+            const uint32_t a = T[3 * t], b = T[3 * t + 1], c = T[3 * t + 2];
+            const uint32_t m0 = NB[3 * t], m1 = NB[3 * t + 1], m2 = NB[3 * t + 2];
+            if (m0 == kInvalid || m1 == kInvalid || m2 == kInvalid) open_tris[chunk].push_back(t);
+            // t's root once: any member of t's set serves the unions as well as t.
+            uint32_t r = kInvalid;
+            // Links with a lower triangle are that one's to make (NB is symmetric); false where m runs
+            // the edge p -> q the same way as t.
+            auto link = [&](uint32_t m, uint32_t p, uint32_t q) {
+                if (m < t || m == kInvalid) return true;
+                if (check_orientation) {
+                    const uint32_t* y = T + 3ull * m;
+                    if ((y[0] == p && y[1] == q) || (y[1] == p && y[2] == q) || (y[2] == p && y[0] == q)) return false;
+                }
+                if (r == kInvalid) r = uf_find(parent, t);
+                uf_unite(parent, r, m);
+                return true;
+            };
+            if (!link(m0, a, b) || !link(m1, b, c) || !link(m2, c, a)) {
+                inconsistent.store(true, std::memory_order_relaxed);
+                return;
+            }
+        }
+    });
+    if (inconsistent) return false;
+    // Roots (ascending) are the first triangles; every other triangle takes its root's number.
+    std::vector<uint32_t> roots_in(chunks, 0);
+    for_chunks(nt, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+        uint32_t r = 0;
+        for (uint32_t t = begin; t < end; ++t) r += parent[t] == t && !(sk && sk[t]);
+        roots_in[chunk] = r;
+    });
+    uint32_t ncomp = 0;
+    for (uint32_t c = 0; c < chunks; ++c) {
+        const uint32_t r = roots_in[c];
+        roots_in[c] = ncomp;
+        ncomp += r;
+    }
+    first.assign(ncomp, 0);
+    open.assign(ncomp, 0);
+    if (ncomp == 1) {
+        for (uint32_t t = 0; t < nt; ++t)
+            if (parent[t] == t && !(sk && sk[t])) {
+                first[0] = t;
+                break;
+            }
+        for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
+            if (!sk) {
+                std::fill(comp.begin() + begin, comp.begin() + end, 0u);
+                return;
+            }
+            for (uint32_t t = begin; t < end; ++t) comp[t] = sk[t] ? kInvalid : 0;
+        });
+    } else if (ncomp > 1) {
+        // Number the roots (in an array left uninitialized: only the roots' entries are written, so
+        // only their pages are touched), flatten every triangle onto its root, then replace the root by
+        // its number (comp is the parent array: each pass reads and writes triangle t's entry only,
+        // besides finds through roots and entries already flattened).
+        std::unique_ptr<uint32_t[]> id(new uint32_t[nt]);
+        for_chunks(nt, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+            uint32_t next = roots_in[chunk];
+            for (uint32_t t = begin; t < end; ++t)
+                if (parent[t] == t && !(sk && sk[t])) {
+                    first[next] = t;
+                    id[t] = next++;
+                }
+        });
+        for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
+            for (uint32_t t = begin; t < end; ++t)
+                if (!(sk && sk[t])) __atomic_store_n(&parent[t], uf_find(parent, t), __ATOMIC_RELAXED);
+        });
+        for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
+            for (uint32_t t = begin; t < end; ++t) comp[t] = sk && sk[t] ? kInvalid : id[parent[t]];
+        });
+    } else {
+        std::fill(comp.begin(), comp.end(), kInvalid);
+    }
+    for (const auto& v : open_tris)
+        for (uint32_t t : v) open[comp[t]] = 1;
+    return true;
+}
+
+// Area per component (comp[t] kInvalid: none), summed in a fixed order: in fixed chunks joined in
+// chunk order for few components, else in triangle order. Positions of triangle t are those of
+// src_or(src, T[3t + i]).
+constexpr std::size_t kFewComponents = 16;
+
+std::vector<double> component_areas(const float* P, const uint32_t* T, uint32_t nt, const std::vector<uint32_t>& src,
+                                    const std::vector<uint32_t>& comp, std::size_t ncomp) {
+    auto area_of = [&](uint32_t t) {
+        const uint32_t x[3] = {src_or(src, T[3ull * t]), src_or(src, T[3ull * t + 1]), src_or(src, T[3ull * t + 2])};
+        return triangle_area(P, x);
+    };
+    std::vector<double> area(ncomp, 0.0);
+    if (ncomp <= kFewComponents) {
+        const uint32_t chunks = num_chunks(nt);
+        std::vector<double> in_chunk(std::size_t(chunks) * ncomp, 0.0);
+        for_chunks(nt, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+            double* a = in_chunk.data() + std::size_t(chunk) * ncomp;
+            for (uint32_t t = begin; t < end; ++t)
+                if (comp[t] != kInvalid) a[comp[t]] += area_of(t);
+        });
+        for (uint32_t c = 0; c < chunks; ++c)
+            for (std::size_t id = 0; id < ncomp; ++id) area[id] += in_chunk[std::size_t(c) * ncomp + id];
+    } else {
+        std::vector<double> tri;
+        huge_assign(tri, nt, 0.0);
+        for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
+            for (uint32_t t = begin; t < end; ++t)
+                if (comp[t] != kInvalid) tri[t] = area_of(t);
+        });
+        for (uint32_t t = 0; t < nt; ++t)
+            if (comp[t] != kInvalid) area[comp[t]] += tri[t];
+    }
+    return area;
 }
 
 // The half-edge (3x + j) of triangle x on the edge {a, b}.
@@ -368,16 +542,44 @@ bool single_fan(uint32_t v, const uint32_t* T, const uint32_t* off, const uint32
     return count == d;
 }
 
+// single_fan where, besides, no two triangles share all three vertices: then two neighbours share
+// exactly one edge, so the edge a walk enters m by is the one whose neighbour is the triangle it comes
+// from, and the way on is m's other edge at v (no vertex of the shared edge needs comparing). The
+// same walk, fewer loads and branches.
+bool single_fan_no_duplicates(uint32_t v, const uint32_t* T, const uint32_t* off, const uint32_t* vt,
+                              const uint32_t* nb) {
+    const uint32_t d = off[v + 1] - off[v];
+    if (d <= 1) return true;
+    const uint32_t t0 = vt[off[v]];
+    const uint32_t c0 = T[3 * t0] == v ? 0 : T[3 * t0 + 1] == v ? 1 : 2;
+    uint32_t count = 1;
+    for (uint32_t side = 0; side < 2; ++side) {
+        uint32_t t = t0, h = side == 0 ? 3 * t0 + c0 : 3 * t0 + (c0 == 0 ? 2 : c0 - 1);
+        for (;;) {
+            const uint32_t m = nb[h];
+            if (m == kInvalid) break;
+            if (m == t0) return count == d;
+            if (++count > d) return false;
+            const uint32_t* M = T + 3ull * m;
+            const uint32_t cm = M[0] == v ? 0 : M[1] == v ? 1 : 2;
+            h = nb[3 * m + cm] == t ? 3 * m + (cm == 0 ? 2 : cm - 1) : 3 * m + cm;
+            t = m;
+        }
+    }
+    return count == d;
+}
+
 // The fast path of clean(): the mesh (welded, without degenerate triangles) already is manifold with
 // no duplicate, which is what nearly every real mesh is. Then the neighbour relation build_neighbours
 // would give is the adjacency's own (every edge with at most two triangles, paired as they are), and
 // nothing is to be cut. Deterministic: the answer is a yes/no over fixed chunks.
 bool at_most_two_per_edge(const Adjacency& a) {
     std::atomic<bool> ok{true};
-    for_chunks(a.num_edges, [&](uint32_t, uint32_t begin, uint32_t end) {
-        bool fine = true;
-        for (uint32_t e = begin; e < end; ++e) fine &= a.edge_degree(e) <= 2;
-        if (!fine) ok = false;
+    const uint32_t* off = a.et_offsets.data();
+    for_chunks(a.num_edges, [off, &ok](uint32_t, uint32_t begin, uint32_t end) {
+        uint32_t over = 0;  // an OR of comparisons: vectorized
+        for (uint32_t e = begin; e < end; ++e) over |= off[e + 1] - off[e] > 2;
+        if (over) ok = false;
     });
     return ok;
 }
@@ -390,20 +592,25 @@ bool manifold_without_duplicates(const Adjacency& a, const std::vector<uint32_t>
     // Duplicates: with at most two triangles per edge, a later triangle with an earlier one's vertex
     // set has that triangle across all three of its edges (and vice versa).
     if (check_duplicates)
-        for_chunks(a.num_triangles, [&](uint32_t, uint32_t begin, uint32_t end) {
-            for (uint32_t t = begin; t < end && ok.load(std::memory_order_relaxed); ++t)
-                if (nb[3 * t] != kInvalid && nb[3 * t] == nb[3 * t + 1] && nb[3 * t] == nb[3 * t + 2]) ok = false;
+        for_chunks(a.num_triangles, [=, &ok](uint32_t, uint32_t begin, uint32_t end) {
+            bool dup = false;
+            for (uint32_t t = begin; t < end; ++t)
+                dup |= nb[3 * t] != kInvalid && nb[3 * t] == nb[3 * t + 1] && nb[3 * t] == nb[3 * t + 2];
+            if (dup) ok = false;
         });
     if (!ok) return false;
-    for_chunks(a.num_vertices, [&](uint32_t, uint32_t begin, uint32_t end) {
-        for (uint32_t v = begin; v < end && ok.load(std::memory_order_relaxed); ++v)
-            if (!single_fan(v, T, a.vt_offsets.data(), a.vt_tris.data(), nb)) ok = false;
+    const uint32_t* off = a.vt_offsets.data();
+    const uint32_t* vt = a.vt_tris.data();
+    for_chunks(a.num_vertices, [=, &ok](uint32_t, uint32_t begin, uint32_t end) {
+        for (uint32_t v = begin; v < end; v += 64) {
+            if (!ok.load(std::memory_order_relaxed)) return;
+            bool fine = true;
+            for (uint32_t w = v; w < std::min(end, v + 64); ++w)
+                fine &= check_duplicates ? single_fan_no_duplicates(w, T, off, vt, nb) : single_fan(w, T, off, vt, nb);
+            if (!fine) ok = false;
+        }
     });
     return ok;
-}
-
-uint32_t src_or(const std::vector<uint32_t>& src, uint32_t v) {
-    return src.empty() ? v : src[v];
 }
 
 [[noreturn]] void input_error(const std::string& what, const std::string& where) {
@@ -419,18 +626,27 @@ void validate(const Mesh& mesh, bool check_finite) {
     const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
     const std::size_t ni = mesh.triangles.size();
     // A parallel look first; the serial loops below find the first culprit for the message.
+    // Reductions the compiler vectorizes: any index out of range, and the smallest exponent field of the
+    // complemented bits (0 exactly where a coordinate is inf or NaN, whose exponent bits are all set).
     std::atomic<bool> bad{false};
-    for_chunks(static_cast<uint32_t>(mesh.num_triangles()), [&](uint32_t, uint32_t begin, uint32_t end) {
-        bool b = false;
-        for (std::size_t i = 3ull * begin; i < 3ull * end; ++i) b |= mesh.triangles[i] >= nv;
-        if (b) bad = true;
+    const uint32_t* I = mesh.triangles.data();
+    for_chunks(static_cast<uint32_t>(mesh.num_triangles()), [I, nv, &bad](uint32_t, uint32_t begin, uint32_t end) {
+        uint32_t out_of_range = 0;
+        for (std::size_t i = 3ull * begin; i < 3ull * end; ++i) out_of_range |= I[i] >= nv;
+        if (out_of_range) bad = true;
     });
-    if (check_finite)
-        for_chunks(nv, [&](uint32_t, uint32_t begin, uint32_t end) {
-            bool b = false;
-            for (std::size_t i = 3ull * begin; i < 3ull * end; ++i) b |= !std::isfinite(mesh.positions[i]);
-            if (b) bad = true;
+    if (check_finite) {
+        const float* P = mesh.positions.data();
+        for_chunks(nv, [P, &bad](uint32_t, uint32_t begin, uint32_t end) {
+            uint32_t low = 0x7f800000u;
+            for (std::size_t i = 3ull * begin; i < 3ull * end; ++i) {
+                uint32_t u;
+                std::memcpy(&u, P + i, sizeof u);
+                low = std::min(low, ~u & 0x7f800000u);
+            }
+            if (low == 0) bad = true;
         });
+    }
     if (!bad) return;
     for (std::size_t i = 0; i < ni; ++i)
         if (mesh.triangles[i] >= nv)
@@ -489,18 +705,29 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
         std::vector<uint8_t> status;  // bit 0: kept, bit 1: repeated index
         huge_assign(status, nf, uint8_t(0));
         std::vector<uint32_t> kept(size_t(chunks) + 1, 0), repeated_kept(chunks, 0);
-        for_chunks(nf, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+        // Raw pointers by value (kept in registers across the stores); no lookup where nothing was welded.
+        const uint32_t* R = rep.welded_vertices == 0 ? nullptr : rep_of.data();
+        const bool drop_degenerate = o.drop_degenerate;
+        uint8_t* st = status.data();
+        uint32_t* kp = kept.data();
+        uint32_t* rk = repeated_kept.data();
+        for_chunks(nf, [=](uint32_t chunk, uint32_t begin, uint32_t end) {
             uint32_t k = 0, r = 0;
             for (uint32_t t = begin; t < end; ++t) {
-                const uint32_t a = rep_of[I[3 * t]], b = rep_of[I[3 * t + 1]], c = rep_of[I[3 * t + 2]];
-                const bool repeated = a == b || b == c || a == c;
-                if (o.drop_degenerate && (repeated || zero_area(P, a, b, c))) continue;
-                status[t] = uint8_t(1 | (repeated << 1));
+                uint32_t a = I[3 * t], b = I[3 * t + 1], c = I[3 * t + 2];
+                if (R) {
+                    a = R[a];
+                    b = R[b];
+                    c = R[c];
+                }
+                const bool repeated = (a == b) | (b == c) | (a == c);
+                if (drop_degenerate && (repeated || zero_area(P, a, b, c))) continue;
+                st[t] = uint8_t(1 | (repeated << 1));
                 ++k;
                 r += repeated;
             }
-            kept[chunk + 1] = k;
-            repeated_kept[chunk] = r;
+            kp[chunk + 1] = k;
+            rk[chunk] = r;
         });
         bool any_inert = false;
         for (uint32_t c = 0; c < chunks; ++c) {
@@ -522,13 +749,17 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
         } else {
         huge_assign(T, 3ull * nk, 0u);
         if (!origin_identity) huge_assign(origin, nk, 0u);
-        for_chunks(nf, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
-            uint32_t w = kept[chunk];
+        const uint32_t* RO = rep_of.data();
+        uint32_t* TO = T.data();
+        uint32_t* OR = origin_identity ? nullptr : origin.data();
+        uint8_t* IN = any_inert ? inert.data() : nullptr;
+        for_chunks(nf, [=](uint32_t chunk, uint32_t begin, uint32_t end) {
+            uint32_t w = kp[chunk];
             for (uint32_t t = begin; t < end; ++t) {
-                if (!status[t]) continue;
-                for (int c = 0; c < 3; ++c) T[3ull * w + c] = rep_of[I[3 * t + c]];
-                if (!origin_identity) origin[w] = t;
-                if (any_inert) inert[w] = status[t] >> 1;
+                if (!st[t]) continue;
+                for (int c = 0; c < 3; ++c) TO[3ull * w + c] = RO[I[3 * t + c]];
+                if (OR) OR[w] = t;
+                if (IN) IN[w] = st[t] >> 1;
                 ++w;
             }
         });
@@ -541,29 +772,39 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     std::vector<uint32_t> src;  // current vertex -> input vertex (copies point at their original)
     uint32_t ncur = nv;
     uint32_t nt = static_cast<uint32_t>(T.size() / 3);
-    // Orientation and components by breadth-first search through the kept neighbours.
+    // Orientation and components through the kept neighbours (search below: a union-find, or the
+    // orienting breadth-first search where something is to be flipped).
     std::vector<uint32_t> comp;
     std::vector<uint8_t> flip, comp_state;  // per component: bit 0 conflict, bit 1 open
     std::vector<uint32_t> comp_origin;      // a vertex of each component, origin for its volume
-    // On the fast path the search visits the triangles as triangle_components(output, its adjacency)
-    // will (same neighbour array, unless a triangle gets flipped): with_areas sums the component areas
-    // here, in that order, for the caller (the positions are the input's, src is empty).
-    std::vector<double> bfs_area;
-    auto search = [&](const uint32_t* NB, bool with_areas) {
-        huge_assign(comp, nt, kInvalid);
-        huge_assign(flip, nt, uint8_t(0));
+    // With comps_out on the fast path, the component areas for the caller, summed as
+    // triangle_components(output, its adjacency) sums them (component_areas; the positions are the
+    // input's, src is empty).
+    std::vector<double> caller_area;
+    auto search = [&](const uint32_t* NB) {
         comp_state.clear();
         comp_origin.clear();
-        bfs_area.clear();
+        caller_area.clear();
+        std::vector<uint32_t> first;
+        std::vector<uint8_t> open;
+        if (connected_components(T.data(), nt, NB, inert, true, comp, first, open)) {
+            // Consistently oriented already (the usual case): nothing to flip, no conflict, and the
+            // components come from a parallel union-find instead of the serial search.
+            huge_assign(flip, nt, uint8_t(0));
+            comp_state.resize(first.size());
+            comp_origin.resize(first.size());
+            for (std::size_t c = 0; c < first.size(); ++c) {
+                comp_state[c] = uint8_t(open[c] << 1);
+                comp_origin[c] = src_or(src, T[3ull * first[c]]);
+            }
+            return;
+        }
+        huge_assign(comp, nt, kInvalid);
+        huge_assign(flip, nt, uint8_t(0));
         // Bit 1 + i of flip[t]: the neighbour across edge i runs that edge the same way as t (found in
         // parallel, so that the serial search below reads no neighbour's corners); bit 0 is the flip.
-        // The triangle areas too, when wanted: the search only adds them up.
-        std::vector<double> tri_area;
-        if (with_areas) huge_assign(tri_area, nt, 0.0);
         for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
             const uint32_t* TT = T.data();
-            if (with_areas)
-                for (uint32_t t = begin; t < end; ++t) tri_area[t] = triangle_area(P, TT + 3ull * t);
             for (uint32_t t = begin; t < end; ++t) {
                 uint8_t bits = 0;
                 for (uint32_t i = 0; i < 3; ++i) {
@@ -582,10 +823,8 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             queue.push_back(s);
             comp[s] = id;
             uint8_t state = 0;
-            double area = 0;
             for (std::size_t qi = 0; qi < queue.size(); ++qi) {
                 const uint32_t t = queue[qi];
-                if (with_areas) area += tri_area[t];
                 for (uint32_t i = 0; i < 3; ++i) {
                     const uint32_t m = NB[3 * t + i];
                     if (m == kInvalid) {
@@ -605,7 +844,6 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             }
             comp_state.push_back(state);
             comp_origin.push_back(src_or(src, T[3ull * s]));
-            if (with_areas) bfs_area.push_back(area);
         }
         for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
             for (uint32_t t = begin; t < end; ++t) flip[t] &= 1;
@@ -616,7 +854,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
         if (at_most_two_per_edge(adj)) {
             // The (parallel) checks and the (serial) search at once; the search counts if they pass.
             tbb::parallel_invoke([&] { fast = manifold_without_duplicates(adj, T, o.drop_duplicates); },
-                                 [&] { search(adj.tri_neighbors.data(), comps_out != nullptr); });
+                                 [&] { search(adj.tri_neighbors.data()); });
         }
         searched = fast;
         if (!fast) adj = Adjacency();
@@ -731,7 +969,12 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     }  // !fast
     const uint32_t* NB = fast ? adj.tri_neighbors.data() : nbr.nb.data();
 
-    if (!searched) search(NB, false);
+    if (!searched) search(NB);
+    // The caller's component areas (fast path only, see detail::clean): in the pass below where it runs
+    // over fixed chunks, else by component_areas.
+    const bool want_areas = fast && comps_out != nullptr;
+    bool areas_done = false;
+    std::vector<double> area_c;
     // Areas, signed volumes (closed components) and flip counts, in triangle order.
     const std::size_t ncomp = comp_state.size();
     std::vector<double> comp_area(ncomp, 0), comp_volume(ncomp, 0);
@@ -763,34 +1006,76 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             if (comp_state[id] == 0) comp_volume[id] += signed_det(t, id, x);
         }
     };
-    // Few components (the usual case) and no areas wanted: the same counts from fixed chunks in
+    // Few components (the usual case): the same counts from fixed chunks in
     // parallel, the volumes summed per chunk. Only the sign of a closed component's volume is used, and
     // any order of summation is within gamma_n * sum |det| of the exact sum (Higham, Accuracy and
     // Stability, 4.2): a chunked sum beyond twice that (with a margin) has the sign the in-order sum
     // has, else the in-order loop decides after all.
-    constexpr std::size_t kFewComponents = 16;
     if (o.min_component_share > 0 || ncomp > kFewComponents || !o.orient) {
         stats_in_order();
     } else {
         const uint32_t chunks = num_chunks(nt);
         std::vector<uint32_t> size_c(std::size_t(chunks) * ncomp, 0), flips_c(std::size_t(chunks) * ncomp, 0);
         std::vector<double> vol_c(std::size_t(chunks) * ncomp, 0.0), abs_c(std::size_t(chunks) * ncomp, 0.0);
-        for_chunks(nt, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+        // The caller's component areas in the same pass, summed as component_areas sums them.
+        if (want_areas) area_c.assign(std::size_t(chunks) * ncomp, 0.0);
+        const uint32_t* C = comp.data();
+        const uint8_t* F = flip.data();
+        const uint8_t* S = comp_state.data();
+        const uint32_t* X = T.data();
+        const uint32_t* src_map = src.empty() ? nullptr : src.data();
+        // The components' origins as doubles, converted once (the same values signed_det subtracts).
+        std::vector<double> origin_d(3 * ncomp);
+        for (std::size_t id = 0; id < ncomp; ++id)
+            for (int k = 0; k < 3; ++k) origin_d[3 * id + k] = P[3ull * comp_origin[id] + k];
+        const double* OD = origin_d.data();
+        for_chunks(nt, [=, &size_c, &flips_c, &vol_c, &abs_c, &area_c](uint32_t chunk, uint32_t begin, uint32_t end) {
             const std::size_t base = std::size_t(chunk) * ncomp;
+            uint32_t* sz = size_c.data() + base;
+            uint32_t* fl = flips_c.data() + base;
+            double* vol = vol_c.data() + base;
+            double* ab = abs_c.data() + base;
+            double* ar = want_areas ? area_c.data() + base : nullptr;
             for (uint32_t t = begin; t < end; ++t) {
-                const uint32_t id = comp[t];
+                const uint32_t id = C[t];
                 if (id == kInvalid) continue;
-                ++size_c[base + id];
-                flips_c[base + id] += flip[t];
-                if (comp_state[id] == 0) {
-                    const uint32_t* tv = &T[3ull * t];
-                    const uint32_t x[3] = {src_or(src, tv[0]), src_or(src, tv[1]), src_or(src, tv[2])};
-                    const double d = signed_det(t, id, x);
-                    vol_c[base + id] += d;
-                    abs_c[base + id] += std::abs(d);
+                ++sz[id];
+                fl[id] += F[t];
+                const bool closed = S[id] == 0;
+                if (!ar && !closed) continue;
+                const uint32_t* tv = X + 3ull * t;
+                const uint32_t x[3] = {src_map ? src_map[tv[0]] : tv[0], src_map ? src_map[tv[1]] : tv[1],
+                                       src_map ? src_map[tv[2]] : tv[2]};
+                // The corners as doubles once; triangle_area and signed_det compute from exactly these.
+                double q[3][3];
+                for (int r = 0; r < 3; ++r)
+                    for (int k = 0; k < 3; ++k) q[r][k] = P[3ull * x[r] + k];
+                if (ar) {
+                    const double ux = q[1][0] - q[0][0], uy = q[1][1] - q[0][1], uz = q[1][2] - q[0][2];
+                    const double vx = q[2][0] - q[0][0], vy = q[2][1] - q[0][1], vz = q[2][2] - q[0][2];
+                    const double cx = uy * vz - uz * vy, cy = uz * vx - ux * vz, cz = ux * vy - uy * vx;
+                    ar[id] += 0.5 * std::sqrt(cx * cx + cy * cy + cz * cz);
+                }
+                if (closed) {
+                    const double* o3 = OD + 3 * id;
+                    double m[3][3];
+                    for (int r = 0; r < 3; ++r)
+                        for (int k = 0; k < 3; ++k) m[r][k] = q[r][k] - o3[k];
+                    double d = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) -
+                               m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) +
+                               m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+                    if (F[t]) d = -d;
+                    vol[id] += d;
+                    ab[id] += std::abs(d);
                 }
             }
         });
+        if (want_areas) {
+            caller_area.assign(ncomp, 0.0);
+            for (uint32_t c = 0; c < chunks; ++c)
+                for (std::size_t id = 0; id < ncomp; ++id) caller_area[id] += area_c[std::size_t(c) * ncomp + id];
+            areas_done = true;
+        }
         std::vector<double> abs_sum(ncomp, 0.0);
         for (uint32_t c = 0; c < chunks; ++c)
             for (std::size_t id = 0; id < ncomp; ++id) {
@@ -809,6 +1094,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
         }
         if (!certain) stats_in_order();
     }
+    if (want_areas && !areas_done) caller_area = component_areas(P, T.data(), nt, src, comp, ncomp);
     // Per component: 0 keep the search's orientation, 1 invert it, 2 leave the input as it is.
     std::vector<uint8_t> action(ncomp, 0);
     for (std::size_t c = 0; c < ncomp; ++c) {
@@ -824,17 +1110,22 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             action[c] = 2ull * comp_flips[c] > comp_size[c];  // open (or flat): fewest flips
         }
     }
-    std::vector<uint32_t> flipped_in_chunk(num_chunks(nt), 0);
-    for_chunks(nt, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
-        uint32_t n = 0;
-        for (uint32_t t = begin; t < end; ++t) {
-            if (comp[t] != kInvalid) flip[t] = action[comp[t]] == 2 ? 0 : flip[t] ^ action[comp[t]];
-            n += flip[t];
-        }
-        flipped_in_chunk[chunk] = n;
-    });
+    // Nothing flipped by the search and no component inverted (the usual case): flip stays all 0.
+    bool none_flipped = true;
+    for (std::size_t c = 0; c < ncomp; ++c) none_flipped &= action[c] != 1 && comp_flips[c] == 0;
     uint64_t flipped = 0;
-    for (uint32_t n : flipped_in_chunk) flipped += n;
+    if (!none_flipped) {
+        std::vector<uint32_t> flipped_in_chunk(num_chunks(nt), 0);
+        for_chunks(nt, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+            uint32_t n = 0;
+            for (uint32_t t = begin; t < end; ++t) {
+                if (comp[t] != kInvalid) flip[t] = action[comp[t]] == 2 ? 0 : flip[t] ^ action[comp[t]];
+                n += flip[t];
+            }
+            flipped_in_chunk[chunk] = n;
+        });
+        for (uint32_t n : flipped_in_chunk) flipped += n;
+    }
     rep.components = comp_area.size();
 
     // Small components go; everything else keeps its order.
@@ -887,9 +1178,15 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     const uint32_t* vo = lists ? adj.vt_offsets.data() : nullptr;
     bool identity = false;
     if (lists && src.empty()) {
-        identity = true;
-        for (uint32_t v = 0; v < ncur && identity; ++v)
-            identity = rep_of[v] == v && (vo[v + 1] > vo[v] || !o.drop_unreferenced);
+        std::atomic<bool> all{true};
+        const uint32_t* R = rep_of.data();
+        const bool keep_unreferenced = !o.drop_unreferenced;
+        for_chunks(ncur, [=, &all](uint32_t, uint32_t begin, uint32_t end) {
+            bool fine = true;
+            for (uint32_t v = begin; v < end; ++v) fine &= R[v] == v && (vo[v + 1] > vo[v] || keep_unreferenced);
+            if (!fine) all = false;
+        });
+        identity = all;
     }
     uint32_t nout = 0;
     if (identity) {
@@ -938,18 +1235,26 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     if (adj_out && fast && !any_drop) {
         // The output is T with some triangles flipped and the vertices renumbered in order (the ones
         // dropped have no triangles), so T's adjacency carries over: edges keep their numbers.
-        for (uint32_t t = 0; t < nt; ++t)
-            if (flip[t]) {
-                // (a, b, c) -> (a, c, b): the new edge 0 is the old edge 2 and vice versa.
-                std::swap(adj.tri_edges[3 * t], adj.tri_edges[3 * t + 2]);
-                std::swap(adj.tri_neighbors[3 * t], adj.tri_neighbors[3 * t + 2]);
-            }
+        if (rep.flipped_triangles > 0)
+            for_chunks(nt, [&](uint32_t, uint32_t begin, uint32_t end) {
+                for (uint32_t t = begin; t < end; ++t)
+                    if (flip[t]) {
+                        // (a, b, c) -> (a, c, b): the new edge 0 is the old edge 2 and vice versa.
+                        std::swap(adj.tri_edges[3 * t], adj.tri_edges[3 * t + 2]);
+                        std::swap(adj.tri_neighbors[3 * t], adj.tri_neighbors[3 * t + 2]);
+                    }
+            });
         if (nout != nv) {
+            // In place and in order: new_id[v] <= v, so no entry is overwritten before it is read.
             for (uint32_t v = 0; v < nv; ++v)
                 if (new_id[v] != kInvalid) adj.vt_offsets[new_id[v]] = adj.vt_offsets[v];
             adj.vt_offsets[nout] = adj.vt_offsets[nv];
             adj.vt_offsets.resize(size_t(nout) + 1);
-            for (uint32_t& x : adj.edge_verts) x = new_id[x];
+            uint32_t* E = adj.edge_verts.data();
+            const uint32_t* N = new_id.data();
+            for_chunks(adj.num_edges, [E, N](uint32_t, uint32_t begin, uint32_t end) {
+                for (std::size_t i = 2ull * begin; i < 2ull * end; ++i) E[i] = N[E[i]];
+            });
             adj.num_vertices = nout;
         }
         *adj_out = std::move(adj);
@@ -959,7 +1264,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
         if (fast && !any_drop && rep.flipped_triangles == 0) {
             comps_out->count = static_cast<uint32_t>(ncomp);
             comps_out->of_triangle = std::move(comp);
-            comps_out->area = std::move(bfs_area);
+            comps_out->area = std::move(caller_area);
         }
     }
     return res;
@@ -967,35 +1272,16 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
 
 namespace {
 
-// Breadth-first search through nb (3 per triangle, kInvalid for none): component id per triangle in
-// order of first triangles, and each component's area.
+// Components through nb (3 per triangle, kInvalid for none): component id per triangle in order of
+// first triangles, and each component's area.
 Components components_from_neighbours(const Mesh& mesh, const uint32_t* nb) {
     const uint32_t nt = static_cast<uint32_t>(mesh.num_triangles());
-    const uint32_t* T = mesh.triangles.data();
     Components c;
-    huge_assign(c.of_triangle, nt, kInvalid);
-    std::vector<uint32_t> queue;
-    huge_reserve(queue, nt);
-    for (uint32_t s = 0; s < nt; ++s) {
-        if (c.of_triangle[s] != kInvalid) continue;
-        const uint32_t id = c.count++;
-        double area = 0;
-        queue.clear();
-        queue.push_back(s);
-        c.of_triangle[s] = id;
-        for (std::size_t qi = 0; qi < queue.size(); ++qi) {
-            const uint32_t t = queue[qi];
-            area += triangle_area(mesh.positions.data(), T + 3ull * t);
-            for (uint32_t i = 0; i < 3; ++i) {
-                const uint32_t m = nb[3 * t + i];
-                if (m != kInvalid && c.of_triangle[m] == kInvalid) {
-                    c.of_triangle[m] = id;
-                    queue.push_back(m);
-                }
-            }
-        }
-        c.area.push_back(area);
-    }
+    std::vector<uint32_t> first;
+    std::vector<uint8_t> open;
+    connected_components(mesh.triangles.data(), nt, nb, {}, false, c.of_triangle, first, open);
+    c.count = static_cast<uint32_t>(first.size());
+    c.area = component_areas(mesh.positions.data(), mesh.triangles.data(), nt, {}, c.of_triangle, c.count);
     return c;
 }
 

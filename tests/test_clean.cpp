@@ -707,6 +707,103 @@ TEST(Clean, FastPathMatchesGeneralPath) {
     EXPECT_EQ(comps.count, 0u);
 }
 
+// Components come from a parallel union-find (and, on consistently oriented meshes, clean's
+// orientation too): checked against a plain breadth-first search of the test's own, with the parts'
+// triangles interleaved so that components meet in every chunk, for 1, a few (chunked area sums) and
+// many (more than 16: summed in triangle order) parts. Flips: 1 turns one part inside out (still
+// consistent: the union-find, then that component inverted), 2 besides flips one triangle of the
+// first part (inconsistent: clean's orienting search runs instead).
+TEST(Clean, ComponentsOfInterleavedParts) {
+    for (uint32_t parts : {1u, 5u, 40u}) {
+        for (int flips : {0, 1, 2}) {
+            SCOPED_TRACE(std::to_string(parts) + " parts, flips " + std::to_string(flips));
+            Mesh m;
+            std::vector<Mesh> pieces;
+            uint64_t flipped = 0;
+            for (uint32_t p = 0; p < parts; ++p) {
+                pieces.push_back(make_sphere(parts == 1 ? 60000 : 3000, 0.5, p + 1));
+                Mesh& q = pieces.back();
+                for (std::size_t i = 0; i < q.positions.size(); i += 3) q.positions[i] += 3.0f * p;
+                if (flips >= 1 && p == parts / 2) {
+                    for (std::size_t t = 0; t < q.num_triangles(); ++t) std::swap(q.triangles[3 * t + 1], q.triangles[3 * t + 2]);
+                    flipped += q.num_triangles();
+                }
+                if (flips == 2 && p == 0) {
+                    std::swap(q.triangles[3 * 7 + 1], q.triangles[3 * 7 + 2]);
+                    flipped += p == parts / 2 ? -1 : 1;  // (one part only: that triangle is then right already)
+                }
+            }
+            // Round-robin over the parts' triangles.
+            std::vector<uint32_t> base;
+            for (const Mesh& p : pieces) {
+                base.push_back(static_cast<uint32_t>(m.num_vertices()));
+                m.positions.insert(m.positions.end(), p.positions.begin(), p.positions.end());
+            }
+            for (std::size_t k = 0;; ++k) {
+                bool any = false;
+                for (uint32_t p = 0; p < parts; ++p)
+                    if (k < pieces[p].num_triangles()) {
+                        any = true;
+                        const uint32_t* v = &pieces[p].triangles[3 * k];
+                        add_triangle(m, base[p] + v[0], base[p] + v[1], base[p] + v[2]);
+                    }
+                if (!any) break;
+            }
+            // Reference: breadth-first search through edges of exactly two triangles.
+            const uint32_t nt = static_cast<uint32_t>(m.num_triangles());
+            std::vector<std::pair<uint64_t, uint32_t>> he;
+            for (uint32_t t = 0; t < nt; ++t)
+                for (int i = 0; i < 3; ++i) {
+                    const uint32_t a = m.triangles[3 * t + i], b = m.triangles[3 * t + (i + 1) % 3];
+                    he.push_back({uint64_t(std::min(a, b)) << 32 | std::max(a, b), t});
+                }
+            std::sort(he.begin(), he.end());
+            std::vector<std::vector<uint32_t>> nb(nt);
+            for (std::size_t i = 0; i + 1 < he.size(); ++i)
+                if (he[i].first == he[i + 1].first && (i + 2 == he.size() || he[i + 2].first != he[i].first) &&
+                    (i == 0 || he[i - 1].first != he[i].first)) {
+                    nb[he[i].second].push_back(he[i + 1].second);
+                    nb[he[i + 1].second].push_back(he[i].second);
+                }
+            std::vector<uint32_t> want(nt, UINT32_MAX);
+            uint32_t count = 0;
+            for (uint32_t s = 0; s < nt; ++s) {
+                if (want[s] != UINT32_MAX) continue;
+                std::vector<uint32_t> q{s};
+                want[s] = count;
+                for (std::size_t i = 0; i < q.size(); ++i)
+                    for (uint32_t x : nb[q[i]])
+                        if (want[x] == UINT32_MAX) want[x] = count, q.push_back(x);
+                ++count;
+            }
+            ASSERT_EQ(count, parts);
+            for (int threads : {1, 2}) {
+                tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+                const Components c = triangle_components(m);
+                EXPECT_EQ(c.count, parts);
+                EXPECT_EQ(c.of_triangle, want);
+                double sum = 0;
+                for (double a : c.area) sum += a;
+                EXPECT_NEAR(sum, area(m), 1e-9 * area(m));
+                Adjacency adj;
+                Components comps;
+                const CleanResult r = detail::clean(m, {}, &adj, &comps);
+                EXPECT_EQ(r.report.components, parts);
+                EXPECT_EQ(r.report.flipped_triangles, flipped);
+                EXPECT_GT(signed_volume(r.mesh), 0.0);
+                const Check ch = check(r.mesh);
+                EXPECT_TRUE(ch.ok());
+                EXPECT_EQ(ch.inconsistent_edges, 0u);
+                if (flipped == 0) {
+                    EXPECT_EQ(comps.count, parts);
+                    EXPECT_EQ(comps.of_triangle, want);
+                    EXPECT_EQ(comps.area, c.area);  // same order of summation, so exactly equal
+                }
+            }
+        }
+    }
+}
+
 TEST(Refine, SubdividesToMinimum) {
     const Mesh m = make_sphere(1000, 0.5);
     const uint64_t nt = m.num_triangles();
