@@ -114,7 +114,15 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
         const uint32_t t3 = h / 3 * 3;  // the half-edge's triangle's first corner
         return std::max(T[h], T[h - t3 == 2 ? t3 : h + 1]);
     };
-    tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t c) {
+    // Raw pointers captured by value: through captured references every store made the compiler reload
+    // the vectors' data pointers in the inner loops (clean, which builds this, -8% instructions on the
+    // 1M torus; the adjacency is identical).
+    const uint32_t* VO = a.vt_offsets.data();
+    const uint32_t* VT = a.vt_tris.data();
+    uint32_t* ET = a.et_tris.data();
+    const uint32_t* OFF = off.data();
+    uint32_t* FE = first_edge.data();
+    tbb::parallel_for(uint32_t(0), chunks, [=](uint32_t c) {
         const uint32_t v0 = c * kAdjGrain;
         const uint32_t v1 = static_cast<uint32_t>(std::min<uint64_t>(nv, uint64_t(v0) + kAdjGrain));
         // Keys on the stack for the usual bucket (a vertex of valence up to ~40), else on the heap.
@@ -123,37 +131,39 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
         std::vector<uint64_t> big;
         uint32_t count = 0;
         for (uint32_t v = v0; v < v1; ++v) {
-            const uint32_t kb = a.vt_offsets[v], ke = a.vt_offsets[v + 1];
+            const uint32_t kb = VO[v], ke = VO[v + 1];
             uint64_t* keys = local;
             if (3 * std::size_t(ke - kb) > kLocal) {
                 big.resize(3 * std::size_t(ke - kb));
                 keys = big.data();
             }
             std::size_t n = 0;
-            for (uint32_t k = kb; k < ke; ++k) {
-                const uint32_t t = a.vt_tris[k];
-                const uint32_t x[3] = {T[3 * t], T[3 * t + 1], T[3 * t + 2]};
-                for (uint32_t i = 0; i < 3; ++i) {
-                    const uint32_t p = x[i], q = x[i == 2 ? 0 : i + 1];
-                    if (std::min(p, q) != v) continue;
-                    const uint64_t key = uint64_t(std::max(p, q)) << 32 | (3 * t + i);
-                    // Insertion sort: buckets hold ~6 entries, arriving in half-edge order.
-                    std::size_t j = n++;
-                    while (j > 0 && keys[j - 1] > key) {
-                        keys[j] = keys[j - 1];
-                        --j;
-                    }
-                    keys[j] = key;
+            auto insert = [&](uint32_t p, uint32_t q, uint32_t h) {
+                if (std::min(p, q) != v) return;
+                const uint64_t key = uint64_t(std::max(p, q)) << 32 | h;
+                // Insertion sort: buckets hold ~6 entries, arriving in half-edge order.
+                std::size_t j = n++;
+                while (j > 0 && keys[j - 1] > key) {
+                    keys[j] = keys[j - 1];
+                    --j;
                 }
+                keys[j] = key;
+            };
+            for (uint32_t k = kb; k < ke; ++k) {
+                const uint32_t t = VT[k];
+                const uint32_t x0 = T[3 * t], x1 = T[3 * t + 1], x2 = T[3 * t + 2];
+                insert(x0, x1, 3 * t);
+                insert(x1, x2, 3 * t + 1);
+                insert(x2, x0, 3 * t + 2);
             }
-            const uint32_t b = off[v];
-            assert(b + n == off[v + 1]);
+            const uint32_t b = OFF[v];
+            assert(b + n == OFF[v + 1]);
             for (std::size_t i = 0; i < n; ++i) {
-                a.et_tris[b + i] = static_cast<uint32_t>(keys[i]);
+                ET[b + i] = static_cast<uint32_t>(keys[i]);
                 count += i == 0 || (keys[i] >> 32) != (keys[i - 1] >> 32);
             }
         }
-        first_edge[c + 1] = count;
+        FE[c + 1] = count;
     });
     for (uint32_t c = 0; c < chunks; ++c) first_edge[c + 1] += first_edge[c];
     const uint32_t ne = first_edge[chunks];
@@ -164,30 +174,34 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
     // pass (a separate pass over the half-edges, reading each edge's triangles back, was a fifth of
     // the build).
     huge_assign(a.tri_neighbors, nh, kInvalid);
-    tbb::parallel_for(uint32_t(0), chunks, [&](uint32_t c) {
+    uint32_t* EV = a.edge_verts.data();
+    uint32_t* EO = a.et_offsets.data();
+    uint32_t* TE = a.tri_edges.data();
+    uint32_t* TN = a.tri_neighbors.data();
+    tbb::parallel_for(uint32_t(0), chunks, [=](uint32_t c) {
         const uint32_t v0 = c * kAdjGrain;
         const uint32_t v1 = static_cast<uint32_t>(std::min<uint64_t>(nv, uint64_t(v0) + kAdjGrain));
-        uint32_t edge = first_edge[c];
+        uint32_t edge = FE[c];
         for (uint32_t v = v0; v < v1; ++v) {
-            const uint32_t b = off[v], e = off[v + 1];
-            uint32_t next_hv = b < e ? higher(a.et_tris[b]) : 0;
+            const uint32_t b = OFF[v], e = OFF[v + 1];
+            uint32_t next_hv = b < e ? higher(ET[b]) : 0;
             for (uint32_t i = b; i < e;) {
                 // One edge: the run of equal higher vertices, its half-edges ascending.
-                const uint32_t h0 = a.et_tris[i], hv = next_hv;
+                const uint32_t h0 = ET[i], hv = next_hv;
                 uint32_t j = i + 1;
-                while (j < e && (next_hv = higher(a.et_tris[j])) == hv) ++j;
-                a.edge_verts[2ull * edge] = v;
-                a.edge_verts[2ull * edge + 1] = hv;
-                a.et_offsets[edge] = i;
+                while (j < e && (next_hv = higher(ET[j])) == hv) ++j;
+                EV[2ull * edge] = v;
+                EV[2ull * edge + 1] = hv;
+                EO[edge] = i;
                 // Neighbours across a manifold edge of two distinct triangles; degenerate edges (a == b)
                 // inside one triangle have degree 1 per triangle, and two half-edges of the same triangle
                 // on one edge are not a neighbour relation.
-                const uint32_t t0 = h0 / 3, t1 = j == i + 2 ? a.et_tris[i + 1] / 3 : t0;
+                const uint32_t t0 = h0 / 3, t1 = j == i + 2 ? ET[i + 1] / 3 : t0;
                 for (uint32_t k = i; k < j; ++k) {
-                    const uint32_t h = a.et_tris[k];
-                    a.tri_edges[h] = edge;
-                    a.tri_neighbors[h] = t0 == t1 ? kInvalid : h / 3 == t0 ? t1 : t0;
-                    a.et_tris[k] = h / 3;
+                    const uint32_t h = ET[k];
+                    TE[h] = edge;
+                    TN[h] = t0 == t1 ? kInvalid : h / 3 == t0 ? t1 : t0;
+                    ET[k] = h / 3;
                 }
                 ++edge;
                 i = j;
