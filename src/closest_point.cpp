@@ -617,11 +617,18 @@ ClosestPointIndex::HitD ClosestPointIndex::closest_within(const double p[3], dou
     return hit;
 }
 
+void ClosestPointIndex::prepare_walks() const {
+    Impl& m = *impl_;
+    // Isolated: the build runs parallel tasks, and a thread waiting for them must not pick up another
+    // walk of the caller's loop (a second call_once on the same flag from the same thread).
+    std::call_once(m.vt_once, [&] { tbb::this_task_arena::isolate([&] { m.gather_vertex_triangles(); }); });
+}
+
 ClosestPointIndex::HitD ClosestPointIndex::closest_walk(const double p[3], uint32_t start,
                                                         double radius) const {
     Impl& m = *impl_;
     if (start >= m.nf || !(radius >= 0)) return closest_within(p, radius);
-    std::call_once(m.vt_once, [&] { m.gather_vertex_triangles(); });
+    prepare_walks();
     double best[3], bary[3];
     uint32_t cur = start;
     double d2 = m.to_triangle(p, cur, best, bary);

@@ -70,6 +70,9 @@ public:
     /// the walk is long, or its point is farther than radius. Thread-safe; the vertex -> triangle
     /// lists are built on the first call.
     HitD closest_walk(const double p[3], uint32_t start, double radius) const;
+    /// Builds the vertex -> triangle lists closest_walk() needs now (else its first call does): call it
+    /// before a parallel loop of walks, so that the other threads do not wait on the build.
+    void prepare_walks() const;
 
     /// Nearest point within `radius` of p on the boundary of the indexed mesh (its edges with one
     /// triangle); triangle == kInvalid if there is none, else the boundary edge's triangle. Thread-safe;

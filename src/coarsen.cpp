@@ -498,9 +498,12 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // Borrowing `work`'s arrays (it outlives the index, unchanged): no copy (12 to 18 B per triangle).
     ClosestPointIndex index(work, IndexQuality::low, ClosestPointIndex::Borrow{});
     Mesh out = std::move(dual.mesh);
+    // The input triangle under each placed vertex: improve's first warm starts (improve checks them, so
+    // the vertices the lines below move elsewhere are simply looked up again).
+    std::vector<uint32_t> feet;
     {
         std::vector<float> placed = place_vertices(work, options.items, dual.cluster_of_item, n, options.placement,
-                                                   &index, options.threads);
+                                                   &index, options.threads, &feet);
         // A cluster can end without items where the dual fell back to contracting the input (its vertex
         // is then an input vertex the contraction kept): keep the dual's own position for it.
         std::vector<uint8_t> has_items(n, 0);
@@ -531,7 +534,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
         // there and is better than holding them: mean min angle +0.07 to +0.2 degree on bunny_zipper,
         // face_scan, camelhead and lion at N = 300 and 2000, the Hausdorff distance within 0.005%.
         iopt.slide_boundaries = true;
-        ImproveStats is = improve_mesh(out, index, iopt, options.threads);
+        ImproveStats is = improve_mesh(out, index, iopt, options.threads, &feet);
         st.flips = is.flips;
         st.smoothing_steps = is.smoothing_steps;
     }

@@ -190,8 +190,8 @@ struct CornerTable {
 class Improver {
 public:
     // Runs inside the caller's task arena (improve_mesh), so it needs no thread count of its own.
-    Improver(Mesh& m, const ClosestPointIndex& index, const ImproveOptions& opt) : m_(m), index_(index), opt_(opt) {
-    }
+    Improver(Mesh& m, const ClosestPointIndex& index, const ImproveOptions& opt, const std::vector<uint32_t>* seeds)
+        : m_(m), index_(index), opt_(opt), seeds_(seeds) {}
 
     V3 pos(uint32_t v) const {
         const float* p = m_.positions.data() + 3 * std::size_t(v);
@@ -535,8 +535,14 @@ public:
                     });
             }
             for (uint32_t i : flipped) {
-                const uint32_t c0 = active[i], n0 = next_corner(c0), p0 = prev_corner(c0);
-                touched[T[c0]] = touched[T[n0]] = touched[T[p0]] = touched[T[ct.opp[n0]]] = 0;
+                const uint32_t c0 = active[i], n0 = next_corner(c0), p0 = prev_corner(c0), n1 = ct.opp[n0];
+                touched[T[c0]] = touched[T[n0]] = touched[T[p0]] = touched[T[n1]] = 0;
+                // For refresh_vertex_triangles(): t0 = (c, a, d) and t1 = (d, b, c) now, so c gained t1,
+                // d gained t0, a and b each lost one.
+                vt_log_.push_back(uint64_t(T[c0]) << 32 | (n1 / 3));
+                vt_log_.push_back(uint64_t(T[p0]) << 32 | (c0 / 3));
+                vt_log_.push_back(uint64_t(T[n0]) << 32 | kInvalid);
+                vt_log_.push_back(uint64_t(T[n1]) << 32 | kInvalid);
             }
             // Distinct already (marked): in corner order by a scan of the marks when many (the first
             // round of a call can gather a million), else by a sort.
@@ -631,7 +637,9 @@ public:
     // a move's cost), only the normals follow the new positions.
     // The check of the new positions below leaves their triangle normals, areas and corner sums for
     // the next call (the same expressions, so the same bits).
-    uint64_t smooth_step(const CornerTable& ct, bool project, bool again = false) {
+    // `check` false (a move followed by another of the same step): no fold check; the next move's
+    // check covers both, against the positions, drifts and normals from before this one.
+    uint64_t smooth_step(const CornerTable& ct, bool project, bool again = false, bool check = true) {
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
         const std::vector<uint32_t>& T = m_.triangles;
@@ -640,9 +648,11 @@ public:
         std::vector<uint32_t>& vt_off = B.vt_off;
         std::vector<uint32_t>& vt = B.vt;
         again = again && vt_off.size() == std::size_t(nv) + 1 && B.kind.size() == nv;
+        const bool after_unchecked = again && unchecked_;
+        unchecked_ = !check;
         // The lists follow the triangles only: kept while no edge flipped since they were built.
         if (!again && (vt_epoch_ != flip_epoch_ || vt_off.size() != std::size_t(nv) + 1)) {
-            build_vertex_triangles(m_, vt_off, vt);
+            refresh_vertex_triangles();
             vt_epoch_ = flip_epoch_;
         }
 
@@ -769,8 +779,12 @@ public:
         crease_nb_.resize(2 * std::size_t(nv));
         parallel(nv, [&](uint32_t v) {
             const std::size_t i3 = 3 * std::size_t(v);
-            for (std::size_t k = i3; k < i3 + 3; ++k) old[k] = next[k] = m_.positions[k];
-            old_drift[v] = drift_[v];
+            if (after_unchecked) {
+                for (std::size_t k = i3; k < i3 + 3; ++k) next[k] = m_.positions[k];
+            } else {
+                for (std::size_t k = i3; k < i3 + 3; ++k) old[k] = next[k] = m_.positions[k];
+                old_drift[v] = drift_[v];
+            }
             held[v] = ridge[v] = 0;
             crease_nb_[2 * std::size_t(v)] = crease_nb_[2 * std::size_t(v) + 1] = kInvalid;
             if (kind[v] == 2 || vt_off[v] == vt_off[v + 1]) {
@@ -985,6 +999,21 @@ public:
 
         // Undo moves that turn a triangle against the surface (over 60 degrees from its vertices' old
         // normals) or make it a sliver it was not; repeat, as undoing one move can spoil another.
+        if (!check) {
+            // Unchecked (see run()): only the triangle normals, areas and corner sums of the new
+            // positions, for the next move, and the normals of the old ones for its check.
+            m_.positions.swap(next);
+            parallel(nf, [&](uint32_t t) {
+                V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
+                tn[t] = cross(b - a, c - a);
+                tarea[t] = 0.5 * norm(tn[t]);
+                if (laplacian) tsum[t] = a + b + c;
+            });
+            B.vn0 = vn;
+            tn_kept_ = true;
+            return 0;
+        }
+        const std::vector<V3>& vref = after_unchecked ? B.vn0 : vn;
         const double slim = 0.5 * kReliableAngle;
         uint64_t reverted = 0;
         std::vector<uint8_t>& bad = B.bad;
@@ -994,7 +1023,7 @@ public:
             parallel(nf, [&](uint32_t t) {
                 uint32_t i = T[3 * t], j = T[3 * t + 1], k = T[3 * t + 2];
                 V3 a = pos(i), b = pos(j), c = pos(k);
-                V3 nn = cross(b - a, c - a), ref = vn[i] + vn[j] + vn[k];
+                V3 nn = cross(b - a, c - a), ref = vref[i] + vref[j] + vref[k];
                 const double lnn = norm(nn);
                 double l = lnn * norm(ref);
                 {
@@ -1032,6 +1061,64 @@ public:
         return reverted;
     }
 
+    // sb_'s vertex -> triangle lists (ascending, as build_vertex_triangles gives them) for the current
+    // triangles: rebuilt from the last lists and the flips since (vt_log_), only the flipped quads'
+    // vertices' lists changing (their old list and gains, kept where the triangle still has the
+    // vertex), the others copied. A full build after every flip call was 3% of the clean-up's
+    // instructions at torus 1M -> 100k (10 builds).
+    void refresh_vertex_triangles() {
+        const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
+        std::vector<uint32_t>& off = sb_.vt_off;
+        std::vector<uint32_t>& vt = sb_.vt;
+        if (off.size() != std::size_t(nv) + 1) {
+            build_vertex_triangles(m_, off, vt);
+            vt_log_.clear();
+            return;
+        }
+        const std::vector<uint32_t>& T = m_.triangles;
+        std::sort(vt_log_.begin(), vt_log_.end());
+        std::vector<uint32_t>& noff = vt_new_off_;
+        std::vector<uint32_t>& nvt = vt_new_;
+        noff.resize(std::size_t(nv) + 1);
+        nvt.clear();
+        nvt.reserve(vt.size());
+        std::vector<uint32_t> tmp;
+        std::size_t li = 0;
+        uint32_t copied_from = 0;  // vertices [copied_from, v) are unchanged and not copied yet
+        auto flush = [&](uint32_t v) {
+            const int64_t shift = int64_t(nvt.size()) - int64_t(off[copied_from]);
+            nvt.insert(nvt.end(), vt.begin() + off[copied_from], vt.begin() + off[v]);
+            for (uint32_t w = copied_from; w < v; ++w) noff[w] = static_cast<uint32_t>(int64_t(off[w]) + shift);
+        };
+        while (li < vt_log_.size()) {
+            const uint32_t v = static_cast<uint32_t>(vt_log_[li] >> 32);
+            flush(v);
+            tmp.assign(vt.begin() + off[v], vt.begin() + off[v + 1]);
+            for (; li < vt_log_.size() && (vt_log_[li] >> 32) == v; ++li) {
+                const uint32_t t = static_cast<uint32_t>(vt_log_[li]);
+                if (t != kInvalid) tmp.push_back(t);
+            }
+            std::sort(tmp.begin(), tmp.end());
+            tmp.erase(std::unique(tmp.begin(), tmp.end()), tmp.end());
+            noff[v] = static_cast<uint32_t>(nvt.size());
+            for (uint32_t t : tmp)
+                if (T[3 * std::size_t(t)] == v || T[3 * std::size_t(t) + 1] == v || T[3 * std::size_t(t) + 2] == v)
+                    nvt.push_back(t);
+            copied_from = v + 1;
+        }
+        flush(nv);
+        noff[nv] = static_cast<uint32_t>(nvt.size());
+        assert(nvt.size() == vt.size());
+        off.swap(noff);
+        vt.swap(nvt);
+        vt_log_.clear();
+#ifndef NDEBUG
+        std::vector<uint32_t> full_off, full_vt;
+        build_vertex_triangles(m_, full_off, full_vt);
+        assert(full_off == off && full_vt == vt);
+#endif
+    }
+
     // Smallest-angle polish of the worst spots (after the smoothing, which evens the triangles out on
     // average but leaves a few poor ones where valences or held vertices disagree with it): each free
     // vertex with a triangle under polish_angle_deg is moved, in its tangent plane, to the point that
@@ -1050,7 +1137,7 @@ public:
         std::vector<uint32_t>& vt_off = sb_.vt_off;
         std::vector<uint32_t>& vt = sb_.vt;
         if (vt_epoch_ != flip_epoch_ || vt_off.size() != std::size_t(nv) + 1) {
-            build_vertex_triangles(m_, vt_off, vt);
+            refresh_vertex_triangles();
             vt_epoch_ = flip_epoch_;
         }
         std::vector<double> tmin(nf);
@@ -1315,12 +1402,26 @@ public:
             // Seeds of the warm-started projections: the placed vertices are on the input (placement
             // projects them), so a query within a tiny radius (a few BVH nodes) names their triangle;
             // the first projection was otherwise a full point query per vertex.
+            // The caller's seeds (placement's feet) are checked and kept when within that radius: the
+            // queries cost 2000 instructions each (a few BVH levels), the check a triangle's distance.
             const double tiny = 1e-5 * index_.diagonal();
+            const bool seeded = seeds_ && seeds_->size() == nv;
+            const uint32_t nt = static_cast<uint32_t>(index_.num_triangles());
             parallel(nv, [&](uint32_t v) {
                 V3 p = pos(v);
                 double pd[3] = {p.x, p.y, p.z};
+                const uint32_t s = seeded ? (*seeds_)[v] : kInvalid;
+                if (s < nt) {
+                    double a[3], b[3], c[3], q[3];
+                    index_.triangle(s, a, b, c);
+                    if (closest_point_on_triangle(pd, a, b, c, q) <= tiny * tiny) {
+                        last_tri_[v] = s;
+                        return;
+                    }
+                }
                 last_tri_[v] = index_.closest_within(pd, tiny).triangle;
             });
+            index_.prepare_walks();
         }
         auto clock = [] {
             return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -1343,8 +1444,11 @@ public:
             double s0 = clock();
             const bool project = (s + 1) % every == 0 || s + 1 == opt_.smoothing_steps;
             const uint32_t moves = std::max(1u, opt_.moves_per_step);
+            // One fold check per step, after its last move (undoing, where a triangle folded, all the
+            // step's moves of its vertices): the check of every move was a sixth of the clean-up's
+            // instructions at torus 1M -> 100k, and undoing is rare (none there).
             for (uint32_t k = 0; k < moves; ++k)
-                st.reverted_moves += smooth_step(ct, project && k + 1 == moves, k > 0);
+                st.reverted_moves += smooth_step(ct, project && k + 1 == moves, k > 0, k + 1 == moves);
             st.seconds_smooth += clock() - s0;
             ++st.smoothing_steps;
             st.fixed_vertices = fixed_count_;
@@ -1371,10 +1475,12 @@ private:
     Mesh& m_;
     const ClosestPointIndex& index_;
     ImproveOptions opt_;
+    const std::vector<uint32_t>* seeds_;
     uint32_t fixed_count_ = 0;
     // Count of flip rounds that flipped, and its value when sb_'s vertex -> triangle lists were built.
     uint64_t flip_epoch_ = 0, vt_epoch_ = ~uint64_t(0);
     bool has_open_corners_ = true;  // some corner has no opposite (boundary, non-manifold, misoriented)
+    bool unchecked_ = false;  // the last smooth_step() left its fold check to the next one
     bool tn_kept_ = false;  // sb_'s tn, tarea, tsum are those of the current positions (but tri_dirty_)
     std::vector<uint8_t> tri_dirty_;  // triangles flipped since sb_'s tn, tarea, tsum were computed
     std::vector<uint8_t> input_crease_;
@@ -1384,12 +1490,16 @@ private:
     std::vector<uint32_t> crease_nb_;  // last smoothing step: the two crease neighbours of a kind-1 vertex
     struct SmoothBuffers {
         std::vector<uint32_t> vt_off, vt, bnb;
-        std::vector<V3> tn, vn, tsum;
+        std::vector<V3> tn, vn, tsum, vn0;
         std::vector<double> tarea, old_drift;
         std::vector<uint8_t> fixed, bcount, kind, held, ridge, bad;
         std::vector<float> old, next;
     } sb_;
     std::vector<uint32_t> last_tri_;  // input triangle of each vertex's last projection (warm start)
+    // Flips since sb_'s vertex -> triangle lists were built: (vertex << 32 | triangle it gained, or
+    // kInvalid for one that lost a triangle); and the refresh's output buffers.
+    std::vector<uint64_t> vt_log_;
+    std::vector<uint32_t> vt_new_off_, vt_new_;
     std::vector<double> drift_;  // length of the tangential moves of each vertex since its last projection
     // flip_rounds() scratch, kept across calls.
     std::unique_ptr<std::atomic<uint64_t>[]> vmax_;
@@ -1412,8 +1522,8 @@ private:
 }  // namespace
 
 ImproveStats improve_mesh(Mesh& coarse, const ClosestPointIndex& input_index, const ImproveOptions& opt,
-                          int threads) {
-    Improver imp(coarse, input_index, opt);
+                          int threads, const std::vector<uint32_t>* seeds) {
+    Improver imp(coarse, input_index, opt, seeds);
     ImproveStats st;
     run_in_arena(threads, [&] { st = imp.run(); });
     return st;

@@ -3,6 +3,7 @@
 // quality without changing the vertex count or the topology.
 
 #include <cstdint>
+#include <vector>
 
 #include "closest_point.hpp"
 #include "meshcvd/mesh.hpp"
@@ -56,7 +57,12 @@ struct ImproveOptions {
     /// +0.002-0.003 of Q avg, elephant's min angle 29.1 -> 34.6, igea's 33.3 -> 32.9, Hausdorff within
     /// +0.04% of the diagonal except dragon (0.96% -> 1.06%, ACVD 1.80%); torus 1M -> 100k: 52.87 ->
     /// 53.42 degrees. Improve instructions (callgrind, 1 thread, against 1 move at weight 0.6): dragon
-    /// -> 20000 +31%, torus 1M -> 10000 +27%, -> 100000 +26%.
+    /// -> 20000 +31%, torus 1M -> 10000 +27%, -> 100000 +26%. The fold check (moves that turn a
+    /// triangle over are undone) runs once per step, after its last move, and undoes all of the step's
+    /// moves of the vertices it blames: measured against a check after each move, on the seven shared
+    /// cases mean min angle -0.01 to +0.07 degree (bunny), Q avg within 0.001, elephant's min angle
+    /// 34.56 -> 34.44, Hausdorff no higher (+0.002% of the diagonal at most); torus 1M -> 10k and ->
+    /// 100k unchanged (nothing undone there); improve -6% instructions at torus 1M -> 100k.
     uint32_t moves_per_step = 2;
     Smoothing smoothing = Smoothing::laplacian;
     /// Crease vertices slide along their crease line (to the middle of their two crease neighbours)
@@ -115,7 +121,13 @@ struct ImproveStats {
 /// along the crease (slide_creases) or are held, crease ends and junctions are held; a flip
 /// never creates an existing edge nor a vertex of valence < 3. Smoothed vertices are put back on the
 /// input surface with `input_index`. Deterministic at any thread count (0 = all cores).
+/// `seeds`, when given (one per vertex, kInvalid: unknown), name the input triangle each vertex lies on
+/// (place_vertices()' feet): the warm starts of the first projection, checked (a seed farther than a
+/// tiny distance from its vertex is looked up again), so a stale one costs a query, not a wrong answer.
+/// The output can differ from the seedless one where a vertex lies within that distance of two
+/// triangles (torus 1M -> 100k: the same bytes; Dragon -> 20000: 93 vertices moved by at most 6e-8,
+/// the spacing of floats there).
 ImproveStats improve_mesh(Mesh& coarse, const ClosestPointIndex& input_index, const ImproveOptions& opt,
-                          int threads);
+                          int threads, const std::vector<uint32_t>* seeds = nullptr);
 
 }  // namespace meshcvd

@@ -28,6 +28,10 @@ namespace {
 // fandisk's mean distance is the same (0.0156% / 0.0157% of the diagonal).
 constexpr double kQemCutoff = 5e-2;
 
+// Clusters of up to this many codes (triangles or corners) are projected by a walk from their own
+// triangles (see place_vertices), larger ones by a point query.
+constexpr uint32_t kWalkCodes = 96;
+
 template <class F>
 void run_in_arena(int threads, F&& f) {
     if (threads > 0) {
@@ -65,7 +69,8 @@ TriGeom tri_geom(const Mesh& m, uint32_t t) {
 
 std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
                                   const std::vector<uint32_t>& cluster_of_item, uint32_t num_clusters,
-                                  Placement placement, const ClosestPointIndex* index, int threads) {
+                                  Placement placement, const ClosestPointIndex* index, int threads,
+                                  std::vector<uint32_t>* feet) {
     const uint32_t nv = static_cast<uint32_t>(input.num_vertices());
     const uint32_t nf = static_cast<uint32_t>(input.num_triangles());
     const bool tri_items = kind == ItemKind::triangles;
@@ -159,6 +164,7 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
     }
 
     std::vector<float> out(3 * std::size_t(num_clusters), 0.f);
+    if (feet) feet->assign(num_clusters, kInvalid);
     auto place_one = [&](uint32_t c) {
         const uint32_t b = off[c], e = off[c + 1];
         // Candidate points of the cluster: vertices of its triangles, or its own vertices.
@@ -270,14 +276,46 @@ std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
                 if (inside && std::isfinite(y2))
                     for (int k = 0; k < 3; ++k) pos[k] = cen[k] + y[k];
             }
-            ClosestPointIndex::HitD h = index->closest(pos);
+            // The point is near the cluster's own triangles: a walk over the input from the one whose
+            // centroid is nearest (closest_walk) bounds its distance to the surface, and a point query
+            // within that radius (a few BVH levels) finds the nearest point, the same one as a query
+            // that starts at twice the mean edge length (closest()) but a third cheaper. The walk's
+            // point alone (a local minimum of the distance) differs where the surface is noisy:
+            // igea -> 10000 min angle 32.9 -> 31.3 degrees, max_planck -> 1500 mean min angle -0.03.
+            // Large clusters (small N) go to closest() directly: the search for the start triangle
+            // reads all of their triangles, more than the query costs (torus 1M -> 1000: +50M).
+            uint32_t start = kInvalid;
+            double sd = HUGE_VAL;
+            for (uint32_t i = b; i < e && e - b <= kWalkCodes; ++i) {
+                const uint32_t t = tri_items ? codes[i] : codes[i] / 3;
+                const uint32_t* tv = T + 3 * std::size_t(t);
+                double d = 0;
+                for (int k = 0; k < 3; ++k) {
+                    const double x = (double(P[3 * std::size_t(tv[0]) + k]) + P[3 * std::size_t(tv[1]) + k] +
+                                      P[3 * std::size_t(tv[2]) + k]) * (1.0 / 3.0) - pos[k];
+                    d += x * x;
+                }
+                if (d < sd) sd = d, start = t;
+            }
+            ClosestPointIndex::HitD h{{pos[0], pos[1], pos[2]}, kInvalid, HUGE_VAL};
+            if (start != kInvalid) {
+                double ta[3], tb[3], tc[3], q[3];
+                index->triangle(start, ta, tb, tc);
+                const double slack = 1e-9 * index->diagonal();
+                const double r = std::sqrt(closest_point_on_triangle(pos, ta, tb, tc, q));
+                const ClosestPointIndex::HitD w = index->closest_walk(pos, start, r * (1 + 1e-6) + slack);
+                if (w.triangle != kInvalid) h = index->closest_within(pos, std::sqrt(w.distance2) * (1 + 1e-6) + slack);
+            }
+            if (h.triangle == kInvalid) h = index->closest(pos);
             if (h.triangle != kInvalid)
                 for (int k = 0; k < 3; ++k) pos[k] = h.point[k];
+            if (feet) (*feet)[c] = h.triangle;
         }
         for (int k = 0; k < 3; ++k) out[3 * std::size_t(c) + k] = static_cast<float>(pos[k]);
     };
 
     run_in_arena(threads, [&] {
+        if (placement != Placement::closest) index->prepare_walks();
         tbb::parallel_for(tbb::blocked_range<uint32_t>(0, num_clusters, 64),
                           [&](const tbb::blocked_range<uint32_t>& rg) {
                               for (uint32_t c = rg.begin(); c != rg.end(); ++c) place_one(c);

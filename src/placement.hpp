@@ -20,8 +20,11 @@ namespace meshcvd {
 ///    centroid when it lands farther than the cluster's radius; then projected onto the surface.
 /// `index` (built on `input`) is used by project and qem; when null, one is built here.
 /// A cluster with no item keeps (0, 0, 0). Deterministic at any thread count (0 = all cores).
+/// `feet`, when given, receives per cluster the input triangle its point was projected onto (kInvalid
+/// for closest placement and empty clusters): improve_mesh()'s seeds, which then need no point query.
 std::vector<float> place_vertices(const Mesh& input, ItemKind kind,
                                   const std::vector<uint32_t>& cluster_of_item, uint32_t num_clusters,
-                                  Placement placement, const ClosestPointIndex* index, int threads);
+                                  Placement placement, const ClosestPointIndex* index, int threads,
+                                  std::vector<uint32_t>* feet = nullptr);
 
 }  // namespace meshcvd

@@ -581,3 +581,63 @@ TEST(Improve, SecondMovePerStepKeepsTheSurfaceAndRaisesQuality) {
     improve_mesh(c, index, two, 1);
     EXPECT_EQ(c.positions, b.positions);
 }
+
+// Seeds (the input triangle under each vertex, from placement) are only warm starts: wrong or
+// missing ones are looked up again, so they change nothing; the placement's own feet give the same
+// mesh as no seeds on this torus.
+TEST(Improve, SeedsAreCheckedWarmStarts) {
+    Mesh input = make_torus(20000, 0.35, 0.5, 3);
+    ClosestPointIndex index(input);
+    Mesh coarse = make_torus(1500, 0.35, 1.0, 9);
+    // On the input first (as after placement), with each vertex's triangle.
+    std::vector<uint32_t> feet(coarse.num_vertices());
+    for (size_t v = 0; v < coarse.num_vertices(); ++v) {
+        const ClosestPointIndex::Hit h = index.closest(&coarse.positions[3 * v]);
+        ASSERT_NE(h.triangle, kInvalid);
+        for (int k = 0; k < 3; ++k) coarse.positions[3 * v + k] = h.point[k];
+        feet[v] = h.triangle;
+    }
+    Mesh none = coarse;
+    improve_mesh(none, index, ImproveOptions{}, 2);
+    const uint32_t nt = static_cast<uint32_t>(input.num_triangles());
+    std::vector<uint32_t> wrong(coarse.num_vertices());
+    for (size_t v = 0; v < wrong.size(); ++v)
+        wrong[v] = v % 3 == 0 ? kInvalid : v % 3 == 1 ? nt + uint32_t(v) : (feet[v] + nt / 2) % nt;
+    for (const std::vector<uint32_t>* seeds : {&feet, &wrong}) {
+        Mesh m = coarse;
+        improve_mesh(m, index, ImproveOptions{}, 2, seeds);
+        EXPECT_EQ(m.triangles, none.triangles);
+        EXPECT_EQ(m.positions, none.positions);
+    }
+    // A seed list of the wrong length is ignored.
+    std::vector<uint32_t> short_list(feet.begin(), feet.begin() + 10);
+    Mesh s = coarse;
+    improve_mesh(s, index, ImproveOptions{}, 1, &short_list);
+    EXPECT_EQ(s.positions, none.positions);
+}
+
+// One fold check per smoothing step (after its last move) against one per move: the moves still
+// never leave a folded triangle (every triangle faces the way its vertices' normals do), here on a
+// bad sphere whose first moves are large.
+TEST(Improve, StepFoldCheckKeepsTrianglesUnfolded) {
+    const BadSphere s;
+    for (uint32_t moves : {1u, 2u, 3u}) {
+        ImproveOptions o;
+        o.moves_per_step = moves;
+        Mesh m = s.coarse;
+        improve_mesh(m, s.index, o, 2);
+        const Check c = check(m);
+        EXPECT_TRUE(c.manifold_oriented) << moves;
+        EXPECT_GT(c.min_min_angle_deg, 5.0) << moves;
+        // Outward (the sphere is centred at the origin): no triangle turned over.
+        for (size_t t = 0; t < m.num_triangles(); ++t) {
+            const float* a = &m.positions[3 * m.triangles[3 * t]];
+            const float* b = &m.positions[3 * m.triangles[3 * t + 1]];
+            const float* cc = &m.positions[3 * m.triangles[3 * t + 2]];
+            const double u[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]}, w[3] = {cc[0] - a[0], cc[1] - a[1], cc[2] - a[2]};
+            const double n[3] = {u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]};
+            EXPECT_GT(n[0] * (a[0] + b[0] + cc[0]) + n[1] * (a[1] + b[1] + cc[1]) + n[2] * (a[2] + b[2] + cc[2]), 0)
+                << moves << " " << t;
+        }
+    }
+}

@@ -459,3 +459,44 @@ TEST(ClosestPointIndex, ClosestOnBoundary) {
     ClosestPointIndex closed(torus);
     EXPECT_EQ(closed.closest_on_boundary(p, 10.0).triangle, kInvalid);
 }
+
+// The feet (improve's warm starts): for project and qem, the triangle each placed point lies on
+// (placement walks from the cluster's triangles, then asks within the walk's distance); kInvalid for
+// closest placement and for empty clusters. Both item kinds.
+TEST(Placement, FeetAreTheProjectionTriangles) {
+    Mesh s = make_torus(8000, 0.35, 0.5, 2);
+    for (ItemKind kind : {ItemKind::triangles, ItemKind::vertices}) {
+        const size_t items = kind == ItemKind::triangles ? s.num_triangles() : s.num_vertices();
+        // Clusters by a 3D grid of cells of the items' first vertex, plus an unused id.
+        std::vector<uint32_t> cl(items);
+        for (size_t i = 0; i < items; ++i) {
+            const float* p = &s.positions[3 * (kind == ItemKind::triangles ? s.triangles[3 * i] : uint32_t(i))];
+            int ix = int((p[0] + 1.6) * 3), iy = int((p[1] + 1.6) * 3), iz = int((p[2] + 0.6) * 3);
+            cl[i] = uint32_t((ix * 10 + iy) * 4 + iz);
+        }
+        const uint32_t n = 401;
+        std::vector<bool> used(n, false);
+        for (uint32_t c : cl) used[c] = true;
+        ASSERT_FALSE(used[400]);
+        ClosestPointIndex index(s);
+        for (Placement pl : {Placement::closest, Placement::project, Placement::qem}) {
+            std::vector<uint32_t> feet;
+            std::vector<float> a = place_vertices(s, kind, cl, n, pl, &index, 2, &feet);
+            ASSERT_EQ(feet.size(), size_t(n));
+            EXPECT_EQ(a, place_vertices(s, kind, cl, n, pl, &index, 1));  // feet or not, the same
+            for (uint32_t c = 0; c < n; ++c) {
+                if (pl == Placement::closest || !used[c]) {
+                    EXPECT_EQ(feet[c], kInvalid) << c;
+                    continue;
+                }
+                // On it, up to the rounding of the point to floats (which can move a point on an edge
+                // nearer to the neighbour across: the foot is not always a new query's answer).
+                ASSERT_LT(feet[c], s.num_triangles()) << c;
+                const double p[3] = {a[3 * c], a[3 * c + 1], a[3 * c + 2]};
+                double ta[3], tb[3], tc[3], q[3];
+                index.triangle(feet[c], ta, tb, tc);
+                EXPECT_LT(closest_point_on_triangle(p, ta, tb, tc, q), 1e-12) << c;
+            }
+        }
+    }
+}
