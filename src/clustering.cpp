@@ -28,6 +28,20 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
+// f(i) for every i in [0, count) inside `arena`, one task per index (grain 1, simple partitioner): the
+// split of the work is fixed, so what a task computes never depends on the thread count.
+template <class F>
+void for_each_index(tbb::task_arena& arena, uint32_t count, F&& f) {
+    arena.execute([&] {
+        tbb::parallel_for(
+            tbb::blocked_range<uint32_t>(0, count, 1),
+            [&](const tbb::blocked_range<uint32_t>& r) {
+                for (uint32_t i = r.begin(); i < r.end(); ++i) f(i);
+            },
+            tbb::simple_partitioner());
+    });
+}
+
 // splitmix64: a fixed, portable generator (std distributions differ between standard libraries).
 struct Rng {
     uint64_t s;
@@ -615,14 +629,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
             ps.gain = 0;
             ps.iface.clear();
         }
-        arena.execute([&] {
-            tbb::parallel_for(
-                tbb::blocked_range<uint32_t>(0, kParts, 1),
-                [&](const tbb::blocked_range<uint32_t>& r) {
-                    for (uint32_t p = r.begin(); p < r.end(); ++p) run_part(p);
-                },
-                tbb::simple_partitioner());
-        });
+        for_each_index(arena, kParts, run_part);
         // Phase B: edges between parts, in ascending item order.
         std::vector<uint32_t>& iface = parts[kParts].iface;
         for (uint32_t p = 0; p < kParts; ++p)
@@ -937,14 +944,7 @@ void spread_seeds(const ItemGraph& g, const uint32_t* items, uint32_t size, uint
     std::vector<double> box(6ull * chunks);
     auto for_chunks = [&](auto&& f) {
         if (chunks == 1) return f(0u, 0u, size);
-        arena.execute([&] {
-            tbb::parallel_for(
-                tbb::blocked_range<uint32_t>(0, chunks, 1),
-                [&](const tbb::blocked_range<uint32_t>& r) {
-                    for (uint32_t c = r.begin(); c < r.end(); ++c) f(c, c * kChunk, std::min(size, (c + 1) * kChunk));
-                },
-                tbb::simple_partitioner());
-        });
+        for_each_index(arena, chunks, [&](uint32_t c) { f(c, c * kChunk, std::min(size, (c + 1) * kChunk)); });
     };
     for_chunks([&](uint32_t c, uint32_t b, uint32_t e) {
         double* bx = &box[6ull * c];
@@ -1136,16 +1136,7 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, Level& out, tbb::
             cg.nbr_offsets[a + 1] = static_cast<uint32_t>(list.size() - start);  // a count, summed below
         }
     };
-    auto for_chunks = [&](auto&& f) {
-        arena.execute([&] {
-            tbb::parallel_for(
-                tbb::blocked_range<uint32_t>(0, chunks, 1),
-                [&](const tbb::blocked_range<uint32_t>& rg) {
-                    for (uint32_t c = rg.begin(); c < rg.end(); ++c) f(c);
-                },
-                tbb::simple_partitioner());
-        });
-    };
+    auto for_chunks = [&](auto&& f) { for_each_index(arena, chunks, f); };
     for_chunks(build);
     for (uint32_t a = 0; a < m; ++a) cg.nbr_offsets[a + 1] += cg.nbr_offsets[a];
     huge_assign(cg.nbrs, cg.nbr_offsets[m], 0u);
