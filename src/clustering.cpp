@@ -131,6 +131,13 @@ struct Sums {
     }
 };
 
+// Item i's term of F (eq. 7) in the cluster of centroid c.
+inline double item_energy(const ItemGraph& g, uint32_t i, const Sums::Centre& c) {
+    const float* p = g.point(i);
+    const double dx = p[0] - c.x, dy = p[1] - c.y, dz = p[2] - c.z;
+    return g.weight(i) * (dx * dx + dy * dy + dz * dz);
+}
+
 // Labels are read with relaxed atomic loads where other parts of minimize() may be writing them (see
 // there): the value read never matters, only whether it is one of the reader's own clusters.
 inline uint32_t label_at(const std::vector<uint32_t>& labels, uint32_t i) {
@@ -449,10 +456,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                         for (uint32_t i = w * 64; i < e; ++i) {
                             const uint32_t li = L[i];
                             if (li == kInvalid) continue;
-                            const Sums::Centre& c = sums.centre[li];
-                            const float* p = g.point(i);
-                            const double dx = p[0] - c.x, dy = p[1] - c.y, dz = p[2] - c.z;
-                            fb += g.weight(i) * (dx * dx + dy * dy + dz * dz);
+                            fb += item_energy(g, i, sums.centre[li]);
                             bool boundary = false;
                             for (uint32_t a = nb_off[i]; a < nb_off[i + 1] && !boundary; ++a) {
                                 const uint32_t lj = L[nb[a]];
@@ -734,10 +738,7 @@ double energy_of(const ItemGraph& g, const std::vector<uint32_t>& labels, const 
     for (uint32_t i = 0; i < g.num_items(); ++i) {
         const uint32_t k = labels[i];
         if (k == kInvalid) continue;
-        const Sums::Centre& c = sums.centre[k];
-        const float* p = g.point(i);
-        const double dx = p[0] - c.x, dy = p[1] - c.y, dz = p[2] - c.z;
-        f += g.weight(i) * (dx * dx + dy * dy + dz * dz);
+        f += item_energy(g, i, sums.centre[k]);
     }
     return f;
 }
