@@ -141,13 +141,34 @@ bool zero_area(const float* P, uint32_t a, uint32_t b, uint32_t c) {
                  vz = double(P[3 * c + 2]) - P[3 * a + 2];
     return uy * vz - uz * vy == 0 && uz * vx - ux * vz == 0 && ux * vy - uy * vx == 0;
 }
-inline __attribute__((always_inline)) double triangle_area(const float* P, const uint32_t* t) {
-    const double ux = double(P[3 * t[1]]) - P[3 * t[0]], uy = double(P[3 * t[1] + 1]) - P[3 * t[0] + 1],
-                 uz = double(P[3 * t[1] + 2]) - P[3 * t[0] + 2];
-    const double vx = double(P[3 * t[2]]) - P[3 * t[0]], vy = double(P[3 * t[2] + 1]) - P[3 * t[0] + 1],
-                 vz = double(P[3 * t[2] + 2]) - P[3 * t[0] + 2];
+
+// The corners of triangle t (vertex indices) as doubles: what the area and the volume term below are
+// computed from, so that a pass loading them once gives the same bits as the separate calls.
+inline void corners_of(const float* P, const uint32_t* t, double q[3][3]) {
+    for (int r = 0; r < 3; ++r)
+        for (int k = 0; k < 3; ++k) q[r][k] = P[3ull * t[r] + k];
+}
+
+inline __attribute__((always_inline)) double area_of_corners(const double q[3][3]) {
+    const double ux = q[1][0] - q[0][0], uy = q[1][1] - q[0][1], uz = q[1][2] - q[0][2];
+    const double vx = q[2][0] - q[0][0], vy = q[2][1] - q[0][1], vz = q[2][2] - q[0][2];
     const double cx = uy * vz - uz * vy, cy = uz * vx - ux * vz, cz = ux * vy - uy * vx;
     return 0.5 * std::sqrt(cx * cx + cy * cy + cz * cz);
+}
+
+// det(q0 - o, q1 - o, q2 - o): six times the signed volume of the tetrahedron (o, q0, q1, q2).
+inline double det_from(const double q[3][3], const double o[3]) {
+    double m[3][3];
+    for (int r = 0; r < 3; ++r)
+        for (int k = 0; k < 3; ++k) m[r][k] = q[r][k] - o[k];
+    return m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) +
+           m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+}
+
+inline __attribute__((always_inline)) double triangle_area(const float* P, const uint32_t* t) {
+    double q[3][3];
+    corners_of(P, t, q);
+    return area_of_corners(q);
 }
 
 uint32_t src_or(const std::vector<uint32_t>& src, uint32_t v) {
@@ -983,12 +1004,10 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     // 6 times the signed volume of the tetrahedron (origin of t's component, t), flipped with t.
     auto signed_det = [&](uint32_t t, uint32_t id, const uint32_t* x) {
         const float* o3 = P + 3ull * comp_origin[id];
-        double m[3][3];
-        for (int r = 0; r < 3; ++r)
-            for (int k = 0; k < 3; ++k) m[r][k] = double(P[3ull * x[r] + k]) - o3[k];
-        const double det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) -
-                           m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) +
-                           m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+        const double o[3] = {o3[0], o3[1], o3[2]};
+        double q[3][3];
+        corners_of(P, x, q);
+        const double det = det_from(q, o);
         return flip[t] ? -det : det;
     };
     auto stats_in_order = [&] {
@@ -1046,24 +1065,12 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
                 const uint32_t* tv = X + 3ull * t;
                 const uint32_t x[3] = {src_map ? src_map[tv[0]] : tv[0], src_map ? src_map[tv[1]] : tv[1],
                                        src_map ? src_map[tv[2]] : tv[2]};
-                // The corners as doubles once; triangle_area and signed_det compute from exactly these.
+                // The corners as doubles once, for both the area and the volume term.
                 double q[3][3];
-                for (int r = 0; r < 3; ++r)
-                    for (int k = 0; k < 3; ++k) q[r][k] = P[3ull * x[r] + k];
-                if (ar) {
-                    const double ux = q[1][0] - q[0][0], uy = q[1][1] - q[0][1], uz = q[1][2] - q[0][2];
-                    const double vx = q[2][0] - q[0][0], vy = q[2][1] - q[0][1], vz = q[2][2] - q[0][2];
-                    const double cx = uy * vz - uz * vy, cy = uz * vx - ux * vz, cz = ux * vy - uy * vx;
-                    ar[id] += 0.5 * std::sqrt(cx * cx + cy * cy + cz * cz);
-                }
+                corners_of(P, x, q);
+                if (ar) ar[id] += area_of_corners(q);
                 if (closed) {
-                    const double* o3 = OD + 3 * id;
-                    double m[3][3];
-                    for (int r = 0; r < 3; ++r)
-                        for (int k = 0; k < 3; ++k) m[r][k] = q[r][k] - o3[k];
-                    double d = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) -
-                               m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) +
-                               m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+                    double d = det_from(q, OD + 3 * id);
                     if (F[t]) d = -d;
                     vol[id] += d;
                     ab[id] += std::abs(d);
