@@ -445,30 +445,23 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     constexpr uint32_t kBlockWords = 256;
     const uint32_t blocks = (words + kBlockWords - 1) / kBlockWords;
     std::vector<double> f_block(blocks, 0.0);
-    arena.execute([&] {
-        tbb::parallel_for(
-            tbb::blocked_range<uint32_t>(0, blocks, 1),
-            [&](const tbb::blocked_range<uint32_t>& r) {
-                for (uint32_t bl = r.begin(); bl < r.end(); ++bl) {
-                    double fb = 0;
-                    for (uint32_t w = bl * kBlockWords, we = std::min(words, w + kBlockWords); w < we; ++w) {
-                        const uint32_t e = std::min(n, (w + 1) * 64);
-                        for (uint32_t i = w * 64; i < e; ++i) {
-                            const uint32_t li = L[i];
-                            if (li == kInvalid) continue;
-                            fb += item_energy(g, i, sums.centre[li]);
-                            bool boundary = false;
-                            for (uint32_t a = nb_off[i]; a < nb_off[i + 1] && !boundary; ++a) {
-                                const uint32_t lj = L[nb[a]];
-                                boundary = lj != li && lj != kInvalid;
-                            }
-                            if (boundary) cur[size_t(part_of(li)) * words + w] |= 1ull << (i & 63);
-                        }
-                    }
-                    f_block[bl] = fb;
+    for_each_index(arena, blocks, [&](uint32_t bl) {
+        double fb = 0;
+        for (uint32_t w = bl * kBlockWords, we = std::min(words, w + kBlockWords); w < we; ++w) {
+            const uint32_t e = std::min(n, (w + 1) * 64);
+            for (uint32_t i = w * 64; i < e; ++i) {
+                const uint32_t li = L[i];
+                if (li == kInvalid) continue;
+                fb += item_energy(g, i, sums.centre[li]);
+                bool boundary = false;
+                for (uint32_t a = nb_off[i]; a < nb_off[i + 1] && !boundary; ++a) {
+                    const uint32_t lj = L[nb[a]];
+                    boundary = lj != li && lj != kInvalid;
                 }
-            },
-            tbb::simple_partitioner());
+                if (boundary) cur[size_t(part_of(li)) * words + w] |= 1ull << (i & 63);
+            }
+        }
+        f_block[bl] = fb;
     });
     double f = 0;
     for (double fb : f_block) f += fb;
@@ -1137,11 +1130,10 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, Level& out, tbb::
             cg.nbr_offsets[a + 1] = static_cast<uint32_t>(list.size() - start);  // a count, summed below
         }
     };
-    auto for_chunks = [&](auto&& f) { for_each_index(arena, chunks, f); };
-    for_chunks(build);
+    for_each_index(arena, chunks, build);
     for (uint32_t a = 0; a < m; ++a) cg.nbr_offsets[a + 1] += cg.nbr_offsets[a];
     huge_assign(cg.nbrs, cg.nbr_offsets[m], 0u);
-    for_chunks([&](uint32_t c) {
+    for_each_index(arena, chunks, [&](uint32_t c) {
         std::copy(chunk_nbrs[c].begin(), chunk_nbrs[c].end(), cg.nbrs.begin() + cg.nbr_offsets[c * kChunk]);
         std::vector<uint32_t>().swap(chunk_nbrs[c]);
     });
