@@ -15,6 +15,10 @@
 
 #include "adjacency.hpp"
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 // Eigen3 is not yet a CMake dependency (find_package(Eigen3)); its headers include each other relatively.
 #include <Eigen/Dense>
 
@@ -26,6 +30,17 @@ constexpr double kPi = 3.14159265358979323846;
 // Triangles whose smallest angle is below 10 degrees (this is its sine) are slivers: their normals are
 // not trusted.
 constexpr double kReliableAngle = 0.17364817766693033;
+
+// Square root as one instruction: std::sqrt keeps errno for negative arguments, for which GCC calls
+// libm (in flip_key() at every call, with the live registers spilled around it; torus 1M -> 100k:
+// -3% of the clean-up's instructions). The same correctly rounded result.
+inline double sqrt_nr(double x) {
+#if defined(__SSE2__)
+    return _mm_cvtsd_f64(_mm_sqrt_sd(_mm_set_sd(x), _mm_set_sd(x)));
+#else
+    return std::sqrt(x);
+#endif
+}
 
 struct V3 {
     double x, y, z;
@@ -46,7 +61,7 @@ inline V3 cross(V3 a, V3 b) {
     return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
 inline double norm(V3 a) {
-    return std::sqrt(dot(a, a));
+    return sqrt_nr(dot(a, a));
 }
 
 inline uint32_t next_corner(uint32_t c) {
@@ -94,7 +109,7 @@ inline double min_angle(V3 a, V3 b, V3 c) {
         s2 = area2_sq / (la2 * lc2);
     else
         s2 = area2_sq / (la2 * lb2);
-    return s2 >= 1 ? 1.0 : std::sqrt(s2);
+    return s2 >= 1 ? 1.0 : sqrt_nr(s2);
 }
 
 // Compact corner table: T[c] is the vertex of corner c = 3t + i; opp[c] is the corner across the edge
@@ -106,11 +121,106 @@ struct CornerTable {
     std::vector<uint32_t> valence;  // number of distinct edges at each vertex
     std::vector<uint8_t> locked;    // vertex whose triangles do not form one fan: never touched
 
-    explicit CornerTable(std::vector<uint32_t>& tris, uint32_t nv) : T(tris) {
-        Mesh tmp;
-        tmp.triangles = T;
-        tmp.positions.assign(3 * std::size_t(nv), 0.f);
-        Adjacency adj = build_adjacency(tmp);
+    // vt_off, vt: the vertex -> triangle lists of tris (build_vertex_triangles).
+    CornerTable(std::vector<uint32_t>& tris, uint32_t nv, const std::vector<uint32_t>& vt_off,
+                const std::vector<uint32_t>& vt)
+        : T(tris) {
+        const uint32_t nc = static_cast<uint32_t>(T.size());
+        bool repeated = false;
+        for (uint32_t c = 0; c < nc && !repeated; c += 3)
+            repeated = T[c] == T[c + 1] || T[c + 1] == T[c + 2] || T[c] == T[c + 2];
+        if (repeated) {
+            build_general(nv);
+            return;
+        }
+        build_from_lists(nv, vt_off, vt);
+#ifndef NDEBUG
+        const std::vector<uint32_t> o = opp, val = valence;
+        const std::vector<uint8_t> l = locked;
+        build_general(nv);
+        assert(o == opp && val == valence && l == locked);
+#endif
+    }
+
+    // Without triangles of repeated vertices: the same table as build_general() (checked in debug
+    // builds), from the vertex -> triangle lists the caller needs anyway, in parallel per vertex.
+    // build_general() builds the whole adjacency on a copy and then scans every corner serially:
+    // about the same instructions (3% of the clean-up's at torus 1M -> 100k), most of them serial.
+    // The edges at v are those to its ring's distinct vertices; an edge's triangles are v's that hold
+    // its other end.
+    void build_from_lists(uint32_t nv, const std::vector<uint32_t>& vt_off, const std::vector<uint32_t>& vt) {
+        const uint32_t nc = static_cast<uint32_t>(T.size());
+        opp.assign(nc, kInvalid);
+        valence.assign(nv, 0);
+        locked.assign(nv, 0);
+        auto for_range = [](uint32_t n, auto&& f) {
+            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 512), [&](const tbb::blocked_range<uint32_t>& r) {
+                for (uint32_t i = r.begin(); i != r.end(); ++i) f(i);
+            });
+        };
+        // Per vertex v, from its ring's corners (c_i of triangle t_i holding v; its edges at v go to
+        // n_i = T[next c_i] and come from p_i = T[prev c_i]): the keys (w, i, whether w is p_i) of
+        // every end w, sorted (insertion sort: rings are small), give each edge v-w as a run whose
+        // length is its number of triangles. Valence is the number of runs, a run over 2 locks v,
+        // and a run of two keys, n_i and p_j, is an edge traversed both ways: the corner facing
+        // v -> n_i (prev c_i) is across from the one facing n_j -> v (next c_j). Each corner faces one
+        // half-edge, whose start alone writes it.
+        for_range(nv, [&](uint32_t v) {
+            const uint32_t b = vt_off[v], k = vt_off[v + 1] - b;
+            constexpr uint32_t kLocal = 32;
+            uint32_t local_c[kLocal];
+            uint64_t local_key[2 * kLocal];
+            std::vector<uint32_t> heap_c;
+            std::vector<uint64_t> heap_key;
+            uint32_t* c = local_c;
+            uint64_t* key = local_key;
+            if (k > kLocal) {
+                heap_c.resize(k), heap_key.resize(2 * std::size_t(k));
+                c = heap_c.data(), key = heap_key.data();
+            }
+            for (uint32_t i = 0; i < k; ++i) {
+                const uint32_t t = vt[b + i];
+                c[i] = T[3 * t] == v ? 3 * t : T[3 * t + 1] == v ? 3 * t + 1 : 3 * t + 2;
+                key[2 * i] = uint64_t(T[next_corner(c[i])]) << 32 | (2 * i);
+                key[2 * i + 1] = uint64_t(T[prev_corner(c[i])]) << 32 | (2 * i + 1);
+            }
+            const uint32_t m = 2 * k;
+            for (uint32_t i = 1; i < m; ++i) {
+                const uint64_t x = key[i];
+                uint32_t j = i;
+                for (; j > 0 && key[j - 1] > x; --j) key[j] = key[j - 1];
+                key[j] = x;
+            }
+            uint32_t val = 0;
+            bool lock = false;
+            for (uint32_t i = 0, j; i < m; i = j) {
+                for (j = i + 1; j < m && key[j] >> 32 == key[i] >> 32; ++j) {
+                }
+                ++val;
+                lock = lock || j - i > 2;
+                if (j - i != 2) continue;
+                const uint32_t x = uint32_t(key[i]), y = uint32_t(key[i + 1]);
+                if ((x & 1) == (y & 1)) continue;  // both n or both p: traversed the same way
+                const uint32_t in = (x & 1) ? y >> 1 : x >> 1, ip = (x & 1) ? x >> 1 : y >> 1;
+                opp[prev_corner(c[in])] = next_corner(c[ip]);
+            }
+            valence[v] = val;
+            locked[v] = lock ? 1 : 0;
+        });
+        // Non-manifold fans (not every triangle of v reached from its first corner): locked.
+        for_range(nv, [&](uint32_t v) {
+            if (locked[v] || vt_off[v] == vt_off[v + 1]) return;
+            const uint32_t t = vt[vt_off[v]];
+            const uint32_t c = T[3 * t] == v ? 3 * t : T[3 * t + 1] == v ? 3 * t + 1 : 3 * t + 2;
+            uint32_t n = 0;
+            for_each_fan_corner(c, [&](uint32_t) { ++n; });
+            if (n != vt_off[v + 1] - vt_off[v]) locked[v] = 1;
+        });
+    }
+
+    // Any triangles: from the full adjacency.
+    void build_general(uint32_t nv) {
+        Adjacency adj = build_adjacency(nv, T);
         const uint32_t nc = static_cast<uint32_t>(T.size());
         opp.assign(nc, kInvalid);
         valence.assign(nv, 0);
@@ -185,6 +295,13 @@ struct CornerTable {
             c, [&](uint32_t x) { found = found || T[next_corner(x)] == w || T[prev_corner(x)] == w; });
         return found;
     }
+};
+
+// smooth_step()'s per-triangle data (see there).
+struct alignas(64) TriData {
+    V3 n;
+    double area;
+    V3 sum;
 };
 
 class Improver {
@@ -264,7 +381,7 @@ public:
         const double lac = norm(a - c), lbc = norm(b - c), lad = norm(a - d), lbd = norm(b - d);
         const double pc = lac * lbc, pd = lad * lbd;
         if (!(pc > 0) || !(pd > 0)) return -1;
-        const double cos_c = dc / pc, sin_c = std::sqrt(s0) / pc, cos_d = dd / pd, sin_d = std::sqrt(s1) / pd;
+        const double cos_c = dc / pc, sin_c = sqrt_nr(s0) / pc, cos_d = dd / pd, sin_d = sqrt_nr(s1) / pd;
         // sin and cos of theta0 = atan(20).
         constexpr double kSin0 = 0.99875233887784, kCos0 = 0.049937616943892;
         const double below0 = std::max(kSin0 * cos_c - kCos0 * sin_c, kSin0 * cos_d - kCos0 * sin_d);
@@ -424,11 +541,8 @@ public:
             for (uint32_t c = 0; c < nc; ++c)
                 if (emark_[c]) emark_[c] = 0, held_back(c) ? void() : active.push_back(c);
         } else {
-            // (A mask first: compact() tests each slot twice.)
-            std::vector<uint8_t>& judge = fr_judge_;
-            judge.resize(nc);
-            parallel(nc, [&](uint32_t c) { judge[c] = ct.opp[c] != kInvalid && c < ct.opp[c] && !held_back(c); });
-            compact(nc, active, [&](uint32_t c) { return judge[c] != 0; });
+            compact_once(nc, active, fr_scratch_,
+                         [&](uint32_t c) { return ct.opp[c] != kInvalid && c < ct.opp[c] && !held_back(c); });
         }
         // Per-vertex scratch kept across calls (zero between rounds: every round clears what it set);
         // fresh arrays cost page faults at each of the ~20 calls (large N).
@@ -656,29 +770,28 @@ public:
             vt_epoch_ = flip_epoch_;
         }
 
-        std::vector<V3>& tn = B.tn;  // area-weighted (unnormalized) triangle normals, old positions
-        std::vector<double>& tarea = B.tarea;
+        // Per triangle: its area-weighted (unnormalized) normal, its area, and (laplacian) the sum of
+        // its corners, at the old positions; in one cache line, as the moves read them together.
+        std::vector<TriData>& td = B.td;
         // The uniform Laplacian's sum and the mean-ratio start from the same neighbour sums.
         const bool laplacian = opt_.smoothing == Smoothing::laplacian || opt_.smoothing == Smoothing::mean_ratio;
         // Per triangle the sum of its corners (the same a + b + c the move's loop would form, so the
         // same bits): a move without edge lengths then reads one V3 per ring triangle instead of three
         // indices and nine floats (the per-vertex move was a quarter of the clean-up's instructions).
-        std::vector<V3>& tsum = B.tsum;
         // The last call's check left them for the current positions (flips do not move vertices): only
         // the triangles flipped since (tri_dirty_) are computed again.
-        const bool reuse_tn = tn_kept_ && tn.size() == nf && tri_dirty_.size() == nf;
+        const bool reuse_tn = tn_kept_ && td.size() == nf && tri_dirty_.size() == nf;
         tn_kept_ = false;
-        tn.resize(nf), tarea.resize(nf);
-        if (laplacian) tsum.resize(nf);
+        td.resize(nf);
         if (!reuse_tn || !again) {
             tri_dirty_.resize(nf);
             parallel(nf, [&](uint32_t t) {
                 if (reuse_tn && !tri_dirty_[t]) return;
                 tri_dirty_[t] = 0;
                 V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
-                tn[t] = cross(b - a, c - a);
-                tarea[t] = 0.5 * norm(tn[t]);
-                if (laplacian) tsum[t] = a + b + c;
+                td[t].n = cross(b - a, c - a);
+                td[t].area = 0.5 * norm(td[t].n);
+                if (laplacian) td[t].sum = a + b + c;
             });
         }
         // Fixed vertices: locked, on a boundary, or on a crease. A crease shows in the spread of the
@@ -692,15 +805,16 @@ public:
         const double crease_lambda = 0.5 * sh * sh;
         std::vector<V3>& vn = B.vn;  // unit vertex normals, old positions
         std::vector<uint8_t>& kind = B.kind;
-        if (again) {
-            parallel(nv, [&](uint32_t v) {
-                V3 n{0, 0, 0};
-                for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
-                    if (tarea[vt[i]] > 0) n = n + tn[vt[i]];
-                double ln = norm(n);
-                vn[v] = ln > 0 ? (1.0 / ln) * n : V3{0, 0, 0};
-            });
-        } else {
+        // Each vertex's normal and kind are computed at the start of its move below (they read only
+        // its own ring: one pass over the vertices and their rings per move instead of two).
+        auto again_normal = [&](uint32_t v) {
+            V3 n{0, 0, 0};
+            for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
+                if (td[vt[i]].area > 0) n = n + td[vt[i]].n;
+            double ln = norm(n);
+            vn[v] = ln > 0 ? (1.0 / ln) * n : V3{0, 0, 0};
+        };
+        if (!again) {
         fixed.assign(ct.locked.begin(), ct.locked.end());
         // Boundary vertices with exactly two boundary edges slide along the boundary (onto the input's
         // boundary: issue #4 keeps boundary loops on it); others on a boundary are held. Holding them
@@ -719,16 +833,14 @@ public:
         }
         for (uint32_t v = 0; has_open_corners_ && v < nv; ++v)
             if (bcount[v] != 0 && (bcount[v] != 2 || !opt_.slide_boundaries)) fixed[v] = 1;
-        vn.assign(nv, V3{0, 0, 0});
+        vn.resize(nv);
+        kind.resize(nv);
+        }
         // 0: free (tangential), 1: slides along a crease line, 2: held (corner, boundary, locked),
         // 3: slides along the boundary.
-        kind.assign(nv, 0);
-        for (uint32_t v = 0; v < nv; ++v)
-            if (fixed[v])
-                kind[v] = 2;
-            else if (bcount[v] == 2)
-                kind[v] = 3;
-        parallel(nv, [&](uint32_t v) {
+        auto classify = [&](uint32_t v) {
+            kind[v] = fixed[v] ? 2 : bcount[v] == 2 ? 3 : 0;
+            vn[v] = V3{0, 0, 0};
             Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
             V3 n{0, 0, 0};
             double sa = 0;
@@ -736,13 +848,13 @@ public:
             const bool spread = kind[v] < 2 && input_crease_[v];
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
                 uint32_t t = vt[i];
-                if (!(tarea[t] > 0)) continue;
-                n = n + tn[t];
-                sa += tarea[t];
+                if (!(td[t].area > 0)) continue;
+                n = n + td[t].n;
+                sa += td[t].area;
                 if (!spread) continue;
-                V3 u = (1.0 / (2 * tarea[t])) * tn[t];
+                V3 u = (1.0 / (2 * td[t].area)) * td[t].n;
                 Eigen::Vector3d e(u.x, u.y, u.z);
-                C += tarea[t] * e * e.transpose();
+                C += td[t].area * e * e.transpose();
             }
             double ln = norm(n);
             if (ln > 0) vn[v] = (1.0 / ln) * n;
@@ -757,8 +869,7 @@ public:
                 sliver = sliver || tri_min(T, vt[i]) < kReliableAngle;
             if (es.eigenvalues()[1] > crease_lambda && input_crease_[v] && !sliver)
                 kind[v] = opt_.slide_creases ? 1 : 2;
-        });
-        }
+        };
 
         const double cos_feature = std::cos(opt_.feature_angle_deg * kPi / 180.0);
         std::vector<float>& old = B.old;
@@ -778,6 +889,10 @@ public:
         held.resize(nv), ridge.resize(nv);
         crease_nb_.resize(2 * std::size_t(nv));
         parallel(nv, [&](uint32_t v) {
+            if (again)
+                again_normal(v);
+            else
+                classify(v);
             const std::size_t i3 = 3 * std::size_t(v);
             if (after_unchecked) {
                 for (std::size_t k = i3; k < i3 + 3; ++k) next[k] = m_.positions[k];
@@ -806,8 +921,8 @@ public:
                         sl += norm(pos(tv[k == 0 ? 1 : 0]) - p) + norm(pos(tv[k == 2 ? 1 : 2]) - p);
                     }
                     ne += 2;
-                    if (!(tarea[t] > 0)) continue;
-                    g = g + 0.5 * (tsum[t] - p);
+                    if (!(td[t].area > 0)) continue;
+                    g = g + 0.5 * (td[t].sum - p);
                     sa += 1;
                 }
             } else
@@ -817,7 +932,7 @@ public:
                 // The two edges at v (and 0); the length only sizes the projection's search.
                 if (need_len) sl += norm(a - p) + norm(b - p) + norm(c - p);
                 ne += 2;
-                if (!(tarea[t] > 0)) continue;
+                if (!(td[t].area > 0)) continue;
                 if (laplacian) {
                     // Each neighbour is met twice around a closed ring: weight 1 per meeting.
                     g = g + 0.5 * (a + b + c - p);
@@ -830,13 +945,13 @@ public:
                     // circumcentres minimizes the interpolation error of |x|^2 over the ring, which
                     // favours well-shaped triangles more directly than the centroid does. A
                     // circumcentre far outside its (obtuse) triangle is pulled back to the centroid.
-                    V3 ab = b - a, ac = c - a, nn = tn[t];
+                    V3 ab = b - a, ac = c - a, nn = td[t].n;
                     double n2 = dot(nn, nn);
                     V3 cc =
                         a + (1.0 / (2 * n2)) * (dot(ac, ac) * cross(nn, ab) + dot(ab, ab) * cross(ac, nn));
                     V3 d = cc - x;
                     double r2 = std::max({dot(a - x, a - x), dot(b - x, b - x), dot(c - x, c - x)});
-                    if (dot(d, d) > r2) d = std::sqrt(r2 / dot(d, d)) * d;
+                    if (dot(d, d) > r2) d = sqrt_nr(r2 / dot(d, d)) * d;
                     x = x + d;
                 }
                 if (opt_.smoothing == Smoothing::cvt) {
@@ -844,7 +959,7 @@ public:
                     // v, mid(v,b), circumcentre, mid(v,c) (b, c the other two corners), the
                     // circumcentre of an obtuse triangle clamped into it along the line from the
                     // centroid. Area-weighted centroid of the pieces (two triangles each).
-                    V3 nn = tn[t];
+                    V3 nn = td[t].n;
                     double n2 = dot(nn, nn);
                     V3 ab = b - a, ac = c - a;
                     V3 cc = a + (1.0 / (2 * n2)) * (dot(ac, ac) * cross(nn, ab) + dot(ab, ab) * cross(ac, nn));
@@ -863,14 +978,14 @@ public:
                     V3 pb = q[(kv + 1) % 3], pc = q[(kv + 2) % 3];
                     V3 mb = 0.5 * (p + pb), mc = 0.5 * (p + pc);
                     double a1 = 0.5 * dot(cross(mb - p, cc - p), nn), a2 = 0.5 * dot(cross(cc - p, mc - p), nn);
-                    double ln = std::sqrt(n2);
+                    double ln = sqrt_nr(n2);
                     a1 /= ln, a2 /= ln;
                     g = g + (a1 / 3.0) * (p + mb + cc) + (a2 / 3.0) * (p + cc + mc);
                     sa += a1 + a2;
                     continue;
                 }
-                g = g + tarea[t] * x;
-                sa += tarea[t];
+                g = g + td[t].area * x;
+                sa += td[t].area;
             }
             V3 n = vn[v];
             if (!(sa > 0) || dot(n, n) == 0) {
@@ -901,8 +1016,8 @@ public:
                         for (uint32_t j = vt_off[v]; j < vt_off[v + 1]; ++j) {
                             uint32_t u = vt[j];
                             if (u <= t || (T[3 * u] != x && T[3 * u + 1] != x && T[3 * u + 2] != x)) continue;
-                            double l = norm(tn[t]) * norm(tn[u]);
-                            if (l > 0 && dot(tn[t], tn[u]) < cos_feature * l) {
+                            double l = norm(td[t].n) * norm(td[u].n);
+                            if (l > 0 && dot(td[t].n, td[u].n) < cos_feature * l) {
                                 if (nw < 2)
                                     w[nw] = x;
                                 else
@@ -1005,9 +1120,9 @@ public:
             m_.positions.swap(next);
             parallel(nf, [&](uint32_t t) {
                 V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
-                tn[t] = cross(b - a, c - a);
-                tarea[t] = 0.5 * norm(tn[t]);
-                if (laplacian) tsum[t] = a + b + c;
+                td[t].n = cross(b - a, c - a);
+                td[t].area = 0.5 * norm(td[t].n);
+                if (laplacian) td[t].sum = a + b + c;
             });
             B.vn0 = vn;
             tn_kept_ = true;
@@ -1027,9 +1142,9 @@ public:
                 const double lnn = norm(nn);
                 double l = lnn * norm(ref);
                 {
-                    // tn, tarea and tsum are not read again in this call: left for the next one.
-                    tn[t] = nn, tarea[t] = 0.5 * lnn;
-                    if (laplacian) tsum[t] = a + b + c;
+                    // td is not read again in this call: left for the next one.
+                    td[t].n = nn, td[t].area = 0.5 * lnn;
+                    if (laplacian) td[t].sum = a + b + c;
                 }
                 double m = min_angle(a, b, c);
                 // The old smallest angle (from `old`) only for the few that are slim now.
@@ -1296,11 +1411,10 @@ public:
     // agree. The input is only asked about vertices whose coarse ring already bends by half the
     // threshold: the others cannot become creases (flips never cross a bend, smoothing flattens), and
     // the input queries were the largest part of the clean-up's time on smooth meshes.
-    void input_creases() {
+    // vt_off, vt: the vertex -> triangle lists of the current triangles.
+    void input_creases(const std::vector<uint32_t>& vt_off, const std::vector<uint32_t>& vt) {
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         const std::vector<uint32_t>& T = m_.triangles;
-        std::vector<uint32_t> vt_off, vt;
-        build_vertex_triangles(m_, vt_off, vt);
         const double sh = std::sin(opt_.feature_angle_deg * kPi / 360.0);
         const double crease_lambda = 0.5 * sh * sh;
         input_crease_.assign(nv, 0);
@@ -1374,6 +1488,42 @@ public:
         });
     }
 
+    // compact() for a costlier keep: tested once per slot (compact() tests each twice), each fixed
+    // chunk's kept indices gathered at the chunk's own place in `scratch`, then moved together (a
+    // mask and two scans of it were most of the first flip round's set-up at torus 1M -> 100k).
+    template <class F>
+    void compact_once(uint32_t n, std::vector<uint32_t>& out, std::vector<uint32_t>& scratch, F&& keep) const {
+        constexpr uint32_t kChunk = 8192;
+        const uint32_t nch = (n + kChunk - 1) / kChunk;
+        if (nch <= 1) {
+            for (uint32_t i = 0; i < n; ++i)
+                if (keep(i)) out.push_back(i);
+            return;
+        }
+        if (scratch.size() < n) scratch.resize(n);
+        std::vector<uint32_t> start(nch + 1, 0);
+        auto chunks = [&](auto&& body) {
+            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nch, 1),
+                              [&](const tbb::blocked_range<uint32_t>& r) {
+                                  for (uint32_t k = r.begin(); k != r.end(); ++k) body(k);
+                              });
+        };
+        chunks([&](uint32_t k) {
+            uint32_t m = k * kChunk;
+            for (uint32_t i = k * kChunk, e = std::min(n, i + kChunk); i < e; ++i)
+                if (keep(i)) scratch[m++] = i;
+            start[k + 1] = m - k * kChunk;
+        });
+        for (uint32_t k = 0; k < nch; ++k) start[k + 1] += start[k];
+        const std::size_t base = out.size();
+        out.resize(base + start[nch]);
+        chunks([&](uint32_t k) {
+            std::copy(scratch.begin() + std::size_t(k) * kChunk,
+                      scratch.begin() + std::size_t(k) * kChunk + (start[k + 1] - start[k]),
+                      out.begin() + base + start[k]);
+        });
+    }
+
     // f(i) for i in [0, n); f must only write slot i's own data. Runs in the arena improve_mesh()
     // entered once (an arena per call cost more than the small flip rounds themselves); short ranges
     // run here.
@@ -1393,7 +1543,11 @@ public:
         ImproveStats st;
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         if (m_.triangles.empty()) return st;
-        CornerTable ct(m_.triangles, nv);
+        // The vertex -> triangle lists of the triangles as given: for the corner table and the
+        // crease detection (both before any flip).
+        std::vector<uint32_t> vt_off0, vt0;
+        build_vertex_triangles(m_, vt_off0, vt0);
+        CornerTable ct(m_.triangles, nv, vt_off0, vt0);
         // A flip moves opposite-less slots between the quad's corners but never adds or removes one.
         has_open_corners_ = std::find(ct.opp.begin(), ct.opp.end(), kInvalid) != ct.opp.end();
         drift_.assign(nv, 0.0);
@@ -1427,7 +1581,7 @@ public:
             return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
         };
         double t0 = clock();
-        if (opt_.smoothing_steps > 0) input_creases();
+        if (opt_.smoothing_steps > 0) input_creases(vt_off0, vt0);
         st.seconds_creases = clock() - t0;
         // After the first sweeps, one smoothing step only unsettles a few edges: on igea and fandisk,
         // 1, 2 or 10 sweeps between steps gave the same mesh. A sweep is budgeted as 10 parallel
@@ -1481,8 +1635,8 @@ private:
     uint64_t flip_epoch_ = 0, vt_epoch_ = ~uint64_t(0);
     bool has_open_corners_ = true;  // some corner has no opposite (boundary, non-manifold, misoriented)
     bool unchecked_ = false;  // the last smooth_step() left its fold check to the next one
-    bool tn_kept_ = false;  // sb_'s tn, tarea, tsum are those of the current positions (but tri_dirty_)
-    std::vector<uint8_t> tri_dirty_;  // triangles flipped since sb_'s tn, tarea, tsum were computed
+    bool tn_kept_ = false;  // sb_.td is that of the current positions (but tri_dirty_)
+    std::vector<uint8_t> tri_dirty_;  // triangles flipped since sb_.td was computed
     std::vector<uint8_t> input_crease_;
     double valence_floor_ = 0;         // sine under which a valence flip may not lower the smaller angle
     std::vector<uint8_t> kind_;        // last smoothing step: 0 free, 1 crease, 2 held, 3 boundary
@@ -1490,8 +1644,9 @@ private:
     std::vector<uint32_t> crease_nb_;  // last smoothing step: the two crease neighbours of a kind-1 vertex
     struct SmoothBuffers {
         std::vector<uint32_t> vt_off, vt, bnb;
-        std::vector<V3> tn, vn, tsum, vn0;
-        std::vector<double> tarea, old_drift;
+        std::vector<TriData> td;
+        std::vector<V3> vn, vn0;
+        std::vector<double> old_drift;
         std::vector<uint8_t> fixed, bcount, kind, held, ridge, bad;
         std::vector<float> old, next;
     } sb_;
@@ -1504,7 +1659,7 @@ private:
     // flip_rounds() scratch, kept across calls.
     std::unique_ptr<std::atomic<uint64_t>[]> vmax_;
     uint32_t vmax_size_ = 0;
-    std::vector<uint8_t> touched_, fr_judge_, fr_sel_, fr_wait_, emark_, fr_ring_, polish_moved_;
+    std::vector<uint8_t> touched_, fr_sel_, fr_wait_, emark_, fr_ring_, polish_moved_;
     bool flips_converged_ = false;  // the last flip_rounds() call left no edge to judge
     // Judging edges again only where they can have changed (flip_key's rejection_limit): per vertex
     // the sum of its displacements between flip_rounds() calls (from the positions of the last call,
@@ -1516,7 +1671,7 @@ private:
     bool fc_compute_ = true;  // this round's rejections record their limits
     uint32_t fc_calls_ = 0;   // flip_rounds() calls so far  // flip_key() calls of flip_rounds()
     std::vector<uint64_t> fr_key_;
-    std::vector<uint32_t> fr_next_, fr_flipped_, fr_active_, fr_cand_;
+    std::vector<uint32_t> fr_next_, fr_flipped_, fr_active_, fr_cand_, fr_scratch_;
 };
 
 }  // namespace

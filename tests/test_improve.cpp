@@ -350,6 +350,32 @@ TEST(Improve, NonManifoldAndUnreferencedLeftAlone) {
     EXPECT_EQ(fins, 1u);
 }
 
+TEST(Improve, TwoFansAndMisorientedTrianglesLocked) {
+    // A bad sphere with one triangle turned over (its edges then run the same way as their
+    // neighbours': no opposite corners there) and a loose triangle hung on another vertex (two fans
+    // at it): the vertices of both are never moved, the rest is improved. Exercises the corner table
+    // built from the vertex -> triangle lists (checked against the full adjacency's in debug builds).
+    Mesh input = make_sphere(8000, 0.0, 1);
+    ClosestPointIndex index(input);
+    Mesh m = make_bad_sphere(8, 10, 3, 0.5);
+    const size_t turned = 7;
+    std::swap(m.triangles[3 * turned + 1], m.triangles[3 * turned + 2]);
+    const uint32_t hub = m.triangles[3 * 40];
+    const uint32_t p = uint32_t(m.num_vertices());
+    m.positions.insert(m.positions.end(), {0.f, 0.f, 1.6f, 0.1f, 0.f, 1.6f});
+    m.triangles.insert(m.triangles.end(), {hub, p, p + 1});
+    Mesh out = m;
+    ImproveStats st = improve_mesh(out, index, ImproveOptions{}, 2);
+    EXPECT_GT(st.flips + st.smoothing_steps, 0u);
+    std::vector<uint32_t> held = {hub, p, p + 1};
+    for (int k = 0; k < 3; ++k) held.push_back(m.triangles[3 * turned + k]);
+    for (uint32_t v : held)
+        for (int k = 0; k < 3; ++k) EXPECT_EQ(out.positions[3 * v + k], m.positions[3 * v + k]) << v;
+    size_t moved = 0;
+    for (size_t i = 0; i < m.positions.size(); ++i) moved += out.positions[i] != m.positions[i];
+    EXPECT_GT(moved, m.positions.size() / 2);
+}
+
 namespace {
 
 // A grid folded into a roof along y = 0.5 (z = 0.5 - |y - 0.5|): a straight crease at 90 degrees.
