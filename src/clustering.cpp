@@ -69,11 +69,37 @@ struct Sums {
     };
     std::vector<Centre> centre;
 
-    void init(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters) {
+    // With an arena, the clusters are cut into one label range per thread, each range summed by one
+    // task over all items in ascending order: every cluster's sums are made in item order, as
+    // serially, so the result (to the bit) does not depend on the split.
+    void init(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters,
+              tbb::task_arena* arena = nullptr) {
         centre.assign(num_clusters, Centre{});
-        for (uint32_t i = 0; i < g.num_items(); ++i)
-            if (labels[i] != kInvalid) accumulate(g, i, centre[labels[i]]);
-        for (uint32_t k = 0; k < num_clusters; ++k) update(centre[k]);
+        const uint32_t n = g.num_items();
+        const uint32_t ranges =
+            arena && n >= 65536 ? static_cast<uint32_t>(std::max(1, arena->max_concurrency())) : 1;
+        auto sum_range = [&](uint32_t r) {
+            const uint32_t lo = static_cast<uint32_t>(uint64_t(num_clusters) * r / ranges);
+            const uint32_t hi = static_cast<uint32_t>(uint64_t(num_clusters) * (r + 1) / ranges);
+            const uint32_t* L = labels.data();
+            for (uint32_t i = 0; i < n; ++i) {
+                const uint32_t k = L[i];
+                if (k >= lo && k < hi) accumulate(g, i, centre[k]);  // kInvalid is never < hi
+            }
+            for (uint32_t k = lo; k < hi; ++k) update(centre[k]);
+        };
+        if (ranges == 1) {
+            sum_range(0);
+            return;
+        }
+        arena->execute([&] {
+            tbb::parallel_for(
+                tbb::blocked_range<uint32_t>(0, ranges, 1),
+                [&](const tbb::blocked_range<uint32_t>& b) {
+                    for (uint32_t r = b.begin(); r < b.end(); ++r) sum_range(r);
+                },
+                tbb::simple_partitioner());
+        });
     }
     uint32_t count(uint32_t k) const { return centre[k].count; }
     static void update(Centre& c) {
@@ -347,14 +373,25 @@ uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint
             }
         }
     };
+    auto prefetch_nbrs = [&](uint32_t x) {
+        for (uint32_t a = off[x]; a < off[x + 1]; ++a) {
+            __builtin_prefetch(dist.data() + nb[a]);
+            __builtin_prefetch(g.item.data() + nb[a]);
+        }
+    };
     for (bool any = true, forward = true; any; forward = !forward) {
         any = false;
+        // Bound by memory latency, like minimize()'s passes: the neighbours of the next flagged item
+        // (in this word or the next one) are prefetched while this one is relaxed. Only a hint.
         if (forward) {
             for (uint32_t w = 0; w < words; ++w)
                 while (dirty[w]) {
                     const uint64_t bits = dirty[w];
                     dirty[w] = bits & (bits - 1);
                     any = true;
+                    const uint64_t ahead = dirty[w] ? dirty[w] : w + 1 < words ? dirty[w + 1] : 0;
+                    if (ahead)
+                        prefetch_nbrs((dirty[w] ? w : w + 1) * 64 + static_cast<uint32_t>(__builtin_ctzll(ahead)));
                     relax(w * 64 + static_cast<uint32_t>(__builtin_ctzll(bits)));
                 }
         } else {
@@ -364,6 +401,9 @@ uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint
                     const int top = 63 - __builtin_clzll(bits);
                     dirty[w] = bits & ~(1ull << top);
                     any = true;
+                    const uint64_t ahead = dirty[w] ? dirty[w] : w > 0 ? dirty[w - 1] : 0;
+                    if (ahead)
+                        prefetch_nbrs((dirty[w] ? w : w - 1) * 64 + static_cast<uint32_t>(63 - __builtin_clzll(ahead)));
                     relax(w * 64 + static_cast<uint32_t>(top));
                 }
         }
@@ -397,7 +437,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     }
 
     Sums sums;
-    sums.init(g, labels, num_clusters);
+    sums.init(g, labels, num_clusters, &arena);
 
     // Passes over boundary edges (5.3), as ACVD's FIFO with an end-of-pass marker: a pass visits the
     // flagged items, each once, in ascending order (memory locality; bitmaps, so flagging twice is
@@ -479,7 +519,9 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         uint32_t item, next;
     };
     std::vector<uint32_t> dormant_head(num_clusters, kInvalid);
-    struct PartState {
+    // One cache line (or more) per part: the counters and list ends are written at every move, by
+    // parts that run at the same time on other threads.
+    struct alignas(64) PartState {
         std::vector<uint32_t> changed, iface, foreign;
         std::vector<Dormant> dormant;  // filed under this part's clusters
         uint64_t moves = 0;
@@ -606,6 +648,14 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         }
         if (iface && !phase_b) ps.iface.push_back(i);
     };
+    // The pass is bound by memory latency (the labels and points of a visited item's neighbours are
+    // cache misses): while item i is visited, the lines the next items will read are prefetched, two
+    // stages deep (the item after next: its offsets, label and point; the next one: its neighbours'
+    // labels and points, whose indices the previous stage brought in). Only a hint: items flagged
+    // during the visit may come first, which changes nothing but the hit rate.
+    const ItemGraph::Item* items = g.item.data();
+    const uint32_t* across = g.kind == ItemKind::triangles && !g.local_search ? g.across : nullptr;
+    const double mean_degree = n > 0 ? double(g.nbrs.size()) / n : 0.0;  // where an item's list starts, about
     auto run_part = [&](uint32_t p) {
         uint64_t* bits_of = &cur[size_t(p) * words];
         for (uint32_t w = 0; w < words; ++w)
@@ -613,6 +663,25 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 const uint64_t bits = bits_of[w];
                 bits_of[w] = bits & (bits - 1);
                 const uint32_t i = w * 64 + static_cast<uint32_t>(__builtin_ctzll(bits));
+                // The next two flagged items of this word (at a word's end the prefetch is skipped).
+                if (const uint64_t rest = bits_of[w]) {
+                    const uint32_t n1 = w * 64 + static_cast<uint32_t>(__builtin_ctzll(rest));
+                    for (uint32_t a = nb_off[n1], e = nb_off[n1 + 1]; a < e; ++a) {
+                        __builtin_prefetch(L + nb[a]);
+                        __builtin_prefetch(items + nb[a]);
+                    }
+                    if (across) {  // what can_leave() reads first for a triangle that moves
+                        __builtin_prefetch(across + 3ull * n1);
+                        __builtin_prefetch(g.corners + 3ull * n1);
+                    }
+                    if (const uint64_t rest2 = rest & (rest - 1)) {
+                        const uint32_t n2 = w * 64 + static_cast<uint32_t>(__builtin_ctzll(rest2));
+                        __builtin_prefetch(nb_off + n2);
+                        __builtin_prefetch(nb + static_cast<size_t>(n2 * mean_degree));  // a guess
+                        __builtin_prefetch(L + n2);
+                        __builtin_prefetch(items + n2);
+                    }
+                }
                 const uint32_t li = load(i);
                 // Moved to another part by phase B since it was flagged: that part has it too.
                 if (li == kInvalid || part_of(li) != p) continue;
@@ -628,11 +697,36 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         }
         for_each_index(arena, kParts, run_part);
         // Phase B: edges between parts, in ascending item order.
+        // Each part's list is ascending (it visits its items in order) and the parts' items are
+        // distinct, so merging the lists gives the sorted union.
         std::vector<uint32_t>& iface = parts[kParts].iface;
-        for (uint32_t p = 0; p < kParts; ++p)
-            iface.insert(iface.end(), parts[p].iface.begin(), parts[p].iface.end());
-        std::sort(iface.begin(), iface.end());
-        for (uint32_t i : iface) visit(kParts, i, load(i), std::true_type{});
+        for (uint32_t p = 0; p < kParts; ++p) {
+            const std::vector<uint32_t>& add = parts[p].iface;
+            const size_t mid = iface.size();
+            iface.insert(iface.end(), add.begin(), add.end());
+            std::inplace_merge(iface.begin(), iface.begin() + static_cast<std::ptrdiff_t>(mid), iface.end());
+        }
+        // Serial and bound by memory latency: the list is known, so the lines of the items a few
+        // places ahead are prefetched (their neighbours' labels and points two places ahead, the
+        // items' own offsets, labels and points four ahead).
+        for (size_t q = 0; q < iface.size(); ++q) {
+            if (q + 2 < iface.size()) {
+                const uint32_t x = iface[q + 2];
+                for (uint32_t a = nb_off[x], e = nb_off[x + 1]; a < e; ++a) {
+                    __builtin_prefetch(L + nb[a]);
+                    __builtin_prefetch(items + nb[a]);
+                }
+            }
+            if (q + 4 < iface.size()) {
+                const uint32_t x = iface[q + 4];
+                __builtin_prefetch(nb_off + x);
+                __builtin_prefetch(nb + static_cast<size_t>(x * mean_degree));
+                __builtin_prefetch(L + x);
+                __builtin_prefetch(items + x);
+            }
+            const uint32_t i = iface[q];
+            visit(kParts, i, load(i), std::true_type{});
+        }
         uint64_t moves = 0;
         double gain = 0;
         for (const PartState& ps : parts) {
@@ -1020,11 +1114,21 @@ struct Level {
 // One greedy sweep in item order: an item whose neighbours are all free takes them (a star: connected);
 // the items left over, each next to a star, join the smallest adjacent aggregate (ties: the lower id).
 // Items of the input graph: stars of 4 triangles, or 7 vertices, ~5 and ~9 with the joiners.
-// fine_below: input items per item of g (null: one each).
-void aggregate(const ItemGraph& g, const uint32_t* fine_below, Level& out, tbb::task_arena& arena) {
+// fine_below: input items per item of g (null: one each). Fewer than min_aggregates stars: the level
+// would not be used (cluster() drops it), so it is not built; out.g is left empty.
+void aggregate(const ItemGraph& g, const uint32_t* fine_below, uint32_t min_aggregates, Level& out,
+               tbb::task_arena& arena) {
     const uint32_t n = g.num_items();
     const uint32_t* off = g.nbr_offsets.data();
     const uint32_t* nb = g.nbrs.data();
+    // Stars are disjoint and a star holds its root and the root's neighbours, so there are at most
+    // n / (1 + the least degree) of them (on coarse graphs, whose neighbour lists are distinct; the
+    // input graph's may repeat a neighbour). Below min_aggregates, not even the sweep is needed.
+    if (g.local_search && n > 0) {
+        uint32_t least = std::numeric_limits<uint32_t>::max();
+        for (uint32_t i = 0; i < n; ++i) least = std::min(least, off[i + 1] - off[i]);
+        if (n / (uint64_t(least) + 1) < min_aggregates) return;
+    }
     std::vector<uint32_t>& up = out.up;
     huge_assign(up, n, kInvalid);
     // Members are found from the star's centre (root) and a short list of joiners, not a full member
@@ -1042,6 +1146,8 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, Level& out, tbb::
         root.push_back(i);
     }
     const uint32_t m = static_cast<uint32_t>(root.size());
+    // The joiners below only join stars: m is the final number of aggregates.
+    if (m < min_aggregates) return;
     std::vector<uint32_t> size(m, 1);
     for (uint32_t a = 0; a < m; ++a)  // a star's leaves (a repeated neighbour counts once)
         for (uint32_t e = off[root[a]]; e < off[root[a] + 1]; ++e) {
@@ -1142,15 +1248,26 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, Level& out, tbb::
 // True if every non-empty cluster is one connected piece (5.5's check, the common case: the local test
 // keeps clusters connected). One breadth-first search per cluster from its first item, clusters in
 // parallel: each search only marks items of its own cluster, so they never write the same byte.
-bool all_connected(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters,
-                   int threads) {
+// Also tells whether some cluster is empty and how many items carry a label (the counts it makes
+// anyway), so that cluster() need not scan the labels again for those.
+struct ConnectedCheck {
+    bool connected = true, any_empty = false;
+    uint64_t labelled = 0;
+};
+ConnectedCheck all_connected(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters,
+                             int threads) {
     const uint32_t n = g.num_items();
     std::vector<uint32_t> first(num_clusters, kInvalid), size(num_clusters, 0);
+    ConnectedCheck res;
     for (uint32_t i = 0; i < n; ++i) {
         const uint32_t k = labels[i];
         if (k == kInvalid) continue;
         if (first[k] == kInvalid) first[k] = i;
         ++size[k];
+    }
+    for (uint32_t k = 0; k < num_clusters; ++k) {
+        res.labelled += size[k];
+        res.any_empty = res.any_empty || size[k] == 0;
     }
     std::vector<uint8_t> seen;
     huge_assign(seen, n, uint8_t(0));
@@ -1186,7 +1303,8 @@ bool all_connected(const ItemGraph& g, const std::vector<uint32_t>& labels, uint
             },
             tbb::simple_partitioner());
     });
-    return std::find(ok.begin(), ok.end(), 0) == ok.end();
+    res.connected = std::find(ok.begin(), ok.end(), 0) == ok.end();
+    return res;
 }
 
 // Gives each empty cluster one item of the heaviest cluster (the one farthest from its centroid), so N
@@ -1277,7 +1395,8 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     while (levels.size() < kMaxLevels && graph_at(levels.size()).num_items() >= kCoarsenIf * num_clusters) {
         const uint32_t* below = levels.empty() ? nullptr : levels.back().fine_count.data();
         levels.emplace_back();
-        aggregate(graph_at(levels.size() - 1), below, levels.back(), arena);
+        const auto keep_at = static_cast<uint32_t>(std::min<uint64_t>(kItemsPerCluster * num_clusters, UINT32_MAX));
+        aggregate(graph_at(levels.size() - 1), below, keep_at, levels.back(), arena);
         if (levels.back().g.num_items() < kItemsPerCluster * num_clusters) {
             levels.pop_back();
             break;
@@ -1404,19 +1523,32 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     // 5.5 safety net: the local test keeps clusters connected, but repair anyway if one is not (largest
     // piece stays, the rest regrows), and re-seed any empty cluster so exactly N remain.
     t = Clock::now();
+    bool settled = false;  // labels unchanged since the last check (then `check` counts them)
+    ConnectedCheck check;
     for (uint32_t round = 0; round < 32; ++round) {
-        const uint64_t removed =
-            all_connected(g, labels, num_clusters, options.threads) ? 0 : split_disconnected(g, labels, num_clusters);
-        const uint32_t reseeded = reseed_empty(g, labels, num_clusters);
-        if (removed == 0 && reseeded == 0) break;
+        check = all_connected(g, labels, num_clusters, options.threads);
+        const uint64_t removed = check.connected ? 0 : split_disconnected(g, labels, num_clusters);
+        // A split keeps each cluster's largest piece: it never empties one, so the check's count holds.
+        const uint32_t reseeded = check.any_empty ? reseed_empty(g, labels, num_clusters) : 0;
+        if (removed == 0 && reseeded == 0) {
+            settled = true;
+            break;
+        }
         ++st.connectivity_rounds;
         r = minimize(g, labels, num_clusters, mo);
         st.passes += r.passes;
         st.moves += r.moves;
     }
     st.seconds_connectivity = seconds_since(t);
-    for (uint32_t i = 0; i < g.num_items(); ++i) st.items_without_cluster += labels[i] == kInvalid;
-    st.energy = energy(g, labels, num_clusters);
+    if (settled)
+        st.items_without_cluster = g.num_items() - check.labelled;
+    else
+        for (uint32_t i = 0; i < g.num_items(); ++i) st.items_without_cluster += labels[i] == kInvalid;
+    {
+        Sums sums;
+        sums.init(g, labels, num_clusters, &arena);
+        st.energy = energy_of(g, labels, sums);
+    }
     progress(1.0);
     return out;
 }

@@ -197,6 +197,33 @@ TEST(Clustering, IdenticalForThreadCountsAndRuns) {
     EXPECT_NE(e.cluster_of_item, f.cluster_of_item);  // the seed matters
 }
 
+// cluster() reports F and the unlabelled items from counts it makes on the way (sums made in parallel
+// by label range, the connectivity check's counts): the same to the bit as counting afresh, at any
+// thread count. An unreferenced vertex (no area, no neighbour) is an item that never gets a cluster.
+TEST(Clustering, StatsMatchAFreshCount) {
+    Mesh m = make_torus(120000);
+    m.positions.insert(m.positions.end(), {5.f, 5.f, 5.f});
+    for (ItemKind kind : {ItemKind::triangles, ItemKind::vertices}) {
+        ClusterOptions o;
+        o.items = kind;
+        o.num_clusters = 700;
+        double first_energy = -1;
+        for (int threads : {1, 2, 3}) {
+            o.threads = threads;
+            const Clustering c = cluster(m, o);
+            const Adjacency adj = build_adjacency(m);
+            const ItemGraph g = build_item_graph(m, adj, kind, 0.0, 1);
+            uint64_t unlabelled = 0;
+            for (uint32_t l : c.cluster_of_item) unlabelled += l == kInvalid;
+            EXPECT_EQ(c.stats.items_without_cluster, unlabelled);
+            EXPECT_EQ(unlabelled, kind == ItemKind::vertices ? 1u : 0u);
+            EXPECT_EQ(c.stats.energy, energy(g, c.cluster_of_item, o.num_clusters));
+            if (first_energy < 0) first_energy = c.stats.energy;
+            EXPECT_EQ(c.stats.energy, first_energy);
+        }
+    }
+}
+
 TEST(Clustering, VertexItems) {
     Mesh m = make_sphere(20000);
     ClusterOptions o;
