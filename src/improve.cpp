@@ -448,19 +448,41 @@ public:
         // surface (three nearly collinear points on a curve span a plane across it), so slivers are
         // left out of the old-pair test, and when both are slivers the rings of a and b decide.
         const bool ok0 = lo0 > 0 && m_old0 >= kReliableAngle, ok1 = lo1 > 0 && m_old1 >= kReliableAngle;
-        if (ok0 && ok1 && dot(o0, o1) < cos_max * lo0 * lo1) return 0;
+        // A bent pair flips only on bend_flip_ok()'s terms; its input queries go last.
+        const bool bent = ok0 && ok1 && dot(o0, o1) < cos_max * lo0 * lo1;
+        if (bent && (!(q_old < bend_sine_) || !(q_new > q_old + 0.05))) return 0;
         if (dot(w0, w1) < cos_max * lw0 * lw1) return 0;
         V3 ref = o0 + o1;  // area-weighted
-        if (!ok0 && !ok1) ref = ring_normal(ct, n0) + ring_normal(ct, p0);
+        if ((!ok0 && !ok1) || (bent && dot(o0, o1) < 0)) ref = ring_normal(ct, n0) + ring_normal(ct, p0);
         double lref = norm(ref);
         if (!(lref > 0)) return 0;
         if (dot(w0, ref) < cos_max * lw0 * lref || dot(w1, ref) < cos_max * lw1 * lref) return 0;
         if (ct.has_edge(c0, vd)) return 0;  // would duplicate an edge: non-manifold
+        if (bent && !bend_flip_ok(a, b, c, d)) return 0;
         // Valence flips first (they are the ones a min-angle flip next to them could spoil), then by gain.
         float score = float(q_new - q_old + (e_val < 0 ? 4.0 : 2.0));
         uint32_t bits;
         std::memcpy(&bits, &score, sizeof bits);  // positive floats order as their bits
         return (uint64_t(bits) << 32) | uint64_t(0xffffffffu - c0);
+    }
+
+    // A flip out of a bent pair (its normals further apart than flip_max_normal_angle_deg) into a flat
+    // one, after the smoothing only (bend_sine_ > 0): the pair's worse triangle is poor (under
+    // bend_sine_) and gains clearly, and the new edge c-d is no farther from the input than the old
+    // edge a-b (midpoints), so the flip does not cut a crease of the input (there a-b lies on the
+    // input and c-d's middle is off it). Such pairs are left by the dual where held or sliding crease
+    // vertices meet (horse -> 5000: 18.4 -> 35.8 degrees, the old pair bent by 46 degrees).
+    // (The angle terms are tested in flip_key_rest(), before the other tests; the queries here after.)
+    bool bend_flip_ok(V3 a, V3 b, V3 c, V3 d) const {
+        const V3 mab = 0.5 * (a + b), mcd = 0.5 * (c + d);
+        const double lab = norm(b - a), lcd = norm(d - c);
+        const double pab[3] = {mab.x, mab.y, mab.z}, pcd[3] = {mcd.x, mcd.y, mcd.z};
+        const ClosestPointIndex::HitD hcd = index_.closest_within(pcd, 0.5 * lcd);
+        if (hcd.triangle == kInvalid) return false;
+        const ClosestPointIndex::HitD hab = index_.closest_within(pab, lab);
+        const double dab = hab.triangle == kInvalid ? lab : std::sqrt(hab.distance2);
+        // (0.02 |c-d| of slack instead of 0.005: armadillo_43k -> 500's Hausdorff 3.49% -> 3.52%.)
+        return std::sqrt(hcd.distance2) <= std::max(dab, 0.005 * lcd);
     }
 
     // Flips edge c0 -> (c, d). t0 = (c, a, d) keeps corners c0 n0 p0, t1 = (d, b, c) keeps d0 n1 p1.
@@ -1301,9 +1323,27 @@ public:
             n = (1.0 / ln) * n;
             const double edge = sl / ne;
             // Smallest-angle sine of the ring with v at x; -1 if a triangle turns over 60 degrees away
-            // from the ring normal (a fold).
+            // from the ring normal (a fold). A boundary vertex whose ring already fails that test
+            // (bunny_zipper -> 300: the strips between the holes of its base fold by 145 degrees at
+            // this resolution, so every such vertex was stuck and the worst triangle stayed at 12.7
+            // degrees) is judged per triangle instead: none may turn over 60 degrees from where it is
+            // now (a sliver, whose normal says little: none may turn over).
+            thread_local std::vector<V3> now;
+            bool folded = false;
             auto score = [&](V3 x) {
                 double f = 1.0;
+                if (folded) {
+                    for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+                        const uint32_t* tv = &T[3 * vt[i]];
+                        V3 a = tv[0] == v ? x : pos(tv[0]), b = tv[1] == v ? x : pos(tv[1]),
+                           c = tv[2] == v ? x : pos(tv[2]);
+                        const V3 nn = cross(b - a, c - a), r = now[i - vt_off[v]];
+                        const double m = min_angle(a, b, c);
+                        if (!(dot(nn, r) > (m < kReliableAngle ? 0.0 : 0.5) * norm(nn) * norm(r))) return -1.0;
+                        f = std::min(f, m);
+                    }
+                    return f;
+                }
                 for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
                     const uint32_t* tv = &T[3 * vt[i]];
                     V3 a = tv[0] == v ? x : pos(tv[0]), b = tv[1] == v ? x : pos(tv[1]),
@@ -1335,7 +1375,22 @@ public:
                 e1 = (1.0 / ld) * dir;
                 ndir = 2;
             }
-            const double f0 = score(p);
+            double f0 = score(p);
+            if (f0 < 0 && kind_[v] == 3) {
+                // Boundary vertices only. For every vertex, on the Dragon -> 20000 (whose worst
+                // triangles sit in tangles left where the manifold repair merged clusters: rings folded
+                // flat onto themselves) it lifted the smallest angle 1.2 -> 3.8 degrees but the
+                // Hausdorff distance 0.77% -> 1.24%; with each move capped at 0.15-0.3 mean edge
+                // lengths 1.6-7.8 degrees, the distance unchanged or up to 1.1%: not robust.
+                now.clear();
+                for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+                    const uint32_t* tv = &T[3 * vt[i]];
+                    const V3 a = pos(tv[0]), b = pos(tv[1]), c = pos(tv[2]);
+                    now.push_back(cross(b - a, c - a));
+                }
+                folded = true;
+                f0 = score(p);
+            }
             V3 x = p;
             double fx = f0, h = 0.25 * edge;
             for (int it = 0; it < 40 && h > 1e-3 * edge; ++it) {
@@ -1611,6 +1666,9 @@ public:
         // rule alone let one flip after the polish undo it: horse -> 5000, 34 -> 24 degrees). A
         // floor only forbids flips, so the two rules stay consistent (no flip cycles).
         valence_floor_ = std::sin(opt_.polish_angle_deg * kPi / 180.0);
+        // Flips out of bent pairs too from here on (bend_flip_ok(); during the smoothing the pairs are
+        // still moving and the triangles not yet final).
+        bend_sine_ = std::sin(std::max(0.0, opt_.bend_flip_angle_deg) * kPi / 180.0);
         flips(opt_.flip_passes);
         for (uint32_t r = 0; r < opt_.polish_rounds; ++r) {
             bool more = false;
@@ -1639,6 +1697,7 @@ private:
     std::vector<uint8_t> tri_dirty_;  // triangles flipped since sb_.td was computed
     std::vector<uint8_t> input_crease_;
     double valence_floor_ = 0;         // sine under which a valence flip may not lower the smaller angle
+    double bend_sine_ = 0;             // bend_flip_ok(): poor triangles (sine), 0 while smoothing
     std::vector<uint8_t> kind_;        // last smoothing step: 0 free, 1 crease, 2 held, 3 boundary
     std::vector<uint8_t> stuck_;       // polish: vertices that could not improve when their turn came
     std::vector<uint32_t> crease_nb_;  // last smoothing step: the two crease neighbours of a kind-1 vertex

@@ -85,6 +85,14 @@ struct ImproveOptions {
     /// ring's smallest angle is largest.
     uint32_t polish_rounds = 8;
     double polish_angle_deg = 35.0;
+    /// After the smoothing, an edge whose pair bends by more than flip_max_normal_angle_deg may still
+    /// flip when the pair's worse triangle is under this angle (degrees; 0: never), the new pair is
+    /// flat and gains clearly, and the new edge's middle is no farther from the input than the old
+    /// edge's (so a crease of the input is never cut). Measured on the seven shared cases: horse ->
+    /// 5000 min angle 18.36 -> 26.80 degrees, the others unchanged (same figures at 30 degrees); on
+    /// all 25 shared meshes at N = 500 and 2000 no Hausdorff distance higher, nefertiti -> 2000 min
+    /// angle 21.5 -> 27.3, dragon_vrip_res4 -> 2000 0.0 -> 3.6, mean min angles 0 to +0.26 degree.
+    double bend_flip_angle_deg = 25.0;
     /// Also flip edges to bring valences towards 6 (at a bounded cost in minimum angle).
     bool valence_flips = true;
     /// An edge flips only if its two triangles' normals are within this angle, before and after the

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <random>
 #include <vector>
@@ -666,4 +667,164 @@ TEST(Improve, StepFoldCheckKeepsTrianglesUnfolded) {
                 << moves << " " << t;
         }
     }
+}
+
+namespace {
+
+bool has_edge(const Mesh& m, uint32_t a, uint32_t b) {
+    for (size_t t = 0; t < m.num_triangles(); ++t)
+        for (int i = 0; i < 3; ++i) {
+            const uint32_t x = m.triangles[3 * t + i], y = m.triangles[3 * t + (i + 1) % 3];
+            if ((x == a && y == b) || (x == b && y == a)) return true;
+        }
+    return false;
+}
+
+// A surface given by a map of the (u, w) plane: the input, a fine grid of [-1.5, 1.5] x [-1.2, 1.2],
+// and the coarse quad d = (0.15, 0), b = (0, 24 degrees), c = (-0.15, 0), a = (0, -24 degrees)
+// (vertices 0-3, diagonal a-b) inside an octagon of radius 0.8 (vertices 4-11).
+struct BentQuad {
+    static constexpr uint32_t d = 0, b = 1, c = 2, a = 3;
+    Mesh input, coarse;
+    template <class Map>
+    explicit BentQuad(Map&& map) {
+        auto push = [&](Mesh& m, double u, double w) {
+            const std::array<double, 3> p = map(u, w);
+            m.positions.insert(m.positions.end(), {float(p[0]), float(p[1]), float(p[2])});
+        };
+        const int nu = 60, nw = 60;
+        for (int j = 0; j <= nw; ++j)
+            for (int i = 0; i <= nu; ++i) push(input, -1.5 + 3.0 * i / nu, -1.2 + 2.4 * j / nw);
+        for (int j = 0; j < nw; ++j)
+            for (int i = 0; i < nu; ++i) {
+                const uint32_t p = uint32_t(j * (nu + 1) + i), q = p + 1, r = p + nu + 1, s = r + 1;
+                input.triangles.insert(input.triangles.end(), {p, q, s, p, s, r});
+            }
+        const double th = 24 * kPi / 180;
+        push(coarse, 0.15, 0);
+        push(coarse, 0, th);
+        push(coarse, -0.15, 0);
+        push(coarse, 0, -th);
+        for (int k = 0; k < 8; ++k) push(coarse, 0.8 * std::cos(k * kPi / 4), 0.8 * std::sin(k * kPi / 4));
+        coarse.triangles = {a, d, b, b, c, a};
+        for (uint32_t j = 0; j < 4; ++j) {
+            const uint32_t q = j, q1 = (j + 1) % 4, o0 = 4 + 2 * j, o1 = o0 + 1, o2 = 4 + (2 * j + 2) % 8;
+            coarse.triangles.insert(coarse.triangles.end(), {q, o0, o1, q, o1, q1, q1, o1, o2});
+        }
+    }
+    // Smallest angle (degrees) of the triangles at c.
+    static double smallest_at_c(const Mesh& m) {
+        double mn = 180;
+        for (size_t t = 0; t < m.num_triangles(); ++t) {
+            const uint32_t* v = &m.triangles[3 * t];
+            if (v[0] != c && v[1] != c && v[2] != c) continue;
+            Mesh one;
+            for (int k = 0; k < 3; ++k)
+                one.positions.insert(one.positions.end(), &m.positions[3 * v[k]], &m.positions[3 * v[k]] + 3);
+            one.triangles = {0, 1, 2};
+            mn = std::min(mn, check(one).min_min_angle_deg);
+        }
+        return mn;
+    }
+};
+
+ImproveOptions flips_only() {
+    ImproveOptions o;
+    o.smoothing_steps = 0;
+    o.polish_rounds = 0;
+    return o;
+}
+
+}  // namespace
+
+TEST(Improve, BentPairOfAPoorTriangleFlipsOntoTheInput) {
+    // On a cylinder of radius 1 around the x axis (w: arc length), edge a-b runs around it (a chord,
+    // 0.087 under the surface) and c-d along it (on the surface): the pair on a-b bends by 60 degrees
+    // and has 20-degree angles, the pair on c-d bends by 24 degrees and its smallest angle is 40. Only
+    // a flip out of a bent pair (bend_flip_angle_deg) fixes it: ordinary flips never cross a bend of
+    // more than 30 degrees.
+    const BentQuad q([](double u, double w) { return std::array<double, 3>{u, std::sin(w), std::cos(w)}; });
+    const ClosestPointIndex index(q.input);
+    ImproveOptions without = flips_only();
+    without.bend_flip_angle_deg = 0;
+    Mesh m0 = q.coarse, m1 = q.coarse, m2 = q.coarse;
+    improve_mesh(m0, index, without, 2);
+    improve_mesh(m1, index, flips_only(), 2);
+    EXPECT_TRUE(has_edge(m0, q.a, q.b));
+    EXPECT_FALSE(has_edge(m0, q.c, q.d));
+    EXPECT_LT(BentQuad::smallest_at_c(m0), 25.0);
+    EXPECT_FALSE(has_edge(m1, q.a, q.b));
+    EXPECT_TRUE(has_edge(m1, q.c, q.d));
+    EXPECT_GT(BentQuad::smallest_at_c(m1), 35.0);
+    EXPECT_EQ(m1.positions, q.coarse.positions);
+    EXPECT_TRUE(check(m1).manifold_oriented == check(q.coarse).manifold_oriented);
+    improve_mesh(m2, index, flips_only(), 1);
+    EXPECT_EQ(m2.triangles, m1.triangles);
+}
+
+TEST(Improve, BentPairOnACreaseIsNotFlipped) {
+    // The same quad folded over a crease of the input, two half-planes at 90 degrees meeting on the
+    // line of a-b (the x axis): c lies on one, d on the other. The pair on a-b is as poor (20 degrees)
+    // and bends by 90 degrees, the pair on c-d would bend by about 20 and have 40-degree angles, but
+    // c-d's middle is 0.1 off the input while a-b lies on it: the flip would cut the crease.
+    const BentQuad q([](double u, double w) {
+        return std::array<double, 3>{w, std::min(u, 0.0), std::max(u, 0.0)};
+    });
+    const ClosestPointIndex index(q.input);
+    Mesh m = q.coarse;
+    improve_mesh(m, index, flips_only(), 2);
+    EXPECT_TRUE(has_edge(m, q.a, q.b));
+    EXPECT_FALSE(has_edge(m, q.c, q.d));
+    EXPECT_EQ(m.positions, q.coarse.positions);
+}
+
+TEST(Improve, PolishMovesABoundaryVertexOfAFoldedRing) {
+    // Boundary vertex v = (0, 0) of an open patch of the plane z = 0 (the input: the rectangle
+    // [-1, 1] x [0, 1.6]); one triangle of its ring, (v, B, A), is turned over (B below A), so the
+    // ring normal test of the polish fails wherever v goes. The polish then judges v's triangles one
+    // by one against their current normals, and slides v along the boundary to where its ring's
+    // smallest angle is larger (bunny_zipper's holes, where the coarse strips between them fold).
+    Mesh input;
+    const int nx = 20, ny = 16;
+    for (int j = 0; j <= ny; ++j)
+        for (int i = 0; i <= nx; ++i) input.positions.insert(input.positions.end(), {-1.f + 2.f * i / nx, 1.6f * j / ny, 0.f});
+    for (int j = 0; j < ny; ++j)
+        for (int i = 0; i < nx; ++i) {
+            const uint32_t p = uint32_t(j * (nx + 1) + i), q = p + 1, r = p + nx + 1, s = r + 1;
+            input.triangles.insert(input.triangles.end(), {p, q, s, p, s, r});
+        }
+    const ClosestPointIndex index(input);
+    Mesh coarse;
+    // L, v, R on the boundary y = 0; A, B inside; TL, TR the top corners.
+    coarse.positions = {-1, 0, 0, 0, 0, 0, 1, 0, 0, 0.2f, 1, 0, 0, 0.4f, 0, -1, 1.6f, 0, 1, 1.6f, 0};
+    const uint32_t L = 0, v = 1, R = 2, A = 3, B = 4, TL = 5, TR = 6;
+    coarse.triangles = {L, v, A, v, B, A, v, R, B, R, TR, B, B, TR, A, A, TR, TL, L, A, TL};
+    ImproveOptions opt;
+    opt.flip_passes = 0;         // the turned-over pair must stay
+    opt.smoothing_steps = 1;     // (the polish needs the vertex kinds of a smoothing step)
+    opt.smoothing_weight = 0;    // which moves nothing
+    opt.slide_boundaries = true;
+    auto ring_min = [&](const Mesh& m) {
+        double mn = 180;
+        for (size_t t = 0; t < 3; ++t) {
+            Mesh one;
+            for (int k = 0; k < 3; ++k) {
+                const uint32_t w = m.triangles[3 * t + k];
+                one.positions.insert(one.positions.end(), &m.positions[3 * w], &m.positions[3 * w] + 3);
+            }
+            one.triangles = {0, 1, 2};
+            mn = std::min(mn, check(one).min_min_angle_deg);
+        }
+        return mn;
+    };
+    Mesh m = coarse;
+    const ImproveStats st = improve_mesh(m, index, opt, 2);
+    EXPECT_GT(st.polished, 0u);
+    EXPECT_EQ(m.triangles, coarse.triangles);
+    EXPECT_NE(m.positions[3 * v], 0.f);
+    EXPECT_NEAR(m.positions[3 * v + 1], 0.f, 1e-6);  // still on the boundary
+    EXPECT_NEAR(m.positions[3 * v + 2], 0.f, 1e-6);
+    EXPECT_GT(ring_min(m), ring_min(coarse) + 1) << ring_min(coarse);
+    for (uint32_t w : {L, R, A, B, TL, TR})
+        for (int k = 0; k < 3; ++k) EXPECT_EQ(m.positions[3 * w + k], coarse.positions[3 * w + k]) << w;
 }
