@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "adjacency.hpp"
+#include "closest_point.hpp"
 #include "meshcvd/cluster.hpp"
 #include "meshcvd/mesh.hpp"
 
@@ -28,5 +29,22 @@ std::vector<uint32_t> boundary_half_edge_list(const Adjacency& adj);
 uint32_t place_boundary_vertices(const Mesh& input, ItemKind kind, const std::vector<uint32_t>& cluster_of_item,
                                  const std::vector<uint32_t>& boundary, const Mesh& coarse,
                                  std::vector<float>& positions);
+
+/// After improve: a boundary cluster's vertex sits on the rim, so the rest of its items (up to a
+/// cluster's width from the rim: a lip or a foot in front of a hole) is covered only by the fans that
+/// reach from the rim to the next ring, and can lie far from the output (bunny_zipper -> 300: a lip
+/// 1 cm in front of the largest hole, 0.5 mean edge lengths, the worst distance of the whole mesh).
+/// The bar is the interior: the farthest any interior cluster's input point lies from the triangles
+/// around it and its neighbours. For each coarse boundary vertex whose cluster's farthest point is
+/// over that bar, one interior neighbour moves part of the way towards that point (1/4 to all of it,
+/// then onto the input with `input_index`): the move that brings the cluster's farthest distance
+/// lowest (down to the bar; then the best angles), if it lowers it by 4% at least, leaves the other
+/// clusters around the neighbour no farther than before or than the bar, its triangles' centroids no
+/// farther from the input, and no triangle of its ring turned over by 60 degrees or under its ring's
+/// old smallest angle (or 25 degrees, if that is lower). Serial, in vertex order: one fixed result.
+/// Inputs without boundary clusters over the bar (scanned up to the boundary's farthest) pay one
+/// pass over the input's vertices. Returns the number of vertices moved.
+uint32_t cover_boundary_clusters(const Mesh& input, ItemKind kind, const std::vector<uint32_t>& cluster_of_item,
+                                 const ClosestPointIndex& input_index, Mesh& coarse);
 
 }  // namespace meshcvd

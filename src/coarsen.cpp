@@ -538,6 +538,14 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
         st.flips = is.flips;
         st.smoothing_steps = is.smoothing_steps;
     }
+    // Open inputs: the rim vertices' clusters reach up to a cluster's width from the rim, which only
+    // the fans from the rim cover; an interior neighbour moves towards a rim cluster's farthest point
+    // where that is farther than the interior's (boundary_placement.hpp). Measured (seed 0):
+    // bunny_zipper -> 300 Hausdorff 3.99% -> 3.68% (one vertex moved; mean min angle 50.35 -> 50.36;
+    // seed 1 4.05% -> 3.33%); face_scan, camelhead, lion, truck, dragon_vrip(_res2, _res4), beast at
+    // 300 and 2000 and bunny_zipper -> 2000 unchanged, ogre -> 300 3.359% -> 3.365%.
+    if (!input_boundary.empty() && (options.flip_passes > 0 || options.smoothing_steps > 0))
+        cover_boundary_clusters(work, options.items, dual.cluster_of_item, index, out);
     const double seconds_improve = since(t);
 
     // relocate (issue #4, off by default): a vertex of valence 3-4 at a triangle still under

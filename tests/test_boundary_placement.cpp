@@ -4,12 +4,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 #include <vector>
 
 #include "adjacency.hpp"
 #include "boundary_placement.hpp"
 #include "meshcvd/coarsen.hpp"
 #include "meshcvd/generate.hpp"
+#include "meshcvd/quality.hpp"
 
 namespace meshcvd {
 namespace {
@@ -110,6 +112,60 @@ TEST(BoundaryPlacement, TheSquaresLoopKeepsItsOrderAndSides) {
         }
     EXPECT_LE(perimeter, 4.0 + 1e-5);
     EXPECT_GT(perimeter, 3.9);
+}
+
+// A closed can whose bottom has a round hole: the rim (the hole's edge, r = 0.6) is followed by a flat
+// floor ring out to r = 1, a right-angled convex edge, a wall of height 1 and a flat top.
+Mesh tray_with_hole() {
+    Mesh m;
+    const int segments = 160;
+    std::vector<std::pair<double, double>> profile;  // (r, z), from the rim outwards and up
+    for (int i = 0; i <= 16; ++i) profile.push_back({0.6 + 0.4 * i / 16.0, 0.0});
+    for (int i = 1; i <= 40; ++i) profile.push_back({1.0, 1.0 * i / 40.0});
+    for (int i = 1; i < 40; ++i) profile.push_back({1.0 - 1.0 * i / 40.0, 1.0});
+    const double pi = 3.14159265358979323846;
+    for (const auto& rz : profile)
+        for (int s = 0; s < segments; ++s) {
+            const double a = 2 * pi * (s + 0.5 * double((&rz - profile.data()) % 2)) / segments;
+            m.positions.insert(m.positions.end(), {float(rz.first * std::cos(a)), float(rz.first * std::sin(a)), float(rz.second)});
+        }
+    const uint32_t centre = uint32_t(m.positions.size() / 3);
+    m.positions.insert(m.positions.end(), {0.f, 0.f, 1.f});
+    const uint32_t rings = uint32_t(profile.size());
+    for (uint32_t r = 0; r + 1 < rings; ++r)
+        for (uint32_t s = 0; s < uint32_t(segments); ++s) {
+            const uint32_t s1 = (s + 1) % segments, a = r * segments + s, b = r * segments + s1,
+                           c = (r + 1) * segments + s, d = (r + 1) * segments + s1;
+            // outward normals: the floor faces down (-z), the wall out, the top up
+            m.triangles.insert(m.triangles.end(), {a, c, b, b, c, d});
+        }
+    const uint32_t last = (rings - 1) * segments;
+    for (uint32_t s = 0; s < uint32_t(segments); ++s)
+        m.triangles.insert(m.triangles.end(), {last + s, centre, last + (s + 1) % segments});
+    return m;
+}
+
+// The rim clusters of the tray reach across its floor ring to the convex edge, whose cover the rim
+// vertices cannot give (cover_boundary_clusters(), as bunny_zipper -> 300's lip in front of its largest
+// hole). Without the neighbour moves the input is farther than 0.288 from the output in each case below
+// (seeds 0 and 1, both item kinds; with them 0.150 to 0.252).
+TEST(BoundaryPlacement, RimClustersConvexEdgeIsCovered) {
+    const Mesh in = tray_with_hole();
+    for (ItemKind items : {ItemKind::triangles, ItemKind::vertices})
+        for (uint64_t seed : {0u, 1u}) {
+            Options o;
+            o.num_vertices = 60;
+            o.items = items;
+            o.seed = seed;
+            const Result r = coarsen(in, o);
+            ASSERT_EQ(r.mesh.num_vertices(), 60u);
+            const Topology t = check_topology(r.mesh);
+            EXPECT_TRUE(t.manifold);
+            EXPECT_EQ(t.boundary_loops, 1u);
+            EXPECT_LT(boundary_gap(in, r.mesh), 1e-5);
+            const Distance d = measure_distance(in, r.mesh);
+            EXPECT_LT(d.a_to_b_max, 0.275) << "items " << int(items) << " seed " << seed;
+        }
 }
 
 TEST(BoundaryPlacement, ClosedMeshesHaveNoBoundaryList) {
