@@ -1512,22 +1512,29 @@ public:
 
     // Appends to out, ascending, every i in [0, n) with keep(i): in parallel over fixed chunks (a
     // count, a prefix sum, a fill), so the result does not depend on the thread count.
+    // compact() and compact_once() work in fixed chunks of this many slots (the result does not depend
+    // on the thread count); inputs of one chunk are done serially.
+    static constexpr uint32_t kChunk = 8192;
+    template <class F>
+    static void compact_serial(uint32_t n, std::vector<uint32_t>& out, F& keep) {
+        for (uint32_t i = 0; i < n; ++i)
+            if (keep(i)) out.push_back(i);
+    }
+
+    // body(k) for every chunk k in [0, nch), in parallel (each chunk writes only its own slots).
+    template <class F>
+    static void for_chunks(uint32_t nch, F&& body) {
+        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nch, 1), [&](const tbb::blocked_range<uint32_t>& r) {
+            for (uint32_t k = r.begin(); k != r.end(); ++k) body(k);
+        });
+    }
+
     template <class F>
     void compact(uint32_t n, std::vector<uint32_t>& out, F&& keep) const {
-        constexpr uint32_t kChunk = 8192;
         const uint32_t nch = (n + kChunk - 1) / kChunk;
-        if (nch <= 1) {
-            for (uint32_t i = 0; i < n; ++i)
-                if (keep(i)) out.push_back(i);
-            return;
-        }
+        if (nch <= 1) return compact_serial(n, out, keep);
         std::vector<uint32_t> start(nch + 1, 0);
-        auto chunks = [&](auto&& body) {
-            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nch, 1),
-                              [&](const tbb::blocked_range<uint32_t>& r) {
-                                  for (uint32_t k = r.begin(); k != r.end(); ++k) body(k);
-                              });
-        };
+        auto chunks = [nch](auto&& body) { for_chunks(nch, body); };
         chunks([&](uint32_t k) {
             uint32_t m = 0;
             for (uint32_t i = k * kChunk, e = std::min(n, i + kChunk); i < e; ++i) m += keep(i) ? 1 : 0;
@@ -1548,21 +1555,11 @@ public:
     // mask and two scans of it were most of the first flip round's set-up at torus 1M -> 100k).
     template <class F>
     void compact_once(uint32_t n, std::vector<uint32_t>& out, std::vector<uint32_t>& scratch, F&& keep) const {
-        constexpr uint32_t kChunk = 8192;
         const uint32_t nch = (n + kChunk - 1) / kChunk;
-        if (nch <= 1) {
-            for (uint32_t i = 0; i < n; ++i)
-                if (keep(i)) out.push_back(i);
-            return;
-        }
+        if (nch <= 1) return compact_serial(n, out, keep);
         if (scratch.size() < n) scratch.resize(n);
         std::vector<uint32_t> start(nch + 1, 0);
-        auto chunks = [&](auto&& body) {
-            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nch, 1),
-                              [&](const tbb::blocked_range<uint32_t>& r) {
-                                  for (uint32_t k = r.begin(); k != r.end(); ++k) body(k);
-                              });
-        };
+        auto chunks = [nch](auto&& body) { for_chunks(nch, body); };
         chunks([&](uint32_t k) {
             uint32_t m = k * kChunk;
             for (uint32_t i = k * kChunk, e = std::min(n, i + kChunk); i < e; ++i)
