@@ -245,6 +245,11 @@ uint32_t cover_boundary_clusters(const Mesh& input, ItemKind kind, const std::ve
         std::sort(out.begin(), out.end());
         out.erase(std::unique(out.begin(), out.end()), out.end());
     };
+    // v and its ring, sorted.
+    auto star = [&](uint32_t v, std::vector<uint32_t>& out) {
+        ring(v, out);
+        out.insert(std::lower_bound(out.begin(), out.end(), v), v);
+    };
 
     // The input points of every cluster (CSR): each input vertex once, in the cluster of its first
     // item (a vertex item's own; a triangle's in index order). A vertex at a cluster's border is
@@ -338,8 +343,7 @@ uint32_t cover_boundary_clusters(const Mesh& input, ItemKind kind, const std::ve
     // (a move that brings a rim cluster below it would gain nothing more and cost angles). Only
     // needed up to the boundary clusters' farthest: the scan stops there.
     auto around = [&](uint32_t c, std::vector<uint32_t>& tris) {
-        ring(c, r1);
-        r1.insert(std::lower_bound(r1.begin(), r1.end(), c), c);
+        star(c, r1);
         fans(r1, tris);
     };
     double rim = 0;
@@ -353,11 +357,8 @@ uint32_t cover_boundary_clusters(const Mesh& input, ItemKind kind, const std::ve
     std::vector<double> normals;
     for (uint32_t c = 0; c < n; ++c) {
         if (!on_boundary[c] || pt_off[c] == pt_off[c + 1]) continue;
-        ring(c, r1);
-        if (r1.empty()) continue;
-        std::vector<uint32_t> set_c = r1;
-        set_c.insert(std::lower_bound(set_c.begin(), set_c.end(), c), c);
-        fans(set_c, fc);
+        around(c, fc);  // r1: c and its ring
+        if (r1.size() < 2) continue;
         uint32_t far_point = kInvalid;
         const double d_c = farthest(c, fc, &far_point, 0.0);
         if (!(d_c > interior) || far_point == kInvalid) continue;
@@ -369,9 +370,8 @@ uint32_t cover_boundary_clusters(const Mesh& input, ItemKind kind, const std::ve
         uint32_t best_u = kInvalid;
         double best_x[3] = {0, 0, 0}, best_max = HUGE_VAL, best_score = 0;
         for (uint32_t u : r1) {
-            if (on_boundary[u]) continue;
-            ring(u, set_u);
-            set_u.insert(std::lower_bound(set_u.begin(), set_u.end(), u), u);
+            if (on_boundary[u]) continue;  // c among them
+            star(u, set_u);
             if (!std::binary_search(set_u.begin(), set_u.end(), c)) continue;
             fans(set_u, fu);
             const double dc_before = farthest(c, fu, nullptr, 0.0);

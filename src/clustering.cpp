@@ -656,6 +656,20 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     const ItemGraph::Item* items = g.item.data();
     const uint32_t* across = g.kind == ItemKind::triangles && !g.local_search ? g.across : nullptr;
     const double mean_degree = n > 0 ? double(g.nbrs.size()) / n : 0.0;  // where an item's list starts, about
+    // The nearer stage: x's neighbours' labels and points (x's list was brought in by the farther one).
+    auto prefetch_neighbours = [&](uint32_t x) {
+        for (uint32_t a = nb_off[x], e = nb_off[x + 1]; a < e; ++a) {
+            __builtin_prefetch(L + nb[a]);
+            __builtin_prefetch(items + nb[a]);
+        }
+    };
+    // The farther stage: x's offsets, the start of its list (a guess), its label and point.
+    auto prefetch_item = [&](uint32_t x) {
+        __builtin_prefetch(nb_off + x);
+        __builtin_prefetch(nb + static_cast<size_t>(x * mean_degree));
+        __builtin_prefetch(L + x);
+        __builtin_prefetch(items + x);
+    };
     auto run_part = [&](uint32_t p) {
         uint64_t* bits_of = &cur[size_t(p) * words];
         for (uint32_t w = 0; w < words; ++w)
@@ -666,21 +680,13 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 // The next two flagged items of this word (at a word's end the prefetch is skipped).
                 if (const uint64_t rest = bits_of[w]) {
                     const uint32_t n1 = w * 64 + static_cast<uint32_t>(__builtin_ctzll(rest));
-                    for (uint32_t a = nb_off[n1], e = nb_off[n1 + 1]; a < e; ++a) {
-                        __builtin_prefetch(L + nb[a]);
-                        __builtin_prefetch(items + nb[a]);
-                    }
+                    prefetch_neighbours(n1);
                     if (across) {  // what can_leave() reads first for a triangle that moves
                         __builtin_prefetch(across + 3ull * n1);
                         __builtin_prefetch(g.corners + 3ull * n1);
                     }
-                    if (const uint64_t rest2 = rest & (rest - 1)) {
-                        const uint32_t n2 = w * 64 + static_cast<uint32_t>(__builtin_ctzll(rest2));
-                        __builtin_prefetch(nb_off + n2);
-                        __builtin_prefetch(nb + static_cast<size_t>(n2 * mean_degree));  // a guess
-                        __builtin_prefetch(L + n2);
-                        __builtin_prefetch(items + n2);
-                    }
+                    if (const uint64_t rest2 = rest & (rest - 1))
+                        prefetch_item(w * 64 + static_cast<uint32_t>(__builtin_ctzll(rest2)));
                 }
                 const uint32_t li = load(i);
                 // Moved to another part by phase B since it was flagged: that part has it too.
@@ -710,20 +716,8 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         // places ahead are prefetched (their neighbours' labels and points two places ahead, the
         // items' own offsets, labels and points four ahead).
         for (size_t q = 0; q < iface.size(); ++q) {
-            if (q + 2 < iface.size()) {
-                const uint32_t x = iface[q + 2];
-                for (uint32_t a = nb_off[x], e = nb_off[x + 1]; a < e; ++a) {
-                    __builtin_prefetch(L + nb[a]);
-                    __builtin_prefetch(items + nb[a]);
-                }
-            }
-            if (q + 4 < iface.size()) {
-                const uint32_t x = iface[q + 4];
-                __builtin_prefetch(nb_off + x);
-                __builtin_prefetch(nb + static_cast<size_t>(x * mean_degree));
-                __builtin_prefetch(L + x);
-                __builtin_prefetch(items + x);
-            }
+            if (q + 2 < iface.size()) prefetch_neighbours(iface[q + 2]);
+            if (q + 4 < iface.size()) prefetch_item(iface[q + 4]);
             const uint32_t i = iface[q];
             visit(kParts, i, load(i), std::true_type{});
         }
@@ -829,12 +823,18 @@ double energy_of(const ItemGraph& g, const std::vector<uint32_t>& labels, const 
     }
     return f;
 }
+
+// F of eq. 7 from scratch; the sums in parallel in `arena` when given (the same bits either way).
+double energy(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters,
+              tbb::task_arena* arena) {
+    Sums sums;
+    sums.init(g, labels, num_clusters, arena);
+    return energy_of(g, labels, sums);
+}
 }  // namespace
 
 double energy(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t num_clusters) {
-    Sums sums;
-    sums.init(g, labels, num_clusters);
-    return energy_of(g, labels, sums);
+    return energy(g, labels, num_clusters, nullptr);
 }
 
 namespace {
@@ -1544,11 +1544,7 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
         st.items_without_cluster = g.num_items() - check.labelled;
     else
         for (uint32_t i = 0; i < g.num_items(); ++i) st.items_without_cluster += labels[i] == kInvalid;
-    {
-        Sums sums;
-        sums.init(g, labels, num_clusters, &arena);
-        st.energy = energy_of(g, labels, sums);
-    }
+    st.energy = energy(g, labels, num_clusters, &arena);
     progress(1.0);
     return out;
 }

@@ -81,6 +81,19 @@ void run_in_arena(int threads, F&& f) {
     }
 }
 
+// f(i) for every i in [0, n), in parallel blocks of `grain` (serially when that is one block). The
+// callers' iterations are independent, so the split never changes a result.
+template <class F>
+void parallel_range(uint32_t n, uint32_t grain, F&& f) {
+    if (n <= grain) {
+        for (uint32_t i = 0; i < n; ++i) f(i);
+        return;
+    }
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, grain), [&](const tbb::blocked_range<uint32_t>& r) {
+        for (uint32_t i = r.begin(); i != r.end(); ++i) f(i);
+    });
+}
+
 // A valence-driven flip may lower the sine of the pair's smallest angle to this fraction of what it was.
 constexpr double kValenceCost = 0.7;
 
@@ -153,11 +166,6 @@ struct CornerTable {
         opp.assign(nc, kInvalid);
         valence.assign(nv, 0);
         locked.assign(nv, 0);
-        auto for_range = [](uint32_t n, auto&& f) {
-            tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 512), [&](const tbb::blocked_range<uint32_t>& r) {
-                for (uint32_t i = r.begin(); i != r.end(); ++i) f(i);
-            });
-        };
         // Per vertex v, from its ring's corners (c_i of triangle t_i holding v; its edges at v go to
         // n_i = T[next c_i] and come from p_i = T[prev c_i]): the keys (w, i, whether w is p_i) of
         // every end w, sorted (insertion sort: rings are small), give each edge v-w as a run whose
@@ -165,7 +173,7 @@ struct CornerTable {
         // and a run of two keys, n_i and p_j, is an edge traversed both ways: the corner facing
         // v -> n_i (prev c_i) is across from the one facing n_j -> v (next c_j). Each corner faces one
         // half-edge, whose start alone writes it.
-        for_range(nv, [&](uint32_t v) {
+        parallel_range(nv, 512, [&](uint32_t v) {
             const uint32_t b = vt_off[v], k = vt_off[v + 1] - b;
             constexpr uint32_t kLocal = 32;
             uint32_t local_c[kLocal];
@@ -208,7 +216,7 @@ struct CornerTable {
             locked[v] = lock ? 1 : 0;
         });
         // Non-manifold fans (not every triangle of v reached from its first corner): locked.
-        for_range(nv, [&](uint32_t v) {
+        parallel_range(nv, 512, [&](uint32_t v) {
             if (locked[v] || vt_off[v] == vt_off[v + 1]) return;
             const uint32_t t = vt[vt_off[v]];
             const uint32_t c = T[3 * t] == v ? 3 * t : T[3 * t + 1] == v ? 3 * t + 1 : 3 * t + 2;
@@ -1521,20 +1529,12 @@ public:
             if (keep(i)) out.push_back(i);
     }
 
-    // body(k) for every chunk k in [0, nch), in parallel (each chunk writes only its own slots).
-    template <class F>
-    static void for_chunks(uint32_t nch, F&& body) {
-        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nch, 1), [&](const tbb::blocked_range<uint32_t>& r) {
-            for (uint32_t k = r.begin(); k != r.end(); ++k) body(k);
-        });
-    }
-
     template <class F>
     void compact(uint32_t n, std::vector<uint32_t>& out, F&& keep) const {
         const uint32_t nch = (n + kChunk - 1) / kChunk;
         if (nch <= 1) return compact_serial(n, out, keep);
         std::vector<uint32_t> start(nch + 1, 0);
-        auto chunks = [nch](auto&& body) { for_chunks(nch, body); };
+        auto chunks = [nch](auto&& body) { parallel_range(nch, 1, body); };
         chunks([&](uint32_t k) {
             uint32_t m = 0;
             for (uint32_t i = k * kChunk, e = std::min(n, i + kChunk); i < e; ++i) m += keep(i) ? 1 : 0;
@@ -1559,7 +1559,7 @@ public:
         if (nch <= 1) return compact_serial(n, out, keep);
         if (scratch.size() < n) scratch.resize(n);
         std::vector<uint32_t> start(nch + 1, 0);
-        auto chunks = [nch](auto&& body) { for_chunks(nch, body); };
+        auto chunks = [nch](auto&& body) { parallel_range(nch, 1, body); };
         chunks([&](uint32_t k) {
             uint32_t m = k * kChunk;
             for (uint32_t i = k * kChunk, e = std::min(n, i + kChunk); i < e; ++i)
@@ -1581,14 +1581,7 @@ public:
     // run here.
     template <class F>
     void parallel(uint32_t n, F&& f) const {
-        if (n <= 512) {
-            for (uint32_t i = 0; i < n; ++i) f(i);
-            return;
-        }
-        tbb::parallel_for(tbb::blocked_range<uint32_t>(0, n, 512),
-                          [&](const tbb::blocked_range<uint32_t>& r) {
-                              for (uint32_t i = r.begin(); i != r.end(); ++i) f(i);
-                          });
+        parallel_range(n, 512, f);
     }
 
     ImproveStats run() {
