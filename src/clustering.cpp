@@ -164,6 +164,40 @@ inline double item_energy(const ItemGraph& g, uint32_t i, const Sums::Centre& c)
     return g.weight(i) * (dx * dx + dy * dy + dz * dz);
 }
 
+// Reads an item's neighbours. Triangle items of the input graph take them from `across` (the triangles
+// across edges 0, 1, 2, kInvalid skipped), which is what their CSR lists hold, in the same order (see
+// build_item_graph): one array and no offsets to read per item, and the lines the connectivity test
+// reads anyway (the passes and the growth are bound by memory latency). Other graphs read their CSR
+// lists.
+struct NeighbourReader {
+    const uint32_t* off;
+    const uint32_t* nb;
+    const uint32_t* across;  // null: CSR
+    explicit NeighbourReader(const ItemGraph& g)
+        : off(g.nbr_offsets.data()),
+          nb(g.nbrs.data()),
+          across(g.kind == ItemKind::triangles && !g.local_search ? g.across : nullptr) {}
+    // x's neighbours and their count; `buf` holds them when they come from `across`.
+    const uint32_t* operator()(uint32_t x, uint32_t* buf, uint32_t& count) const {
+        if (across) {
+            const uint32_t* ac = across + 3ull * x;
+            if ((ac[0] != kInvalid) & (ac[1] != kInvalid) & (ac[2] != kInvalid)) {  // the common case
+                count = 3;
+                return ac;
+            }
+            uint32_t c = 0;
+            for (int e = 0; e < 3; ++e) {
+                buf[c] = ac[e];
+                c += ac[e] != kInvalid;
+            }
+            count = c;
+            return buf;
+        }
+        count = off[x + 1] - off[x];
+        return nb + off[x];
+    }
+};
+
 // Labels are read with relaxed atomic loads where other parts of minimize() may be writing them (see
 // there): the value read never matters, only whether it is one of the reader's own clusters.
 inline uint32_t label_at(const std::vector<uint32_t>& labels, uint32_t i) {
@@ -337,13 +371,14 @@ uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint
     uint32_t* L = labels.data();
     const uint32_t words = (n + 63) / 64;
     std::vector<uint64_t> dirty(words, 0);
-    const uint32_t* off = g.nbr_offsets.data();
-    const uint32_t* nb = g.nbrs.data();
+    const NeighbourReader nbrs_of(g);
     for (uint32_t i = 0; i < n; ++i) {
         if (L[i] == kInvalid) continue;
         dist[i] = -1.0f;
-        for (uint32_t a = off[i]; a < off[i + 1]; ++a)
-            if (L[nb[a]] == kInvalid) {
+        uint32_t buf[3], cnt;
+        const uint32_t* ns = nbrs_of(i, buf, cnt);
+        for (uint32_t a = 0; a < cnt; ++a)
+            if (L[ns[a]] == kInvalid) {
                 dirty[i >> 6] |= 1ull << (i & 63);
                 break;
             }
@@ -356,8 +391,10 @@ uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint
         const double dx = fx < 0 ? 0.0 : double(fx);
         const uint32_t kx = L[x];
         const float* px = g.point(x);
-        for (uint32_t a = off[x]; a < off[x + 1]; ++a) {
-            const uint32_t y = nb[a];
+        uint32_t buf[3], cnt;
+        const uint32_t* ns = nbrs_of(x, buf, cnt);
+        for (uint32_t a = 0; a < cnt; ++a) {
+            const uint32_t y = ns[a];
             const float fy = dist[y];
             // fy < fx: d (fx plus a length >= 0, rounded to float: never below fx) can neither beat
             // nor tie fy, so skip the distance (about a third of all relaxations).
@@ -374,9 +411,11 @@ uint64_t grow_null(const ItemGraph& g, std::vector<uint32_t>& labels, const uint
         }
     };
     auto prefetch_nbrs = [&](uint32_t x) {
-        for (uint32_t a = off[x]; a < off[x + 1]; ++a) {
-            __builtin_prefetch(dist.data() + nb[a]);
-            __builtin_prefetch(g.item.data() + nb[a]);
+        uint32_t buf[3], cnt;
+        const uint32_t* ns = nbrs_of(x, buf, cnt);
+        for (uint32_t a = 0; a < cnt; ++a) {
+            __builtin_prefetch(dist.data() + ns[a]);
+            __builtin_prefetch(g.item.data() + ns[a]);
         }
     };
     for (bool any = true, forward = true; any; forward = !forward) {
@@ -477,6 +516,8 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     std::vector<uint64_t> cur(size_t(kParts) * words, 0), own(size_t(kParts) * words, 0);
     const uint32_t* nb_off = g.nbr_offsets.data();
     const uint32_t* nb = g.nbrs.data();
+    const NeighbourReader nbrs_of(g);
+    const uint32_t* across = nbrs_of.across;
     // The first pass visits the boundary items only: visiting an interior item (every neighbour in its
     // cluster or null) does nothing, and one that becomes a boundary item during the pass is flagged
     // by the move that made it one, as before. In the same sweep, F (eq. 7) from the sums just made.
@@ -494,8 +535,10 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 if (li == kInvalid) continue;
                 fb += item_energy(g, i, sums.centre[li]);
                 bool boundary = false;
-                for (uint32_t a = nb_off[i]; a < nb_off[i + 1] && !boundary; ++a) {
-                    const uint32_t lj = L[nb[a]];
+                uint32_t buf[3], cnt;
+                const uint32_t* ns = nbrs_of(i, buf, cnt);
+                for (uint32_t a = 0; a < cnt && !boundary; ++a) {
+                    const uint32_t lj = L[ns[a]];
                     boundary = lj != li && lj != kInvalid;
                 }
                 if (boundary) cur[size_t(part_of(li)) * words + w] |= 1ull << (i & 63);
@@ -576,14 +619,14 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         // on the 1M torus and the cleaned Dragon, needs 15-30 % more passes and ends at a higher F.)
         bool iface = false, tested = false;
         uint32_t phase_edges = 0, pi = part_of(li);
-        const uint32_t nb_begin = nb_off[i], nb_end = nb_off[i + 1];  // loaded once: stores below may alias
+        uint32_t nbuf[3], nb_end;
+        const uint32_t* const nbv = nbrs_of(i, nbuf, nb_end);  // read once: stores below may alias
         // The arrays read per edge, as locals of their own: reached through the lambdas' captures, each
         // was loaded again (two dependent loads) at every edge, since the stores below may alias.
-        const uint32_t* const nbv = nb;
         const uint32_t* const Lv = L;
         const uint8_t* const ptv = part_tab;
         const uint8_t* const chv = changed;
-        for (uint32_t a = nb_begin; a < nb_end; ++a) {
+        for (uint32_t a = 0; a < nb_end; ++a) {
             const uint32_t j = nbv[a];
             const uint32_t lj = __atomic_load_n(Lv + j, __ATOMIC_RELAXED);
             if (lj == li || lj == kInvalid) continue;
@@ -622,7 +665,9 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 mark(from);
                 mark(to);
                 flag(x, to);
-                for (uint32_t b = nb_off[x], e = nb_off[x + 1]; b < e; ++b) enqueue(nb[b]);
+                uint32_t xbuf[3], xcount;
+                const uint32_t* xs = nbrs_of(x, xbuf, xcount);
+                for (uint32_t b = 0; b < xcount; ++b) enqueue(xs[b]);
                 ++ps.moves;
                 ps.gain -= try1 ? d1 : d2;
                 if (!try1) {
@@ -638,8 +683,8 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
             } else {
                 file_under(li);
                 uint32_t last = li;
-                for (uint32_t a = nb_begin; a < nb_end; ++a) {
-                    const uint32_t lj = load(nb[a]);
+                for (uint32_t a = 0; a < nb_end; ++a) {
+                    const uint32_t lj = load(nbv[a]);
                     if (lj == li || lj == kInvalid || lj == last || (part_of(lj) != pi) != phase_b) continue;
                     file_under(lj);
                     last = lj;
@@ -654,19 +699,25 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     // labels and points, whose indices the previous stage brought in). Only a hint: items flagged
     // during the visit may come first, which changes nothing but the hit rate.
     const ItemGraph::Item* items = g.item.data();
-    const uint32_t* across = g.kind == ItemKind::triangles && !g.local_search ? g.across : nullptr;
     const double mean_degree = n > 0 ? double(g.nbrs.size()) / n : 0.0;  // where an item's list starts, about
     // The nearer stage: x's neighbours' labels and points (x's list was brought in by the farther one).
     auto prefetch_neighbours = [&](uint32_t x) {
-        for (uint32_t a = nb_off[x], e = nb_off[x + 1]; a < e; ++a) {
-            __builtin_prefetch(L + nb[a]);
-            __builtin_prefetch(items + nb[a]);
+        uint32_t buf[3], cnt;
+        const uint32_t* xs = nbrs_of(x, buf, cnt);
+        for (uint32_t a = 0; a < cnt; ++a) {
+            __builtin_prefetch(L + xs[a]);
+            __builtin_prefetch(items + xs[a]);
         }
     };
-    // The farther stage: x's offsets, the start of its list (a guess), its label and point.
+    // The farther stage: x's neighbour list (from `across`, or its offsets and the start of its CSR list,
+    // a guess), its label and point.
     auto prefetch_item = [&](uint32_t x) {
-        __builtin_prefetch(nb_off + x);
-        __builtin_prefetch(nb + static_cast<size_t>(x * mean_degree));
+        if (across) {
+            __builtin_prefetch(across + 3ull * x);
+        } else {
+            __builtin_prefetch(nb_off + x);
+            __builtin_prefetch(nb + static_cast<size_t>(x * mean_degree));
+        }
         __builtin_prefetch(L + x);
         __builtin_prefetch(items + x);
     };
@@ -681,10 +732,9 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
                 if (const uint64_t rest = bits_of[w]) {
                     const uint32_t n1 = w * 64 + static_cast<uint32_t>(__builtin_ctzll(rest));
                     prefetch_neighbours(n1);
-                    if (across) {  // what can_leave() reads first for a triangle that moves
-                        __builtin_prefetch(across + 3ull * n1);
-                        __builtin_prefetch(g.corners + 3ull * n1);
-                    }
+                    // What can_leave() reads first for a triangle that moves (its `across` entries
+                    // are n1's neighbour list, just read).
+                    if (across) __builtin_prefetch(g.corners + 3ull * n1);
                     if (const uint64_t rest2 = rest & (rest - 1))
                         prefetch_item(w * 64 + static_cast<uint32_t>(__builtin_ctzll(rest2)));
                 }
@@ -779,6 +829,7 @@ uint64_t split_disconnected(const ItemGraph& g, std::vector<uint32_t>& labels, u
     huge_assign(piece, n, kInvalid);
     std::vector<double> piece_weight;
     std::vector<uint32_t> best(num_clusters, kInvalid);
+    const NeighbourReader nbrs_of(g);
     uint32_t pieces = 0;
     for (uint32_t i = 0; i < n; ++i) {
         const uint32_t k = labels[i];
@@ -791,8 +842,10 @@ uint64_t split_disconnected(const ItemGraph& g, std::vector<uint32_t>& labels, u
             const uint32_t x = stack.back();
             stack.pop_back();
             w += g.weight(x);
-            for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
-                const uint32_t y = g.nbrs[a];
+            uint32_t buf[3], cnt;
+            const uint32_t* ns = nbrs_of(x, buf, cnt);
+            for (uint32_t a = 0; a < cnt; ++a) {
+                const uint32_t y = ns[a];
                 if (labels[y] == k && piece[y] == kInvalid) {
                     piece[y] = p;
                     stack.push_back(y);
@@ -856,6 +909,7 @@ Components find_components(const ItemGraph& g) {
     // Breadth-first; the queue of one component is its item list, which is concatenated in `items`
     // and then sorted per component (ascending: the seeding below depends on a fixed order).
     huge_assign(c.items, n, 0u);
+    const NeighbourReader nbrs_of(g);
     uint32_t tail = 0;
     c.offsets.push_back(0);
     for (uint32_t i = 0; i < n; ++i) {
@@ -867,8 +921,10 @@ Components find_components(const ItemGraph& g) {
         for (uint32_t head = start; head < tail; ++head) {
             const uint32_t x = c.items[head];
             w += g.weight(x);
-            for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
-                const uint32_t y = g.nbrs[a];
+            uint32_t buf[3], cnt;
+            const uint32_t* ns = nbrs_of(x, buf, cnt);
+            for (uint32_t a = 0; a < cnt; ++a) {
+                const uint32_t y = ns[a];
                 if (c.of_item[y] == kInvalid) {
                     c.of_item[y] = id;
                     c.items[tail++] = y;
@@ -1120,7 +1176,7 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, uint32_t min_aggr
                tbb::task_arena& arena) {
     const uint32_t n = g.num_items();
     const uint32_t* off = g.nbr_offsets.data();
-    const uint32_t* nb = g.nbrs.data();
+    const NeighbourReader nbrs_of(g);
     // Stars are disjoint and a star holds its root and the root's neighbours, so there are at most
     // n / (1 + the least degree) of them (on coarse graphs, whose neighbour lists are distinct; the
     // input graph's may repeat a neighbour). Below min_aggregates, not even the sweep is needed.
@@ -1138,30 +1194,37 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, uint32_t min_aggr
     for (uint32_t i = 0; i < n; ++i) {
         if (up[i] != kInvalid) continue;
         bool free = true;
-        for (uint32_t a = off[i]; a < off[i + 1] && free; ++a) free = up[nb[a]] == kInvalid;
+        uint32_t buf[3], cnt;
+        const uint32_t* ns = nbrs_of(i, buf, cnt);
+        for (uint32_t a = 0; a < cnt && free; ++a) free = up[ns[a]] == kInvalid;
         if (!free) continue;
         const uint32_t id = static_cast<uint32_t>(root.size());
         up[i] = id;
-        for (uint32_t a = off[i]; a < off[i + 1]; ++a) up[nb[a]] = id;
+        for (uint32_t a = 0; a < cnt; ++a) up[ns[a]] = id;
         root.push_back(i);
     }
     const uint32_t m = static_cast<uint32_t>(root.size());
     // The joiners below only join stars: m is the final number of aggregates.
     if (m < min_aggregates) return;
     std::vector<uint32_t> size(m, 1);
-    for (uint32_t a = 0; a < m; ++a)  // a star's leaves (a repeated neighbour counts once)
-        for (uint32_t e = off[root[a]]; e < off[root[a] + 1]; ++e) {
-            bool first = nb[e] != root[a];
-            for (uint32_t q = off[root[a]]; q < e && first; ++q) first = nb[q] != nb[e];
+    for (uint32_t a = 0; a < m; ++a) {  // a star's leaves (a repeated neighbour counts once)
+        uint32_t buf[3], cnt;
+        const uint32_t* ns = nbrs_of(root[a], buf, cnt);
+        for (uint32_t e = 0; e < cnt; ++e) {
+            bool first = ns[e] != root[a];
+            for (uint32_t q = 0; q < e && first; ++q) first = ns[q] != ns[e];
             size[a] += first;
         }
+    }
     std::vector<uint32_t> joiner, joiner_of;  // in item order
     for (uint32_t i = 0; i < n; ++i) {
         if (up[i] != kInvalid) continue;
         // Not free when its turn came: some neighbour was already in an aggregate, and still is.
         uint32_t best = kInvalid;
-        for (uint32_t a = off[i]; a < off[i + 1]; ++a) {
-            const uint32_t b = up[nb[a]];
+        uint32_t buf[3], cnt;
+        const uint32_t* ns = nbrs_of(i, buf, cnt);
+        for (uint32_t a = 0; a < cnt; ++a) {
+            const uint32_t b = up[ns[a]];
             if (b != kInvalid && (best == kInvalid || size[b] < size[best] || (size[b] == size[best] && b < best)))
                 best = b;
         }
@@ -1208,8 +1271,10 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, uint32_t min_aggr
                 }
                 count += fine_below ? fine_below[x] : 1u;
                 ++members;
-                for (uint32_t e = off[x]; e < off[x + 1]; ++e) {
-                    const uint32_t b = up[nb[e]];
+                uint32_t buf[3], cnt;
+                const uint32_t* ns = nbrs_of(x, buf, cnt);
+                for (uint32_t e = 0; e < cnt; ++e) {
+                    const uint32_t b = up[ns[e]];
                     if (b == a) continue;
                     bool seen = false;
                     for (size_t r = start; r < list.size() && !seen; ++r) seen = list[r] == b;
@@ -1218,10 +1283,12 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, uint32_t min_aggr
             };
             const uint32_t r = root[a];
             take(r);
-            for (uint32_t e = off[r]; e < off[r + 1]; ++e) {
-                bool first = nb[e] != r;
-                for (uint32_t q = off[r]; q < e && first; ++q) first = nb[q] != nb[e];
-                if (first) take(nb[e]);
+            uint32_t rbuf[3], rcnt;
+            const uint32_t* rs = nbrs_of(r, rbuf, rcnt);
+            for (uint32_t e = 0; e < rcnt; ++e) {
+                bool first = rs[e] != r;
+                for (uint32_t q = 0; q < e && first; ++q) first = rs[q] != rs[e];
+                if (first) take(rs[e]);
             }
             for (uint32_t q = joff[a]; q < joff[a + 1]; ++q) take(jmem[q]);
             assert(members == size[a]);
@@ -1274,6 +1341,7 @@ ConnectedCheck all_connected(const ItemGraph& g, const std::vector<uint32_t>& la
     constexpr uint32_t kChunk = 256;
     const uint32_t chunks = (num_clusters + kChunk - 1) / kChunk;
     std::vector<uint8_t> ok(chunks, 1);
+    const NeighbourReader nbrs_of(g);
     tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
     arena.execute([&] {
         tbb::parallel_for(
@@ -1289,8 +1357,10 @@ ConnectedCheck all_connected(const ItemGraph& g, const std::vector<uint32_t>& la
                         seen[first[k]] = 1;
                         for (size_t h = 0; h < queue.size(); ++h) {
                             const uint32_t x = queue[h];
-                            for (uint32_t a = g.nbr_offsets[x]; a < g.nbr_offsets[x + 1]; ++a) {
-                                const uint32_t y = g.nbrs[a];
+                            uint32_t buf[3], cnt;
+                            const uint32_t* ns = nbrs_of(x, buf, cnt);
+                            for (uint32_t a = 0; a < cnt; ++a) {
+                                const uint32_t y = ns[a];
                                 if (labels[y] == k && !seen[y]) {
                                     seen[y] = 1;
                                     queue.push_back(y);

@@ -32,7 +32,9 @@ struct ItemGraph {
     std::vector<uint32_t> ring_offsets, ring;
     /// For the same test, triangle items: the mesh's corners (Mesh::triangles) and triangles across each
     /// edge (Adjacency::tri_neighbors), walked around the triangle's corners. Not owned: they point into
-    /// the mesh and adjacency given to build_item_graph, which must outlive the graph.
+    /// the mesh and adjacency given to build_item_graph, which must outlive the graph. A triangle's
+    /// entries of `across` other than kInvalid are its neighbours in nbrs, in the same order: the
+    /// clustering reads them there instead of the CSR lists (one array, no offsets).
     const uint32_t* corners = nullptr;
     const uint32_t* across = nullptr;
     /// Without that data (empty ring, null pointers) an item only leaves its cluster when it has at most

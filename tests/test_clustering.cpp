@@ -435,3 +435,38 @@ TEST(Clustering, FewLargeTrianglesTakeTheirShareOfClusters) {
     o.threads = 2;
     EXPECT_EQ(cluster(m, o).cluster_of_item, c.cluster_of_item);
 }
+
+// minimize(), the growth, the aggregation and the connectivity checks read the neighbours of triangle
+// items from ItemGraph::across (kInvalid skipped) instead of the CSR lists, which is only the same
+// clustering if build_item_graph lists exactly those triangles, in edge order: checked on an open
+// square (boundary edges), a torus and a mesh with a non-manifold edge (three triangles on one edge).
+TEST(Clustering, TriangleNeighboursAreTheTrianglesAcrossInEdgeOrder) {
+    Mesh fan;
+    fan.positions = {0, 0, 0, 1, 0, 0, 0.5f, 1, 0, 0.5f, -1, 0, 0.5f, 0, 1, 2, 1, 0};
+    fan.triangles = {0, 1, 2, 1, 0, 3, 0, 1, 4, 1, 5, 2};  // edge 0-1 is shared by three triangles
+    const std::vector<Mesh> meshes = {make_random_square(3000, 4, 1.5), make_torus(2000), fan};
+    for (size_t q = 0; q < meshes.size(); ++q) {
+        const Mesh& m = meshes[q];
+        Adjacency adj = build_adjacency(m);
+        const ItemGraph g = build_item_graph(m, adj, ItemKind::triangles, 0.0, 2);
+        ASSERT_NE(g.across, nullptr);
+        uint32_t invalid = 0;
+        for (uint32_t t = 0; t < g.num_items(); ++t) {
+            std::vector<uint32_t> from_across;
+            for (int e = 0; e < 3; ++e) {
+                if (g.across[3 * t + e] != kInvalid)
+                    from_across.push_back(g.across[3 * t + e]);
+                else
+                    ++invalid;
+            }
+            const std::vector<uint32_t> csr(g.nbrs.begin() + g.nbr_offsets[t], g.nbrs.begin() + g.nbr_offsets[t + 1]);
+            ASSERT_EQ(from_across, csr) << "triangle " << t;
+        }
+        if (q == 0) {
+            EXPECT_GT(invalid, 0u);  // the square's boundary edges
+        }
+        if (q == 2) {
+            EXPECT_GE(invalid, 3u);  // the three triangles on the non-manifold edge, at least
+        }
+    }
+}
