@@ -624,6 +624,15 @@ void ClosestPointIndex::prepare_walks() const {
     std::call_once(m.vt_once, [&] { tbb::this_task_arena::isolate([&] { m.gather_vertex_triangles(); }); });
 }
 
+void ClosestPointIndex::adopt_walk_lists(std::vector<uint32_t>&& offsets, std::vector<uint32_t>&& tris) {
+    Impl& m = *impl_;
+    if (offsets.size() != m.nv + 1 || offsets.back() != tris.size()) return;
+    std::call_once(m.vt_once, [&] {
+        m.vt_off = std::move(offsets);
+        m.vt = std::move(tris);
+    });
+}
+
 ClosestPointIndex::HitD ClosestPointIndex::closest_walk(const double p[3], uint32_t start,
                                                         double radius) const {
     Impl& m = *impl_;

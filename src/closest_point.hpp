@@ -73,6 +73,11 @@ public:
     /// Builds the vertex -> triangle lists closest_walk() needs now (else its first call does): call it
     /// before a parallel loop of walks, so that the other threads do not wait on the build.
     void prepare_walks() const;
+    /// Hands over the vertex -> triangle lists closest_walk() needs, as build_vertex_triangles() gives
+    /// them for the indexed mesh (the pipeline's adjacency has them: Adjacency::vt_offsets, vt_tris), so
+    /// that they are not built again (at 1M triangles 14 MB of fresh pages and ~70M instructions). Does
+    /// nothing if the lists are there already or do not fit the mesh (sizes checked).
+    void adopt_walk_lists(std::vector<uint32_t>&& offsets, std::vector<uint32_t>&& tris);
 
     /// Nearest point within `radius` of p on the boundary of the indexed mesh (its edges with one
     /// triangle); triangle == kInvalid if there is none, else the boundary edge's triangle. Thread-safe;

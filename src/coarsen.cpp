@@ -6,11 +6,16 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <exception>
+#include <memory>
 #include <string>
 
 #if defined(__GLIBC__)
 #include <malloc.h>
 #endif
+
+#include <tbb/task_arena.h>
+#include <tbb/task_group.h>
 
 #include "adjacency.hpp"
 #include "adjacency_components.hpp"
@@ -282,6 +287,55 @@ struct IndexMap {
     }
 };
 
+// The closest-point index over the final work mesh (placement, improve), built where it is first
+// needed (get()) or, given more than one thread, as a task started now in the caller's arena: the index
+// depends on the work mesh alone, so a second thread builds it while the dual-friendly repair and the
+// dual run (whose serial parts, the repair's above all, would leave that thread idle), and get()'s wait
+// helps with the rest of the build. Started after the clustering, not before it: its arrays (22 MB at
+// 1M triangles) then take the place of the clustering's freed ones (peak RSS unchanged, torus 1M ->
+// 10 000 and Dragon -> 20 000), while before the clustering they add to its peak (154 -> 179 MB at the
+// torus). The index answers the same whatever its BVH or the threads that built it (ties go to the
+// lower triangle, closest_point.hpp), so the output is the same.
+class IndexBuild {
+public:
+    IndexBuild(const Mesh& work, int concurrency) : work_(work) {
+        if (concurrency > 1) {
+            group_ = std::make_unique<tbb::task_group>();
+            group_->run([this] { build(); });
+        }
+    }
+    ~IndexBuild() { wait(); }
+    IndexBuild(const IndexBuild&) = delete;
+    IndexBuild& operator=(const IndexBuild&) = delete;
+    ClosestPointIndex& get() {
+        wait();
+        if (!index_ && !error_) build();
+        if (error_) std::rethrow_exception(error_);
+        return *index_;
+    }
+
+private:
+    void wait() {
+        if (!group_) return;
+        group_->wait();
+        group_.reset();
+    }
+    void build() {
+        try {
+            // Low build quality: half the build time of medium for the same query speed here
+            // (closest_point.cpp). Borrowing `work`'s arrays (it outlives the index, unchanged): no copy
+            // (12 to 18 B per triangle).
+            index_ = std::make_unique<ClosestPointIndex>(work_, IndexQuality::low, ClosestPointIndex::Borrow{});
+        } catch (...) {
+            error_ = std::current_exception();  // rethrown by get(), in the caller's thread
+        }
+    }
+    const Mesh& work_;
+    std::unique_ptr<ClosestPointIndex> index_;
+    std::exception_ptr error_;
+    std::unique_ptr<tbb::task_group> group_;
+};
+
 }  // namespace
 
 // Refine below this share of options.min_items_per_vertex (see the refine stage).
@@ -471,6 +525,11 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     st.cluster.seconds_adjacency = seconds_adjacency;
     st.seconds_cluster = since(t);
 
+    // From here on `work` does not change: its closest-point index (placement, improve) is built while
+    // the dual runs, given a second thread (see IndexBuild).
+    const int concurrency = options.threads > 0 ? options.threads : tbb::this_task_arena::max_concurrency();
+    IndexBuild index_build(work, concurrency);
+
     // dual-friendly repair + dual (paper, 6.2)
     t = Clock::now();
     report(options, "dual", 0);
@@ -483,9 +542,13 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     dopt.place_vertices = false;
     DualResult dual = build_dual(work, adj, clustering, dopt);
     st.dual = dual.stats;
-    // Nothing after the dual reads the adjacency or the clustering: release them before the closest-point
-    // index is built, which would otherwise sit on top of them at the peak (about 60 B per input triangle).
+    // Nothing after the dual reads the adjacency or the clustering: released here, so that placement and
+    // improve do not run on top of them (about 60 B per input triangle). The index, built meanwhile,
+    // stays below the clustering's own peak (see IndexBuild).
     const std::vector<uint32_t> input_boundary = boundary_half_edge_list(adj);  // empty when closed
+    // Except its vertex -> triangle lists: the closest-point walks (placement, improve) need exactly
+    // these (adopt_walk_lists), which would otherwise be built again on fresh pages.
+    std::vector<uint32_t> walk_offsets = std::move(adj.vt_offsets), walk_tris = std::move(adj.vt_tris);
     adj = Adjacency();
     clustering = Clustering();
     release_free_memory();
@@ -494,9 +557,8 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // place vertices (6.1 or better)
     t = Clock::now();
     report(options, "place", 0);
-    // Low build quality: half the build time of medium for the same query speed here (closest_point.cpp).
-    // Borrowing `work`'s arrays (it outlives the index, unchanged): no copy (12 to 18 B per triangle).
-    ClosestPointIndex index(work, IndexQuality::low, ClosestPointIndex::Borrow{});
+    ClosestPointIndex& index = index_build.get();
+    index.adopt_walk_lists(std::move(walk_offsets), std::move(walk_tris));
     Mesh out = std::move(dual.mesh);
     // The input triangle under each placed vertex: improve's first warm starts (improve checks them, so
     // the vertices the lines below move elsewhere are simply looked up again).
