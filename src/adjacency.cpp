@@ -213,6 +213,11 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
     return a;
 }
 
+void drop_edge_lists(Adjacency& a) {
+    std::vector<uint32_t>().swap(a.tri_edges);
+    std::vector<uint32_t>().swap(a.et_tris);
+}
+
 std::vector<uint8_t> boundary_half_edges(const Adjacency& a) {
     bool any = false;
     for (uint32_t e = 0; e < a.num_edges && !any; ++e) any = a.edge_degree(e) == 1;

@@ -50,6 +50,11 @@ inline uint32_t two_half_prefix(uint32_t* first, uint32_t* second, uint32_t num_
 /// The same for a bare triangle array over `num_vertices` vertices (no positions needed).
 Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& triangles);
 
+/// Frees tri_edges and et_tris, keeping the rest (edge_degree() too): after the boundary half-edges
+/// are listed, the clustering and the dual read neither (only the dual's fallback, which rebuilds
+/// them), so the pipeline drops them there: ~24 B per input triangle off both peaks (issue #6).
+void drop_edge_lists(Adjacency& adj);
+
 /// Per half-edge (3t + i): 1 where its edge has one triangle (a boundary edge), else 0; empty when
 /// there is no boundary edge at all (a closed mesh).
 std::vector<uint8_t> boundary_half_edges(const Adjacency& adj);

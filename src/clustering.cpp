@@ -165,10 +165,9 @@ inline double item_energy(const ItemGraph& g, uint32_t i, const Sums::Centre& c)
 }
 
 // Reads an item's neighbours. Triangle items of the input graph take them from `across` (the triangles
-// across edges 0, 1, 2, kInvalid skipped), which is what their CSR lists hold, in the same order (see
-// build_item_graph): one array and no offsets to read per item, and the lines the connectivity test
-// reads anyway (the passes and the growth are bound by memory latency). Other graphs read their CSR
-// lists.
+// across edges 0, 1, 2, kInvalid skipped; build_item_graph builds no CSR lists for them): one array
+// and no offsets to read per item, and the lines the connectivity test reads anyway (the passes and
+// the growth are bound by memory latency). Other graphs read their CSR lists.
 struct NeighbourReader {
     const uint32_t* off;
     const uint32_t* nb;
@@ -311,9 +310,9 @@ bool can_leave(const ItemGraph& g, const std::vector<uint32_t>& labels, uint32_t
             }
         return false;
     }
-    uint32_t same = 0;
-    for (uint32_t a = g.nbr_offsets[i]; a < g.nbr_offsets[i + 1]; ++a)
-        same += label_at(labels, g.nbrs[a]) == k;
+    uint32_t same = 0, buf[3], cnt;
+    const uint32_t* ns = NeighbourReader(g)(i, buf, cnt);
+    for (uint32_t a = 0; a < cnt; ++a) same += label_at(labels, ns[a]) == k;
     if (same <= 1) return true;  // a leaf (or isolated in k: then k holds other pieces anyway)
     if (g.kind == ItemKind::triangles) return false;  // no corner data: leaves only
     if (g.ring_offsets.empty()) return false;
@@ -699,7 +698,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
     // labels and points, whose indices the previous stage brought in). Only a hint: items flagged
     // during the visit may come first, which changes nothing but the hit rate.
     const ItemGraph::Item* items = g.item.data();
-    const double mean_degree = n > 0 ? double(g.nbrs.size()) / n : 0.0;  // where an item's list starts, about
+    const double mean_degree = n > 0 ? double(g.num_links) / n : 0.0;  // where an item's list starts, about
     // The nearer stage: x's neighbours' labels and points (x's list was brought in by the farther one).
     auto prefetch_neighbours = [&](uint32_t x) {
         uint32_t buf[3], cnt;
@@ -797,7 +796,7 @@ MinimizeResult minimize(const ItemGraph& g, std::vector<uint32_t>& labels, uint3
         // boundary item, measured at 100k clusters on the 1M torus and on coarse graphs.)
         size_t filed = 0;
         for (const PartState& ps : parts) filed += ps.dormant.size();
-        if (filed > std::max<size_t>(n, g.nbrs.size() / 2)) {
+        if (filed > std::max<size_t>(n, g.num_links / 2)) {
             for (PartState& ps : parts) {
                 for (const Dormant& d : ps.dormant) {
                     const uint32_t ld = L[d.item];
@@ -1310,6 +1309,7 @@ void aggregate(const ItemGraph& g, const uint32_t* fine_below, uint32_t min_aggr
         std::copy(chunk_nbrs[c].begin(), chunk_nbrs[c].end(), cg.nbrs.begin() + cg.nbr_offsets[c * kChunk]);
         std::vector<uint32_t>().swap(chunk_nbrs[c]);
     });
+    cg.num_links = cg.nbrs.size();
 }
 
 // True if every non-empty cluster is one connected piece (5.5's check, the common case: the local test

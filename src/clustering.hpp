@@ -26,15 +26,20 @@ struct ItemGraph {
         float w;     ///< rho_j
     };
     std::vector<Item> item;                   ///< one per item
-    std::vector<uint32_t> nbr_offsets, nbrs;  ///< item -> neighbour items
+    /// item -> neighbour items. Left empty for the input graph of triangle items, which reads its
+    /// neighbours from `across` (below): 8 bytes per triangle of fresh memory saved (issue #6);
+    /// add_neighbour_lists() builds them where wanted.
+    std::vector<uint32_t> nbr_offsets, nbrs;
+    /// Entries in all neighbour lists (the sum of the degrees), whichever way they are stored.
+    size_t num_links = 0;
     /// For the local connectivity test (5.5), vertex items: the one-ring of each vertex in fan order
     /// (consecutive entries share a mesh edge), kInvalid separating fans / closing open fans.
     std::vector<uint32_t> ring_offsets, ring;
     /// For the same test, triangle items: the mesh's corners (Mesh::triangles) and triangles across each
     /// edge (Adjacency::tri_neighbors), walked around the triangle's corners. Not owned: they point into
     /// the mesh and adjacency given to build_item_graph, which must outlive the graph. A triangle's
-    /// entries of `across` other than kInvalid are its neighbours in nbrs, in the same order: the
-    /// clustering reads them there instead of the CSR lists (one array, no offsets).
+    /// entries of `across` other than kInvalid are its neighbours, in edge order: the clustering reads
+    /// them there (one array, no offsets) and build_item_graph builds no CSR lists for them.
     const uint32_t* corners = nullptr;
     const uint32_t* across = nullptr;
     /// Without that data (empty ring, null pointers) an item only leaves its cluster when it has at most
@@ -52,6 +57,10 @@ struct ItemGraph {
     double weight(uint32_t i) const { return item[i].w; }
     const float* point(uint32_t i) const { return item[i].p; }
 };
+
+/// Fills nbr_offsets / nbrs of a triangle graph from `across` (kInvalid skipped, edge order), for
+/// callers that read CSR lists or drop `across` (tests); a no-op if the lists are there already.
+void add_neighbour_lists(ItemGraph& g);
 
 /// gradation > 0: rho = area * (curvature + eps)^gradation (curvature from normal variation over the
 /// vertex ring, averaged onto triangles). threads: 0 = default, the result never depends on it.

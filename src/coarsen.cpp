@@ -511,6 +511,11 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     report(options, "adjacency", 0);
     const bool reuse = adj0.num_triangles == work.num_triangles() && adj0.num_triangles > 0;
     Adjacency adj = reuse ? std::move(adj0) : build_adjacency(work);
+    // The boundary half-edges (for the boundary placement) are all that the rest of the pipeline needs
+    // from the edge -> triangle lists and the triangle -> edge table: listed now, and those two dropped
+    // before the clustering, ~24 B per input triangle off its peak and the dual's (issue #6).
+    const std::vector<uint32_t> input_boundary = boundary_half_edge_list(adj);  // empty when closed
+    drop_edge_lists(adj);
     const double seconds_adjacency = since(t);
     ClusterOptions kopt;
     kopt.num_clusters = n;
@@ -545,7 +550,6 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // Nothing after the dual reads the adjacency or the clustering: released here, so that placement and
     // improve do not run on top of them (about 60 B per input triangle). The index, built meanwhile,
     // stays below the clustering's own peak (see IndexBuild).
-    const std::vector<uint32_t> input_boundary = boundary_half_edge_list(adj);  // empty when closed
     // Except its vertex -> triangle lists: the closest-point walks (placement, improve) need exactly
     // these (adopt_walk_lists), which would otherwise be built again on fresh pages.
     std::vector<uint32_t> walk_offsets = std::move(adj.vt_offsets), walk_tris = std::move(adj.vt_tris);

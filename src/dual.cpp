@@ -656,7 +656,9 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
     if (options.manifold && !meets_promise(chk, topo_in, n, options.preserve_topology)) {
         // Step 3: the construction that is manifold by design (link-condition contraction), from vertex
         // labels.
-        if (!is_oriented_manifold(input, adj))
+        // The pipeline drops the edge -> triangle lists the test reads (drop_edge_lists): rebuilt then.
+        if (!(adj.et_tris.empty() ? is_oriented_manifold(input, build_adjacency(input))
+                                  : is_oriented_manifold(input, adj)))
             throw InputError(
                 "",
                 "the mesh is not an oriented manifold (clean it first): its coarse mesh cannot be "

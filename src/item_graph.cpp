@@ -202,19 +202,11 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
                                                   P[3ull * T[3 * t + 2] + k]) /
                                                  3.0);
             });
-            // Neighbours across manifold edges only.
-            huge_assign(g.nbr_offsets, size_t(nf) + 1, 0u);
-            for (uint32_t t = 0; t < nf; ++t) {
-                uint32_t c = 0;
-                for (int k = 0; k < 3; ++k) c += adj.tri_neighbors[3 * t + k] != kInvalid;
-                g.nbr_offsets[t + 1] = g.nbr_offsets[t] + c;
-            }
-            huge_assign(g.nbrs, g.nbr_offsets[nf], 0u);
-            parallel_items(nf, [&](uint32_t t) {
-                uint32_t w = g.nbr_offsets[t];
-                for (int k = 0; k < 3; ++k)
-                    if (adj.tri_neighbors[3 * t + k] != kInvalid) g.nbrs[w++] = adj.tri_neighbors[3 * t + k];
-            });
+            // Neighbours across manifold edges only: the triangles across t's edges (kInvalid where
+            // none), read in place from the adjacency; no CSR copy (see ItemGraph::nbrs).
+            size_t links = 0;
+            for (size_t q = 0; q < 3ull * nf; ++q) links += adj.tri_neighbors[q] != kInvalid;
+            g.num_links = links;
             g.corners = T;
             g.across = adj.tri_neighbors.data();
         } else {
@@ -243,6 +235,7 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
                 g.nbrs[fill[a]++] = b;
                 g.nbrs[fill[b]++] = a;
             }
+            g.num_links = g.nbrs.size();
             // Rings (one-rings in fan order) for the local connectivity test, counted then filled.
             Tri m{T, adj.tri_neighbors.data()};
             uint32_t max_deg = 0;
@@ -284,12 +277,28 @@ ItemGraph build_item_graph(const Mesh& mesh, const Adjacency& adj, ItemKind kind
             const double lo = mean * 1e-5, hi = mean * 1e5;
             parallel_items(n, [&](uint32_t i) {
                 const double w = g.item[i].w;
-                if (w == 0 && g.nbr_offsets[i] == g.nbr_offsets[i + 1]) return;
+                const uint32_t* ac = g.across ? g.across + 3ull * i : nullptr;
+                const bool isolated = ac ? (ac[0] == kInvalid) & (ac[1] == kInvalid) & (ac[2] == kInvalid)
+                                         : g.nbr_offsets[i] == g.nbr_offsets[i + 1];
+                if (w == 0 && isolated) return;
                 g.item[i].w = static_cast<float>(std::clamp(w, lo, hi));
             });
         }
     });
     return g;
+}
+
+void add_neighbour_lists(ItemGraph& g) {
+    if (!g.nbr_offsets.empty() || !g.across) return;
+    const uint32_t n = g.num_items();
+    g.nbr_offsets.assign(size_t(n) + 1, 0u);
+    g.nbrs.clear();
+    g.nbrs.reserve(g.num_links);
+    for (uint32_t t = 0; t < n; ++t) {
+        for (int k = 0; k < 3; ++k)
+            if (g.across[3ull * t + k] != kInvalid) g.nbrs.push_back(g.across[3ull * t + k]);
+        g.nbr_offsets[t + 1] = static_cast<uint32_t>(g.nbrs.size());
+    }
 }
 
 }  // namespace meshcvd

@@ -47,6 +47,7 @@ std::vector<uint32_t> pieces_per_cluster(const ItemGraph& g, const std::vector<u
 void expect_valid(const Mesh& mesh, const Clustering& c, uint32_t n) {
     Adjacency adj = build_adjacency(mesh);
     ItemGraph g = build_item_graph(mesh, adj, c.items, 0.0, 1);
+    add_neighbour_lists(g);
     ASSERT_EQ(c.cluster_of_item.size(), g.num_items());
     for (uint32_t l : c.cluster_of_item) ASSERT_TRUE(l == kInvalid || l < n);
     std::vector<uint32_t> p = pieces_per_cluster(g, c.cluster_of_item, n);
@@ -101,6 +102,7 @@ TEST(Clustering, EnergyNeverRisesAcrossAPass) {
         Mesh m = which == 0 ? make_random_square(3000, 11) : make_sphere(20000);
         Adjacency adj = build_adjacency(m);
         ItemGraph g = build_item_graph(m, adj, ItemKind::triangles, 0.0, 1);
+        add_neighbour_lists(g);  // for pieces_per_cluster
         const uint32_t n = 100;
         // Seeds 0..n-1 at evenly spaced items, then the null cluster grows in (no pass yet).
         std::vector<uint32_t> labels(g.num_items(), kInvalid);
@@ -132,6 +134,7 @@ TEST(Clustering, GrowthIsTheShortestPathFixpoint) {
     Mesh m = make_sphere(30000);
     Adjacency adj = build_adjacency(m);
     ItemGraph g = build_item_graph(m, adj, ItemKind::triangles, 0.0, 1);
+    add_neighbour_lists(g);  // for the reference FIFO
     const uint32_t n = g.num_items(), k = 37;
     std::vector<uint32_t> labels(n, kInvalid);
     for (uint32_t c = 0; c < k; ++c) labels[(uint64_t(c) * 7919u * 131u) % n] = c;
@@ -322,6 +325,7 @@ TEST(Clustering, FrozenItemsNeverMoveAndSplitRepair) {
     Mesh m = make_sphere(8000);
     Adjacency adj = build_adjacency(m);
     ItemGraph g = build_item_graph(m, adj, ItemKind::triangles, 0.0, 2);
+    add_neighbour_lists(g);
     ClusterOptions o;
     o.num_clusters = 40;
     std::vector<uint32_t> labels = cluster(m, o).cluster_of_item;
@@ -366,6 +370,7 @@ TEST(Clustering, LocalSearchTestKeepsClustersConnected) {
         Mesh m = make_random_square(6000, 4, 1.5);
         Adjacency adj = build_adjacency(m);
         ItemGraph g = build_item_graph(m, adj, kind, 0.0, 2);
+        add_neighbour_lists(g);  // read by the local test once `across` is gone
         g.corners = g.across = nullptr;
         g.ring.clear();
         g.ring_offsets.clear();
@@ -436,10 +441,12 @@ TEST(Clustering, FewLargeTrianglesTakeTheirShareOfClusters) {
     EXPECT_EQ(cluster(m, o).cluster_of_item, c.cluster_of_item);
 }
 
-// minimize(), the growth, the aggregation and the connectivity checks read the neighbours of triangle
-// items from ItemGraph::across (kInvalid skipped) instead of the CSR lists, which is only the same
-// clustering if build_item_graph lists exactly those triangles, in edge order: checked on an open
-// square (boundary edges), a torus and a mesh with a non-manifold edge (three triangles on one edge).
+// The input graph of triangle items keeps no CSR lists: minimize(), the growth, the aggregation and the
+// connectivity checks read a triangle's neighbours from ItemGraph::across (kInvalid skipped, edge
+// order), and num_links (the dormant lists' bound) counts them. add_neighbour_lists() must list the
+// same triangles in the same order (the tests' reference searches read those lists): checked on an
+// open square (boundary edges), a torus and a mesh with a non-manifold edge (three triangles on one
+// edge).
 TEST(Clustering, TriangleNeighboursAreTheTrianglesAcrossInEdgeOrder) {
     Mesh fan;
     fan.positions = {0, 0, 0, 1, 0, 0, 0.5f, 1, 0, 0.5f, -1, 0, 0.5f, 0, 1, 2, 1, 0};
@@ -448,8 +455,13 @@ TEST(Clustering, TriangleNeighboursAreTheTrianglesAcrossInEdgeOrder) {
     for (size_t q = 0; q < meshes.size(); ++q) {
         const Mesh& m = meshes[q];
         Adjacency adj = build_adjacency(m);
-        const ItemGraph g = build_item_graph(m, adj, ItemKind::triangles, 0.0, 2);
+        ItemGraph g = build_item_graph(m, adj, ItemKind::triangles, 0.0, 2);
         ASSERT_NE(g.across, nullptr);
+        EXPECT_TRUE(g.nbrs.empty());
+        EXPECT_TRUE(g.nbr_offsets.empty());
+        add_neighbour_lists(g);
+        ASSERT_EQ(g.nbr_offsets.size(), size_t(g.num_items()) + 1);
+        EXPECT_EQ(g.nbrs.size(), g.num_links);
         uint32_t invalid = 0;
         for (uint32_t t = 0; t < g.num_items(); ++t) {
             std::vector<uint32_t> from_across;
@@ -462,6 +474,7 @@ TEST(Clustering, TriangleNeighboursAreTheTrianglesAcrossInEdgeOrder) {
             const std::vector<uint32_t> csr(g.nbrs.begin() + g.nbr_offsets[t], g.nbrs.begin() + g.nbr_offsets[t + 1]);
             ASSERT_EQ(from_across, csr) << "triangle " << t;
         }
+        EXPECT_EQ(g.num_links + invalid, 3ull * g.num_items());
         if (q == 0) {
             EXPECT_GT(invalid, 0u);  // the square's boundary edges
         }

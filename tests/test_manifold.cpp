@@ -8,6 +8,8 @@
 
 #include <tbb/task_arena.h>
 
+#include "adjacency.hpp"
+#include "dual_internal.hpp"
 #include "dual_test_util.hpp"
 #include "generate_detail.hpp"
 #include "manifold_repair.hpp"
@@ -89,6 +91,37 @@ TEST(Manifold, RejectsAnInputThatIsNotAnOrientedManifoldWhenItMatters) {
     c.num_clusters = 7;
     c.cluster_of_item = {0, 1, 2, 3, 4, 5, 6, 0};
     EXPECT_THROW(build_dual(m, c), InputError);
+}
+
+// The pipeline drops the adjacency's edge -> triangle lists before the clustering (drop_edge_lists);
+// the dual's fallback, whose manifold test reads them, rebuilds them. Checked: the pinch still reaches
+// that test and is refused, and the dual of tori at small N (local repairs) is the one the full
+// adjacency gives.
+TEST(Manifold, DualWithDroppedEdgeListsIsTheSame) {
+    {
+        Mesh m;
+        m.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, -1, 0, 0, 0, -1, 0, 0, 0, -1};
+        m.triangles = {0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3, 0, 4, 5, 0, 6, 4, 0, 5, 6, 4, 6, 5};
+        Clustering c;
+        c.num_clusters = 7;
+        c.cluster_of_item = {0, 1, 2, 3, 4, 5, 6, 0};
+        Adjacency adj = build_adjacency(m);
+        drop_edge_lists(adj);
+        EXPECT_THROW(build_dual(m, adj, c, DualOptions{}), InputError);
+    }
+    for (uint64_t seed : {1u, 2u}) {
+        Mesh m = make_torus(20000, 0.35, 0.5, seed);
+        Adjacency full = build_adjacency(m), dropped = full;
+        drop_edge_lists(dropped);
+        ASSERT_TRUE(dropped.et_tris.empty() && dropped.tri_edges.empty());
+        for (uint32_t n : kSmallN) {
+            const Clustering c = bfs_clustering(m, n, seed * 100 + n);
+            const DualResult a = build_dual(m, full, c, DualOptions{});
+            const DualResult b = build_dual(m, dropped, c, DualOptions{});
+            EXPECT_EQ(a.mesh.triangles, b.mesh.triangles) << "seed " << seed << " N " << n;
+            EXPECT_EQ(a.mesh.positions, b.mesh.positions) << "seed " << seed << " N " << n;
+        }
+    }
 }
 
 TEST(Manifold, ToriAtSmallN) {
