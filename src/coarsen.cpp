@@ -29,6 +29,7 @@
 #include "meshcvd/quality.hpp"
 #include "placement.hpp"
 #include "relocate.hpp"
+#include "untangle.hpp"
 
 namespace meshcvd {
 namespace {
@@ -612,6 +613,13 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // 300 and 2000 and bunny_zipper -> 2000 unchanged, ogre -> 300 3.359% -> 3.365%.
     if (!input_boundary.empty() && (options.flip_passes > 0 || options.smoothing_steps > 0))
         cover_boundary_clusters(work, options.items, dual.cluster_of_item, index, out);
+    // Untangle (issue #4): where the manifold repair merged dissolved clusters back, the input's tiny
+    // handles survive as tubes of small clusters whose rings are folded flat, so improve's fold test
+    // refuses every move there; those vertices move in space, near the input (untangle.hpp).
+    // Measured (seed 0, bench/quality_table.sh): Dragon -> 20000 min angle 1.20 -> 21.18, mean min
+    // 53.45 -> 53.49, Hausdorff 0.770% unchanged; fandisk -> 2000 28.06 -> 30.10; horse -> 5000 26.80
+    // -> 28.07; bunny_zipper -> 300 mean min 50.36 -> 50.41; igea, elephant, max_planck unchanged (bytes).
+    if (options.flip_passes > 0 || options.smoothing_steps > 0) untangle_mesh(out, index, UntangleOptions());
     const double seconds_improve = since(t);
 
     // relocate (issue #4, off by default): a vertex of valence 3-4 at a triangle still under

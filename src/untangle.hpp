@@ -1,0 +1,62 @@
+#pragma once
+// Untangling of the coarse mesh where the manifold repair left folded rings (issue #4). Where the
+// local repair (manifold_repair.hpp, dual.cpp) dissolved clusters and merged their triangles back
+// under the link condition, the input's tiny handles survive as tubes of a few small clusters: the
+// rings of those vertices are folded flat onto themselves, so every move of improve (judged against
+// the ring normal, on the input surface) fails its fold test and the slivers stay. Here the vertices
+// of the worst triangles move freely in space, kept within a share of the mean edge length of the
+// input (and their triangles' centres too), to where the smallest angle of their triangles is largest.
+
+#include <cstdint>
+
+#include "closest_point.hpp"
+#include "meshcvd/mesh.hpp"
+
+namespace meshcvd {
+
+struct UntangleOptions {
+    /// Vertices of triangles whose smallest angle is under this (degrees) move, if their ring is folded.
+    /// Measured (coarsen(), seven shared cases + dragon_vrip_res2 -> 1000, _res4 -> 5000): 20: Dragon
+    /// -> 20000 min angle 18.96, only the three Dragons change; 25: 18.46; 30: 21.2, and fandisk ->
+    /// 2000 28.06 -> 30.10, horse -> 5000 26.80 -> 28.07 (folded at their creases), Hausdorff no higher.
+    double angle_deg = 30.0;
+    /// Only vertices whose ring is folded move: a triangle of the ring turned more than this (degrees)
+    /// from the ring's area-weighted normal (improve's fold test: 60). 90: Dragon min angle 15.9 (the
+    /// tangles' rims stay); every vertex (no test) at 35 degrees: +0.05 to +0.5 of mean min angle on
+    /// all cases but the mean distance to the input up to 1.8 times (fandisk), vertices off flat parts.
+    double fold_angle_deg = 60.0;
+    /// How far (in mean edge lengths of the coarse mesh) a moved vertex, and the centre of each of its
+    /// triangles, may end from the input surface (or no farther than it was, if it already was).
+    /// Dragon -> 20000 (with max_uncover 0.15, angle 20): 0.25: min angle 17.2, Hausdorff 0.770%;
+    /// 0.4: the same angle, 0.770%; 0.1 (max_uncover 0.25): 10.4.
+    double max_offset = 0.25;
+    /// How far (in mean edge lengths) a moved vertex's first position (on or near the input, where
+    /// placement and improve put it) may end from its new triangles: the input there stays covered
+    /// (the input-to-output half of the Hausdorff distance). Without this test, Dragon -> 20000 at
+    /// max_offset 0.25: Hausdorff 0.770% -> 1.815% (a tangle's tip cut off); 0.25: 0.878%; 0.15: 0.770%.
+    double max_uncover = 0.15;
+    /// Second phase, over the vertices the first moved: the score of a position is the smallest angle
+    /// of the vertex's triangles (capped at angle_deg, never lowered below it) plus this times their
+    /// mean smallest angle. Measured at angle 20: 0: dragon_vrip_res4 -> 5000 mean min angle 46.74 ->
+    /// 46.70 (the max-min moves cost the others), 0.5: 46.80, res2 -> 1000 44.14 -> 45.27.
+    double mean_weight = 0.5;
+    /// Gauss-Seidel rounds of each phase (each round recomputes its candidates).
+    uint32_t rounds = 8;
+};
+
+struct UntangleStats {
+    uint64_t moves = 0;       ///< vertex moves kept, both phases
+    uint32_t candidates = 0;  ///< vertices considered in the first round
+};
+
+/// Moves vertices of `coarse` (connectivity unchanged: N, manifoldness, orientation and topology kept)
+/// so that the smallest angle of the triangles around each vertex of a bad triangle, in a folded ring,
+/// grows (compass search in space, 14 directions, under the distance tests of UntangleOptions).
+/// Vertices on a boundary edge or a non-manifold edge are held. Sequential, so the result does not
+/// depend on the thread count (a few dozen vertices). Tried and left out (Dragon -> 20000, seeds 0 / 1
+/// / 2, min angle; as kept then: 21.2 / 23.2 / 13.0): also moving flat-ringed vertices next to a folded ring
+/// 21.2 / 21.1 / 16.8; edge flips of bad triangles in the tangles as well (7-11 flips) 20.8 / 19.7 /
+/// 16.9, Hausdorff up to 0.80%.
+UntangleStats untangle_mesh(Mesh& coarse, const ClosestPointIndex& input, const UntangleOptions& opt);
+
+}  // namespace meshcvd
