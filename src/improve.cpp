@@ -357,19 +357,116 @@ public:
         V3 a = pos(va), b = pos(vb), c = pos(vc), d = pos(vd);
         // Old pair (a, b, c), (b, a, d); new pair (c, a, d), (d, b, c).
         V3 o0 = cross(b - a, c - a), o1 = cross(a - b, d - b);
+        const bool near_sector =
+            !sector_v_.empty() && (sector_v_[va] | sector_v_[vb] | sector_v_[vc] | sector_v_[vd]) != 0;
+        const bool sector =
+            near_sector && (sector_live_[va] | sector_live_[vb] | sector_live_[vc] | sector_live_[vd]) != 0;
         const int e_val =
-            valence_error(int(ct.valence[va]), int(ct.valence[vb]), int(ct.valence[vc]), int(ct.valence[vd]));
+            sector ? sector_valence_error(ct, c0, d0)
+                   : valence_error(int(ct.valence[va]), int(ct.valence[vb]), int(ct.valence[vc]), int(ct.valence[vd]));
         const bool delaunay_only = !(opt_.valence_flips && e_val < 0);
         if (delaunay_only) {
             // The usual case first, without square roots: both opposite angles acute and one
             // cotangent alone over 0.05 passes the test below (was about a third of the flip time).
             const double dc = dot(a - c, b - c), dd = dot(a - d, b - d), s0 = dot(o0, o0), s1 = dot(o1, o1);
             if (dc >= 0 && dd >= 0 && s0 > 0 && s1 > 0 && (dc * dc > 0.0025 * s0 || dd * dd > 0.0025 * s1)) {
-                if (fc_compute_) *lim = rejection_limit(a, b, c, d, dc, dd, s0, s1, va, vb, vc, vd);
+                // (A sector's valence error reads the rings' shape, which the limit does not bound.)
+                if (fc_compute_ && !near_sector) *lim = rejection_limit(a, b, c, d, dc, dd, s0, s1, va, vb, vc, vd);
                 return 0;
             }
         }
         return flip_key_rest(ct, c0, d0, e_val, cos_max);
+    }
+
+    // Triangles and target of the sector of corner x0's vertex v that holds x0's triangle, where v's
+    // fan splits into two sectors: exactly two of its edges are crease edges of the coarse mesh (the
+    // surface bends there by more than the feature angle) or boundary edges. The target is the
+    // sector's angle at v over 60 degrees (at least 1): the count of equilateral triangles that fill
+    // it. False (and nothing written) otherwise: a smooth ring, or a corner or the tip of a spike
+    // (where every edge can be a crease: horse -> 5000's ear tip went to valence 3, 10.9 degrees).
+    bool sector_of(const CornerTable& ct, uint32_t x0, int* count, int* target) const {
+        const std::vector<uint32_t>& T = ct.T;
+        const uint32_t v = T[x0];
+        const V3 p = pos(v);
+        auto tri_normal = [&](uint32_t x) {
+            const uint32_t t = x - x % 3;
+            const V3 a = pos(T[t]);
+            return cross(pos(T[t + 1]) - a, pos(T[t + 2]) - a);
+        };
+        auto corner_angle = [&](uint32_t x) {
+            const V3 u = pos(T[next_corner(x)]) - p, w = pos(T[prev_corner(x)]) - p;
+            return std::atan2(norm(cross(u, w)), dot(u, w));
+        };
+        auto crease = [&](V3 n0, V3 n1) {
+            return dot(n0, n1) < cos_feature_ * norm(n0) * norm(n1);
+        };
+        int n = 1, stops = 0;
+        double angle = corner_angle(x0);
+        // One way: across the edge (v, T[next x]) (faced by prev x), v sits at prev(opp) (as in
+        // for_each_fan_corner); the other way across (v, T[prev x]), v at next(opp). A closed fan is
+        // walked once the first way; its triangles after the last stop belong to x0's sector too.
+        for (int dir = 0; dir < 2; ++dir) {
+            uint32_t x = x0;
+            V3 nx = tri_normal(x);
+            bool in_sector = true;
+            int tail_n = 0;
+            double tail_angle = 0;
+            for (uint32_t guard = 0;; ++guard) {
+                if (guard > 64) return false;
+                const uint32_t o = ct.opp[dir == 0 ? prev_corner(x) : next_corner(x)];
+                if (o == kInvalid) {
+                    ++stops;
+                    break;
+                }
+                const uint32_t y = dir == 0 ? prev_corner(o) : next_corner(o);
+                const V3 ny = tri_normal(y);
+                if (crease(nx, ny)) {
+                    ++stops;
+                    in_sector = false;
+                    tail_n = 0, tail_angle = 0;
+                }
+                if (y == x0) {
+                    if (stops < 2 || stops > 3) return false;
+                    *count = n + tail_n;
+                    *target = std::max(1, int(std::lround((angle + tail_angle) * (3.0 / kPi))));
+                    return true;
+                }
+                const double ay = corner_angle(y);
+                if (in_sector)
+                    ++n, angle += ay;
+                else
+                    ++tail_n, tail_angle += ay;
+                x = y, nx = ny;
+            }
+        }
+        if (stops < 2 || stops > 3) return false;
+        *count = n;
+        *target = std::max(1, int(std::lround(angle * (3.0 / kPi))));
+        return true;
+    }
+
+    // valence_error() where one of the quad's vertices may lie on a crease or a boundary
+    // (sector_v_): there each side of the crease (each sector of its fan) should hold its own number
+    // of triangles (a crease vertex of fandisk of valence 6 split 2 + 4 has a side of two 90-degree
+    // triangles), so that vertex's term is its sector's triangle count against the sector's target.
+    // The pair is flat (a bent pair's edge a-b may be a crease itself: then plain valences).
+    int sector_valence_error(const CornerTable& ct, uint32_t c0, uint32_t d0) const {
+        const std::vector<uint32_t>& T = ct.T;
+        const uint32_t n0 = next_corner(c0), p0 = prev_corner(c0);
+        const uint32_t vc = T[c0], va = T[n0], vb = T[p0], vd = T[d0];
+        int val[4] = {int(ct.valence[va]), int(ct.valence[vb]), int(ct.valence[vc]), int(ct.valence[vd])};
+        int tgt[4] = {6, 6, 6, 6};
+        const V3 a = pos(va), b = pos(vb), c = pos(vc), d = pos(vd);
+        const V3 o0 = cross(b - a, c - a), o1 = cross(a - b, d - b);
+        if (!(dot(o0, o1) < cos_feature_ * norm(o0) * norm(o1))) {
+            const uint32_t corner[4] = {n0, p0, c0, d0};
+            const uint32_t vert[4] = {va, vb, vc, vd};
+            for (int i = 0; i < 4; ++i)
+                if (sector_live_[vert[i]]) sector_of(ct, corner[i], &val[i], &tgt[i]);
+        }
+        auto e = [](int x) { return x * x; };
+        return e(val[0] - 1 - tgt[0]) + e(val[1] - 1 - tgt[1]) + e(val[2] + 1 - tgt[2]) + e(val[3] + 1 - tgt[3]) -
+               e(val[0] - tgt[0]) - e(val[1] - tgt[1]) - e(val[2] - tgt[2]) - e(val[3] - tgt[3]);
     }
 
     // How far the pre-test's rejection above holds: it stays a rejection while the sum of the four
@@ -549,6 +646,56 @@ public:
                 fc_disp_[v] += norm(p - o) * (1 + 1e-9);
                 q[0] = float(p.x), q[1] = float(p.y), q[2] = float(p.z);
             });
+        }
+        // The sector vertices whose fan has two or three stop edges at the start of this call
+        // (sector_of() walks only theirs: most crease candidates of a scan, as the Dragon's, have
+        // none, and their walks would come to nothing at every judgement). Each interior edge at v
+        // is v -> T[next c] at one corner c of v; a boundary edge is met from its one triangle at
+        // either end.
+        // (The corners' tests in parallel, their sums per vertex serially.)
+        if (!sector_v_.empty()) {
+            std::vector<uint8_t>& stop = fr_stop_;
+            stop.assign(nc, 0);
+            parallel(nc / 3, [&](uint32_t t) {
+                for (uint32_t c = 3 * t; c < 3 * t + 3; ++c) {
+                    if (!sector_v_[T[c]]) continue;
+                    const uint32_t o = ct.opp[prev_corner(c)];
+                    bool s = o == kInvalid || ct.opp[next_corner(c)] == kInvalid;
+                    if (o != kInvalid) {
+                        const uint32_t t1 = o - o % 3;
+                        const V3 a0 = pos(T[3 * t]), a1 = pos(T[t1]);
+                        const V3 n0 = cross(pos(T[3 * t + 1]) - a0, pos(T[3 * t + 2]) - a0);
+                        const V3 n1 = cross(pos(T[t1 + 1]) - a1, pos(T[t1 + 2]) - a1);
+                        s = s || dot(n0, n1) < cos_feature_ * norm(n0) * norm(n1);
+                    }
+                    stop[c] = s;
+                }
+            });
+            sector_live_.assign(nv, 0);
+            for (uint32_t c = 0; c < nc; ++c)
+                if (stop[c] && sector_live_[T[c]] < 4) ++sector_live_[T[c]];
+            parallel(nv, [&](uint32_t v) { sector_live_[v] = sector_live_[v] >= 2 && sector_live_[v] <= 3; });
+            if (opt_.sector_fold_angle_deg < 180.0) {
+                // A fan folded onto itself (a tangle the manifold repair left, untangle.hpp) has no
+                // sides to count: its "creases" are the fold, and the sector targets moved the
+                // Dragon's tangles to where untangle_mesh() could not lift them (ImproveOptions::
+                // sector_fold_angle_deg). Normals summed serially (deterministic), per corner.
+                const double cos_fold = std::cos(opt_.sector_fold_angle_deg * kPi / 180.0);
+                std::vector<V3>& nsum = fr_nsum_;
+                nsum.assign(nv, V3{0, 0, 0});
+                auto tri_n = [&](uint32_t t) {
+                    const V3 a = pos(T[3 * t]);
+                    return cross(pos(T[3 * t + 1]) - a, pos(T[3 * t + 2]) - a);
+                };
+                for (uint32_t c = 0; c < nc; ++c)
+                    if (sector_live_[T[c]]) nsum[T[c]] = nsum[T[c]] + tri_n(c / 3);
+                for (uint32_t c = 0; c < nc; ++c) {
+                    const uint32_t v = T[c];
+                    if (!sector_live_[v]) continue;
+                    const V3 nt = tri_n(c / 3), nr = nsum[v];
+                    if (!(dot(nt, nr) > cos_fold * norm(nt) * norm(nr))) sector_live_[v] = 0;
+                }
+            }
         }
         // An edge whose last rejection still holds would get key 0: left out of the rounds (key-0
         // edges take no part in them).
@@ -1628,6 +1775,19 @@ public:
         double t0 = clock();
         if (opt_.smoothing_steps > 0) input_creases(vt_off0, vt0);
         st.seconds_creases = clock() - t0;
+        cos_feature_ = std::cos(opt_.feature_angle_deg * kPi / 180.0);
+        if (opt_.sector_valences) {
+            // Vertices whose fan can split into sectors (sector_valence_error): on a boundary (an
+            // edge without opposite; flips never change which) or at a crease of the input.
+            sector_v_.assign(nv, 0);
+            const uint32_t nc = static_cast<uint32_t>(m_.triangles.size());
+            for (uint32_t c = 0; has_open_corners_ && c < nc; ++c)
+                if (ct.opp[c] == kInvalid)
+                    sector_v_[m_.triangles[next_corner(c)]] = sector_v_[m_.triangles[prev_corner(c)]] = 1;
+            for (uint32_t v = 0; v < nv && v < input_crease_.size(); ++v)
+                if (input_crease_[v]) sector_v_[v] = 1;
+            if (std::count(sector_v_.begin(), sector_v_.end(), uint8_t(0)) == std::ptrdiff_t(nv)) sector_v_.clear();
+        }
         // After the first sweeps, one smoothing step only unsettles a few edges: on igea and fandisk,
         // 1, 2 or 10 sweeps between steps gave the same mesh. A sweep is budgeted as 10 parallel
         // rounds (a round flips the best candidate of each neighbourhood, a sweep flipped them all).
@@ -1686,6 +1846,9 @@ private:
     bool tn_kept_ = false;  // sb_.td is that of the current positions (but tri_dirty_)
     std::vector<uint8_t> tri_dirty_;  // triangles flipped since sb_.td was computed
     std::vector<uint8_t> input_crease_;
+    std::vector<uint8_t> sector_v_;  // sector_valence_error(): boundary and crease vertices (empty: none)
+    std::vector<uint8_t> sector_live_;  // flip_rounds(): the sector_v_ with 2 or 3 stop edges at its start
+    double cos_feature_ = 0.5;
     double valence_floor_ = 0;         // sine under which a valence flip may not lower the smaller angle
     double bend_sine_ = 0;             // bend_flip_ok(): poor triangles (sine), 0 while smoothing
     std::vector<uint8_t> kind_;        // last smoothing step: 0 free, 1 crease, 2 held, 3 boundary
@@ -1708,7 +1871,8 @@ private:
     // flip_rounds() scratch, kept across calls.
     std::unique_ptr<std::atomic<uint64_t>[]> vmax_;
     uint32_t vmax_size_ = 0;
-    std::vector<uint8_t> touched_, fr_sel_, fr_wait_, emark_, fr_ring_, polish_moved_;
+    std::vector<uint8_t> touched_, fr_sel_, fr_wait_, emark_, fr_ring_, polish_moved_, fr_stop_;
+    std::vector<V3> fr_nsum_;  // flip_rounds(): area-weighted normals of the sector vertices
     bool flips_converged_ = false;  // the last flip_rounds() call left no edge to judge
     // Judging edges again only where they can have changed (flip_key's rejection_limit): per vertex
     // the sum of its displacements between flip_rounds() calls (from the positions of the last call,

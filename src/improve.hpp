@@ -95,6 +95,33 @@ struct ImproveOptions {
     double bend_flip_angle_deg = 25.0;
     /// Also flip edges to bring valences towards 6 (at a bounded cost in minimum angle).
     bool valence_flips = true;
+    /// Valence flips count a vertex on a crease of the input or on a boundary per sector of its fan
+    /// (the triangles between its two crease or boundary edges, or three at a corner) against the
+    /// sector's angle over 60 degrees, instead of its valence against 6: a fandisk crease vertex of
+    /// valence 6 split 2 + 4 had a side of two 90-degree triangles (half of fandisk -> 2000's crease
+    /// vertices: their rings' mean min angle 43.5 against 47.6 for the 3 + 3 ones), a boundary
+    /// vertex of a straight rim was pushed towards five 36-degree triangles. Measured on the seven
+    /// shared cases (mean min angle / min angle / Hausdorff %): fandisk 50.58 -> 50.92 / 28.06 ->
+    /// 27.27 / 0.895 -> 0.965, bunny 50.36 -> 50.60 / = / 3.68 -> 3.46, elephant 52.21 -> 52.26 /
+    /// 34.44 -> 34.26 / 0.766 -> 0.762, max_planck 53.19 -> 53.24, igea 53.91 -> 53.92 / 32.9 ->
+    /// 35.6, horse 53.27 -> 53.28 / 26.8 -> 28.1 / 0.73 -> 0.55, dragon 53.45 -> 53.46; camelhead ->
+    /// 2000 51.46 -> 51.61 (min 13.5 -> 18.3), face_scan -> 2000 53.23 -> 53.29; the torus (closed,
+    /// no crease) byte-identical. With any number of crease edges (the tip of a spike, where every
+    /// edge bends): horse's ear tip went to valence 3, min angle 10.9; counting sector vertices twice:
+    /// fandisk 51.18 but bunny 50.32. Cost: improve instructions at Dragon -> 20000 (callgrind, 1
+    /// thread) 1.13G -> 1.36G (the sector walks, their angles, and no rejection limits near sector
+    /// vertices); torus 1M -> 100k: the same path (no sector vertex).
+    bool sector_valences = true;
+    /// ...but not at a vertex whose fan has a triangle turned more than this (degrees) from the fan's
+    /// area-weighted normal (180: no test): a fan folded onto itself, in the tangles the manifold
+    /// repair leaves (untangle.hpp), has no sides; the sector targets flipped the Dragon's tangles
+    /// into shapes untangle_mesh() could not lift (Dragon -> 20000 min angle, seeds 0 / 1 / 2:
+    /// untangle alone 21.18 / 20.46 / 12.79, with sector valences 15.44 / 19.62 / 14.78, with this at
+    /// 120: 21.20 / 20.05 / 14.78; at 60: 21.07 / 20.86 / 13.75 but bunny -> 300 mean min angle
+    /// 50.74 -> 50.54, fandisk 50.98 -> 50.69, igea min 35.6 -> 32.8 (real creases and boundary
+    /// strips turn that far); 90: 17.9 / 19.2 / 18.2; 105: 21.2 / 19.1 / 12.8; 150: 15.4 / 19.6 /
+    /// 14.8). At 120 the six other shared cases are unchanged (bytes).
+    double sector_fold_angle_deg = 120.0;
     /// An edge flips only if its two triangles' normals are within this angle, before and after the
     /// flip, so creases (fandisk) and thin parts are never flipped across.
     double flip_max_normal_angle_deg = 30.0;

@@ -147,8 +147,9 @@ Mesh tray_with_hole() {
 
 // The rim clusters of the tray reach across its floor ring to the convex edge, whose cover the rim
 // vertices cannot give (cover_boundary_clusters(), as bunny_zipper -> 300's lip in front of its largest
-// hole). Without the neighbour moves the input is farther than 0.288 from the output in each case below
-// (seeds 0 and 1, both item kinds; with them 0.150 to 0.252).
+// hole). Without the neighbour moves the input is farther than 0.295 from the output in each case below
+// (seeds 0 and 1, both item kinds; with them 0.251 to 0.282; before the sector valences of improve.hpp
+// 0.288 and 0.150 to 0.252).
 TEST(BoundaryPlacement, RimClustersConvexEdgeIsCovered) {
     const Mesh in = tray_with_hole();
     for (ItemKind items : {ItemKind::triangles, ItemKind::vertices})
@@ -164,7 +165,7 @@ TEST(BoundaryPlacement, RimClustersConvexEdgeIsCovered) {
             EXPECT_EQ(t.boundary_loops, 1u);
             EXPECT_LT(boundary_gap(in, r.mesh), 1e-5);
             const Distance d = measure_distance(in, r.mesh);
-            EXPECT_LT(d.a_to_b_max, 0.275) << "items " << int(items) << " seed " << seed;
+            EXPECT_LT(d.a_to_b_max, 0.29) << "items " << int(items) << " seed " << seed;
         }
 }
 

@@ -828,3 +828,77 @@ TEST(Improve, PolishMovesABoundaryVertexOfAFoldedRing) {
     for (uint32_t w : {L, R, A, B, TL, TR})
         for (int k = 0; k < 3; ++k) EXPECT_EQ(m.positions[3 * w + k], coarse.positions[3 * w + k]) << w;
 }
+
+namespace {
+
+// Flips edge a-b of m (two triangles (a, b, c) and (b, a, d) -> (c, a, d) and (d, b, c)).
+void flip_edge(Mesh& m, uint32_t a, uint32_t b) {
+    int t0 = -1, t1 = -1, k0 = 0, k1 = 0;
+    for (size_t t = 0; t < m.num_triangles(); ++t)
+        for (int i = 0; i < 3; ++i) {
+            const uint32_t x = m.triangles[3 * t + i], y = m.triangles[3 * t + (i + 1) % 3];
+            if (x == a && y == b) t0 = int(t), k0 = i;
+            if (x == b && y == a) t1 = int(t), k1 = i;
+        }
+    ASSERT_GE(t0, 0);
+    ASSERT_GE(t1, 0);
+    const uint32_t c = m.triangles[3 * t0 + (k0 + 2) % 3], d = m.triangles[3 * t1 + (k1 + 2) % 3];
+    const uint32_t n0[3] = {c, a, d}, n1[3] = {d, b, c};
+    std::copy(n0, n0 + 3, &m.triangles[3 * t0]);
+    std::copy(n1, n1 + 3, &m.triangles[3 * t1]);
+}
+
+// Triangles of v's fan above (y > 0.5) and below the roof's ridge.
+std::pair<int, int> ridge_sides(const Mesh& m, uint32_t v) {
+    int up = 0, down = 0;
+    for (size_t t = 0; t < m.num_triangles(); ++t) {
+        const uint32_t* tv = &m.triangles[3 * t];
+        if (tv[0] != v && tv[1] != v && tv[2] != v) continue;
+        const double y = (m.positions[3 * tv[0] + 1] + m.positions[3 * tv[1] + 1] + m.positions[3 * tv[2] + 1]) / 3;
+        (y > 0.5 ? up : down)++;
+    }
+    return {up, down};
+}
+
+}  // namespace
+
+TEST(Improve, CreaseVertexGetsThreeTrianglesOnEachSide) {
+    // On the roof (two planes at 90 degrees), a ridge vertex of valence 6 whose fan is split 2 + 4
+    // by the ridge has a side of two right triangles: its valence is right, its sides are not. The
+    // valence flips count each side of a crease vertex against its own target (the side's angle over
+    // 60 degrees: 3), so every ridge vertex ends 3 + 3 (the plain valence rule leaves them all split).
+    // (Flips alone: a smoothing step that does not move, for the input's creases; the grid's squares
+    // have equal diagonals, so no min-angle flip undoes the split.)
+    const uint32_t n = 12;
+    const Mesh input = make_roof(48);
+    ClosestPointIndex index(input);
+    Mesh coarse = make_roof(n);
+    auto vid = [&](uint32_t i, uint32_t j) { return j * (n + 1) + i; };
+    const uint32_t jr = n / 2;
+    // The cells beside the ridge get alternating diagonals, mirrored across it: ridge vertices split
+    // 2 + 4 and 4 + 2 (valence 6), the next rows' vertices valence 5 and 7.
+    for (uint32_t i = 0; i < n; i += 2) {
+        flip_edge(coarse, vid(i, jr), vid(i + 1, jr + 1));
+        flip_edge(coarse, vid(i + 1, jr), vid(i, jr - 1));
+    }
+    for (uint32_t i = 1; i < n; ++i)
+        ASSERT_EQ(ridge_sides(coarse, vid(i, jr)), i % 2 ? std::make_pair(4, 2) : std::make_pair(2, 4)) << i;
+    ImproveOptions opt = flips_only();
+    opt.smoothing_steps = 1;
+    opt.smoothing_weight = 0;
+    Mesh out = coarse;
+    improve_mesh(out, index, opt, 2);
+    EXPECT_EQ(check(out).euler, check(coarse).euler);
+    for (uint32_t i = 1; i < n; ++i) EXPECT_EQ(ridge_sides(out, vid(i, jr)), std::make_pair(3, 3)) << i;
+    Mesh out1 = coarse;
+    improve_mesh(out1, index, opt, 1);
+    EXPECT_EQ(out1.triangles, out.triangles);
+    EXPECT_EQ(out1.positions, out.positions);
+    ImproveOptions plain = opt;
+    plain.sector_valences = false;
+    Mesh out0 = coarse;
+    improve_mesh(out0, index, plain, 2);
+    int split = 0;
+    for (uint32_t i = 1; i < n; ++i) split += ridge_sides(out0, vid(i, jr)) != std::make_pair(3, 3);
+    EXPECT_GT(split, 5);
+}
