@@ -619,7 +619,8 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // Measured (seed 0, bench/quality_table.sh): Dragon -> 20000 min angle 1.20 -> 21.18, mean min
     // 53.45 -> 53.49, Hausdorff 0.770% unchanged; fandisk -> 2000 28.06 -> 30.10; horse -> 5000 26.80
     // -> 28.07; bunny_zipper -> 300 mean min 50.36 -> 50.41; igea, elephant, max_planck unchanged (bytes).
-    if (options.flip_passes > 0 || options.smoothing_steps > 0) untangle_mesh(out, index, UntangleOptions());
+    if (options.flip_passes > 0 || options.smoothing_steps > 0)
+        st.untangle_moves = untangle_mesh(out, index, UntangleOptions()).moves;
     const double seconds_improve = since(t);
 
     // relocate (issue #4, off by default): a vertex of valence 3-4 at a triangle still under

@@ -153,6 +153,7 @@ std::string stats_json(const Stats& s) {
         .add("boundary_vertices_placed", s.boundary_vertices_placed)
         .add("smoothing_steps", s.smoothing_steps)
         .add("relocations", s.relocations)
+        .add("untangle_moves", s.untangle_moves)
         .add("seconds_clean", s.seconds_clean)
         .add("seconds_refine", s.seconds_refine)
         .add("seconds_cluster", s.seconds_cluster)
@@ -224,6 +225,11 @@ std::string stats_text(const Stats& s) {
     std::snprintf(b, sizeof b, "improve    %llu flips, %u smoothing steps (placement %.3f s, improve %.3f s)\n",
                   (unsigned long long)s.flips, s.smoothing_steps, s.seconds_placement, s.seconds_improve);
     t += b;
+    if (s.untangle_moves > 0) {
+        std::snprintf(b, sizeof b, "untangle   %llu moves of vertices whose ring was folded (the repair's tangles)\n",
+                      (unsigned long long)s.untangle_moves);
+        t += b;
+    }
     if (s.seconds_relocate > 0) {  // the stage ran (Options::relocate_angle_deg)
         std::snprintf(b, sizeof b, "relocate   %llu vertices moved from valence 3-4 to a high-valence fan (%.3f s)\n",
                       (unsigned long long)s.relocations, s.seconds_relocate);

@@ -128,10 +128,12 @@ TEST(Untangle, DragonTanglesLoseTheirSlivers) {
     EXPECT_EQ(t.genus, r.stats.dual.genus_out);
     EXPECT_EQ(t.components, r.stats.dual.components_out);
     EXPECT_GT(smallest_angle_deg(r.mesh), 15.0);
+    EXPECT_GT(r.stats.untangle_moves, 0u);  // the report says what was done
     const Distance d = measure_distance(in, r.mesh);
     EXPECT_LT(d.hausdorff_pct_diag, 1.0);
     opt.threads = 1;
     const Result r1 = coarsen(in, opt);
     EXPECT_EQ(r1.mesh.positions, r.mesh.positions);
     EXPECT_EQ(r1.mesh.triangles, r.mesh.triangles);
+    EXPECT_EQ(r1.stats.untangle_moves, r.stats.untangle_moves);
 }

@@ -64,6 +64,9 @@ struct Stats {
     uint64_t degenerate_fixes = 0;  ///< vertices moved off zero-area output triangles
     uint32_t boundary_vertices_placed = 0;  ///< coarse boundary vertices put onto the input's boundary
     uint64_t relocations = 0;       ///< vertices removed at a low valence and re-inserted at a high one
+    /// Vertex moves of the untangling after improve (vertices of folded rings, left where the manifold
+    /// repair merged clusters back, moved in space near the input to lift their smallest angle).
+    uint64_t untangle_moves = 0;
     uint32_t smoothing_steps = 0;
     /// seconds_relocate: the relocation and its shorter clean-up (0 when off; not in seconds_improve).
     double seconds_clean = 0, seconds_refine = 0, seconds_cluster = 0, seconds_dual = 0,
