@@ -94,16 +94,26 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
     const double cap = opt.max_offset * h;
     const double cover = opt.max_uncover * h;
     const std::vector<float> orig = m.positions;
+    // The distance tests below ask only whether some input point lies within a radius: a walk over the
+    // input from the triangle under the candidate's first position (`start`) answers yes as surely as
+    // the radius search, and closest_walk() falls back to that search whenever its own point is
+    // farther, so the answers are the same, at a fraction of the cost (the radius searches were
+    // about half of this stage's time on the Dragon).
+    uint32_t start = kInvalid;
     // max(cap, distance from p to the input): the radius search answers it unless p is farther.
     auto cap_at = [&](P3 p) {
         const double q[3] = {p.x, p.y, p.z};
-        if (input.closest_within(q, cap).triangle != kInvalid) return cap;
+        const uint32_t hit = input.closest_walk(q, start, cap).triangle;
+        if (hit != kInvalid) {
+            if (start == kInvalid) start = hit;
+            return cap;
+        }
         return std::max(cap, std::sqrt(input.closest(q).distance2));
     };
-    // Within `limit` of the input (the cheap query: a radius search).
+    // Within `limit` of the input.
     auto near = [&](P3 p, double limit) {
         const double q[3] = {p.x, p.y, p.z};
-        return input.closest_within(q, limit).triangle != kInvalid;
+        return input.closest_walk(q, start, limit).triangle != kInvalid;
     };
     std::vector<double> tmin(nf);
     std::vector<std::pair<double, uint32_t>> cand;
@@ -192,6 +202,7 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
             };
             const P3 p0 = pos(v);
             const std::pair<double, double> f0 = score(p0);
+            start = kInvalid;  // set by the first hit near p0
             const double cap_v = cap_at(p0);
             tri_cap.clear();
             double edge = 0;
