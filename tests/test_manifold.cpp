@@ -82,15 +82,22 @@ TEST(Manifold, FixturesAreWhatTheySayTheyAre) {
     EXPECT_EQ(genus_of(sphere_with_tiny_handle()), 1);
 }
 
-TEST(Manifold, RejectsAnInputThatIsNotAnOrientedManifoldWhenItMatters) {
-    // Two tetrahedra sharing a vertex (a pinch): the fallback cannot start from it.
+// Two tetrahedra sharing a vertex (a pinch), clustered so that the dual needs the fallback, which
+// cannot start from it.
+struct Pinch {
     Mesh m;
-    m.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, -1, 0, 0, 0, -1, 0, 0, 0, -1};
-    m.triangles = {0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3, 0, 4, 5, 0, 6, 4, 0, 5, 6, 4, 6, 5};
     Clustering c;
-    c.num_clusters = 7;
-    c.cluster_of_item = {0, 1, 2, 3, 4, 5, 6, 0};
-    EXPECT_THROW(build_dual(m, c), InputError);
+    Pinch() {
+        m.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, -1, 0, 0, 0, -1, 0, 0, 0, -1};
+        m.triangles = {0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3, 0, 4, 5, 0, 6, 4, 0, 5, 6, 4, 6, 5};
+        c.num_clusters = 7;
+        c.cluster_of_item = {0, 1, 2, 3, 4, 5, 6, 0};
+    }
+};
+
+TEST(Manifold, RejectsAnInputThatIsNotAnOrientedManifoldWhenItMatters) {
+    const Pinch p;
+    EXPECT_THROW(build_dual(p.m, p.c), InputError);
 }
 
 // The pipeline drops the adjacency's edge -> triangle lists before the clustering (drop_edge_lists);
@@ -99,15 +106,10 @@ TEST(Manifold, RejectsAnInputThatIsNotAnOrientedManifoldWhenItMatters) {
 // adjacency gives.
 TEST(Manifold, DualWithDroppedEdgeListsIsTheSame) {
     {
-        Mesh m;
-        m.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, -1, 0, 0, 0, -1, 0, 0, 0, -1};
-        m.triangles = {0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3, 0, 4, 5, 0, 6, 4, 0, 5, 6, 4, 6, 5};
-        Clustering c;
-        c.num_clusters = 7;
-        c.cluster_of_item = {0, 1, 2, 3, 4, 5, 6, 0};
-        Adjacency adj = build_adjacency(m);
+        const Pinch p;
+        Adjacency adj = build_adjacency(p.m);
         drop_edge_lists(adj);
-        EXPECT_THROW(build_dual(m, adj, c, DualOptions{}), InputError);
+        EXPECT_THROW(build_dual(p.m, adj, p.c, DualOptions{}), InputError);
     }
     for (uint64_t seed : {1u, 2u}) {
         Mesh m = make_torus(20000, 0.35, 0.5, seed);
