@@ -2,6 +2,8 @@
 
 #include "untangle.hpp"
 
+#include "adjacency.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <utility>
@@ -61,34 +63,19 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
         }
         if (!any) return st;
     }
-    // Vertex -> triangles (CSR) and the boundary vertices (on an edge used once), which are held.
-    std::vector<uint32_t> off(nv + 1, 0), vt(3 * std::size_t(nf));
-    for (uint32_t c : T) ++off[c + 1];
-    for (uint32_t v = 0; v < nv; ++v) off[v + 1] += off[v];
-    {
-        std::vector<uint32_t> fill(off.begin(), off.end() - 1);
-        for (uint32_t t = 0; t < nf; ++t)
-            for (int k = 0; k < 3; ++k) vt[fill[T[3 * t + k]]++] = t;
-    }
-    std::vector<uint64_t> edges;
-    edges.reserve(3 * std::size_t(nf));
-    for (uint32_t t = 0; t < nf; ++t)
-        for (int k = 0; k < 3; ++k) {
-            const uint32_t a = T[3 * t + k], b = T[3 * t + (k + 1) % 3];
-            edges.push_back(uint64_t(std::min(a, b)) << 32 | std::max(a, b));
-        }
-    std::sort(edges.begin(), edges.end());
+    // Vertex -> triangles and the edges (adjacency.hpp: the lists ascending, the edges by (lower,
+    // higher) vertex, so the mean edge length sums them in a fixed order); vertices on an edge used
+    // other than twice (a boundary, or not manifold) are held.
+    const Adjacency adj = build_adjacency(m);
+    const std::vector<uint32_t>& off = adj.vt_offsets;
+    const std::vector<uint32_t>& vt = adj.vt_tris;
     std::vector<uint8_t> held(nv, 0);
     double sum_len = 0;
-    std::size_t num_edges = 0;
-    for (std::size_t i = 0; i < edges.size();) {
-        std::size_t j = i;
-        while (j < edges.size() && edges[j] == edges[i]) ++j;
-        const uint32_t a = static_cast<uint32_t>(edges[i] >> 32), b = static_cast<uint32_t>(edges[i]);
-        if (j - i != 2) held[a] = held[b] = 1;  // boundary (or not manifold): held
+    const uint32_t num_edges = adj.num_edges;
+    for (uint32_t e = 0; e < num_edges; ++e) {
+        const uint32_t a = adj.edge_verts[2 * e], b = adj.edge_verts[2 * e + 1];
+        if (adj.edge_degree(e) != 2) held[a] = held[b] = 1;
         sum_len += norm(pos(a) - pos(b));
-        ++num_edges;
-        i = j;
     }
     const double h = sum_len / double(num_edges);
     const double cap = opt.max_offset * h;
