@@ -323,6 +323,12 @@ public:
         return {p[0], p[1], p[2]};
     }
 
+    // Triangle t's normal times twice its area (not normalized).
+    V3 tri_cross(const std::vector<uint32_t>& T, uint32_t t) const {
+        const V3 a = pos(T[3 * t]);
+        return cross(pos(T[3 * t + 1]) - a, pos(T[3 * t + 2]) - a);
+    }
+
     // Sine of triangle t's smallest angle.
     double tri_min(const std::vector<uint32_t>& T, uint32_t t) const {
         return min_angle(pos(T[3 * t]), pos(T[3 * t + 1]), pos(T[3 * t + 2]));
@@ -362,7 +368,7 @@ public:
         const bool sector =
             near_sector && (sector_live_[va] | sector_live_[vb] | sector_live_[vc] | sector_live_[vd]) != 0;
         const int e_val =
-            sector ? sector_valence_error(ct, c0, d0)
+            sector ? sector_valence_error(ct, c0, d0, o0, o1)
                    : valence_error(int(ct.valence[va]), int(ct.valence[vb]), int(ct.valence[vc]), int(ct.valence[vd]));
         const bool delaunay_only = !(opt_.valence_flips && e_val < 0);
         if (delaunay_only) {
@@ -388,11 +394,7 @@ public:
         const std::vector<uint32_t>& T = ct.T;
         const uint32_t v = T[x0];
         const V3 p = pos(v);
-        auto tri_normal = [&](uint32_t x) {
-            const uint32_t t = x - x % 3;
-            const V3 a = pos(T[t]);
-            return cross(pos(T[t + 1]) - a, pos(T[t + 2]) - a);
-        };
+        auto tri_normal = [&](uint32_t x) { return tri_cross(T, x / 3); };
         auto corner_angle = [&](uint32_t x) {
             const V3 u = pos(T[next_corner(x)]) - p, w = pos(T[prev_corner(x)]) - p;
             return std::atan2(norm(cross(u, w)), dot(u, w));
@@ -449,15 +451,14 @@ public:
     // (sector_v_): there each side of the crease (each sector of its fan) should hold its own number
     // of triangles (a crease vertex of fandisk of valence 6 split 2 + 4 has a side of two 90-degree
     // triangles), so that vertex's term is its sector's triangle count against the sector's target.
-    // The pair is flat (a bent pair's edge a-b may be a crease itself: then plain valences).
-    int sector_valence_error(const CornerTable& ct, uint32_t c0, uint32_t d0) const {
+    // The pair is flat (a bent pair's edge a-b may be a crease itself: then plain valences); o0, o1 are
+    // its triangles' normals as flip_key() has them.
+    int sector_valence_error(const CornerTable& ct, uint32_t c0, uint32_t d0, V3 o0, V3 o1) const {
         const std::vector<uint32_t>& T = ct.T;
         const uint32_t n0 = next_corner(c0), p0 = prev_corner(c0);
         const uint32_t vc = T[c0], va = T[n0], vb = T[p0], vd = T[d0];
         int val[4] = {int(ct.valence[va]), int(ct.valence[vb]), int(ct.valence[vc]), int(ct.valence[vd])};
         int tgt[4] = {6, 6, 6, 6};
-        const V3 a = pos(va), b = pos(vb), c = pos(vc), d = pos(vd);
-        const V3 o0 = cross(b - a, c - a), o1 = cross(a - b, d - b);
         if (!(dot(o0, o1) < cos_feature_ * norm(o0) * norm(o1))) {
             const uint32_t corner[4] = {n0, p0, c0, d0};
             const uint32_t vert[4] = {va, vb, vc, vd};
@@ -662,10 +663,7 @@ public:
                     const uint32_t o = ct.opp[prev_corner(c)];
                     bool s = o == kInvalid || ct.opp[next_corner(c)] == kInvalid;
                     if (o != kInvalid) {
-                        const uint32_t t1 = o - o % 3;
-                        const V3 a0 = pos(T[3 * t]), a1 = pos(T[t1]);
-                        const V3 n0 = cross(pos(T[3 * t + 1]) - a0, pos(T[3 * t + 2]) - a0);
-                        const V3 n1 = cross(pos(T[t1 + 1]) - a1, pos(T[t1 + 2]) - a1);
+                        const V3 n0 = tri_cross(T, t), n1 = tri_cross(T, o / 3);
                         s = s || dot(n0, n1) < cos_feature_ * norm(n0) * norm(n1);
                     }
                     stop[c] = s;
@@ -683,10 +681,7 @@ public:
                 const double cos_fold = std::cos(opt_.sector_fold_angle_deg * kPi / 180.0);
                 std::vector<V3>& nsum = fr_nsum_;
                 nsum.assign(nv, V3{0, 0, 0});
-                auto tri_n = [&](uint32_t t) {
-                    const V3 a = pos(T[3 * t]);
-                    return cross(pos(T[3 * t + 1]) - a, pos(T[3 * t + 2]) - a);
-                };
+                auto tri_n = [&](uint32_t t) { return tri_cross(T, t); };
                 for (uint32_t c = 0; c < nc; ++c)
                     if (sector_live_[T[c]]) nsum[T[c]] = nsum[T[c]] + tri_n(c / 3);
                 for (uint32_t c = 0; c < nc; ++c) {
@@ -1587,9 +1582,7 @@ public:
         double sa = 0;
         V3 sn{0, 0, 0};
         for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
-            uint32_t t = vt[i];
-            V3 a = pos(T[3 * t]);
-            V3 n = cross(pos(T[3 * t + 1]) - a, pos(T[3 * t + 2]) - a);
+            V3 n = tri_cross(T, vt[i]);
             double l = norm(n);
             if (!(l > 0)) continue;
             Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
