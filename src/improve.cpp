@@ -133,6 +133,7 @@ struct CornerTable {
     std::vector<uint32_t> opp;
     std::vector<uint32_t> valence;  // number of distinct edges at each vertex
     std::vector<uint8_t> locked;    // vertex whose triangles do not form one fan: never touched
+    bool repeated = false;          // some triangle repeats a vertex (then built by build_general())
 
     // vt_off, vt: the vertex -> triangle lists of tris (build_vertex_triangles).
     CornerTable(std::vector<uint32_t>& tris, uint32_t nv, const std::vector<uint32_t>& vt_off,
@@ -143,6 +144,7 @@ struct CornerTable {
         for (uint32_t c = 0; c < nc && !repeated; c += 3)
             repeated = T[c] == T[c + 1] || T[c + 1] == T[c + 2] || T[c] == T[c + 2];
         if (repeated) {
+            this->repeated = true;
             build_general(nv);
             return;
         }
@@ -305,11 +307,17 @@ struct CornerTable {
     }
 };
 
-// smooth_step()'s per-triangle data (see there).
-struct alignas(64) TriData {
+// smooth_step()'s per-triangle data (see there). 48 bytes, not a cache line: the moves read it in ring
+// order, a stream of 12.8 MB per move at 200k triangles when it was 64 (with the area, half the
+// moves' time waited on these loads: torus 1M -> 100k, perf). The area is 0.5 norm(n) (area(): the
+// same expression, the same bits) and area > 0 is dot(n, n) > 0 (has_area(): the square root of a
+// positive double, halved, is positive), kept apart as a byte per triangle (SmoothBuffers::tok: testing
+// it from n in the moves was +5% of the clean-up's instructions at torus 1M -> 100k).
+struct TriData {
     V3 n;
-    double area;
     V3 sum;
+    bool has_area() const { return dot(n, n) > 0; }
+    double area() const { return 0.5 * norm(n); }
 };
 
 class Improver {
@@ -653,12 +661,14 @@ public:
         // none, and their walks would come to nothing at every judgement). Each interior edge at v
         // is v -> T[next c] at one corner c of v; a boundary edge is met from its one triangle at
         // either end.
-        // (The corners' tests in parallel, their sums per vertex serially.)
+        // (The corners' tests in parallel per triangle, then per vertex; serial sums per corner only
+        // with triangles that repeat a vertex.)
         if (!sector_v_.empty()) {
             std::vector<uint8_t>& stop = fr_stop_;
-            stop.assign(nc, 0);
+            stop.resize(nc);
             parallel(nc / 3, [&](uint32_t t) {
                 for (uint32_t c = 3 * t; c < 3 * t + 3; ++c) {
+                    stop[c] = 0;
                     if (!sector_v_[T[c]]) continue;
                     const uint32_t o = ct.opp[prev_corner(c)];
                     bool s = o == kInvalid || ct.opp[next_corner(c)] == kInvalid;
@@ -669,16 +679,46 @@ public:
                     stop[c] = s;
                 }
             });
-            sector_live_.assign(nv, 0);
-            for (uint32_t c = 0; c < nc; ++c)
-                if (stop[c] && sector_live_[T[c]] < 4) ++sector_live_[T[c]];
-            parallel(nv, [&](uint32_t v) { sector_live_[v] = sector_live_[v] >= 2 && sector_live_[v] <= 3; });
-            if (opt_.sector_fold_angle_deg < 180.0) {
+            const double cos_fold = std::cos(opt_.sector_fold_angle_deg * kPi / 180.0);
+            if (!ct.repeated) {
+                // Per vertex, in parallel, from its triangle list: ascending, so the normals are summed
+                // in the corner order of the serial passes below (one corner per triangle), the same
+                // bits (those passes were serial work at every flip call: Dragon -> 20000).
+                sector_live_.resize(nv);
+                ensure_vertex_triangles();
+                const std::vector<uint32_t>& vt_off = sb_.vt_off;
+                const std::vector<uint32_t>& vt = sb_.vt;
+                parallel(nv, [&](uint32_t v) {
+                    sector_live_[v] = 0;
+                    if (!sector_v_[v]) return;
+                    auto corner = [&](uint32_t t) {
+                        return T[3 * t] == v ? 3 * t : T[3 * t + 1] == v ? 3 * t + 1 : 3 * t + 2;
+                    };
+                    uint32_t n = 0;
+                    for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
+                        if (stop[corner(vt[i])] && n < 4) ++n;
+                    if (!(n >= 2 && n <= 3)) return;
+                    if (opt_.sector_fold_angle_deg < 180.0) {
+                        V3 nr{0, 0, 0};
+                        for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) nr = nr + tri_cross(T, vt[i]);
+                        for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+                            const V3 nt = tri_cross(T, vt[i]);
+                            if (!(dot(nt, nr) > cos_fold * norm(nt) * norm(nr))) return;
+                        }
+                    }
+                    sector_live_[v] = 1;
+                });
+            } else {
+                sector_live_.assign(nv, 0);
+                for (uint32_t c = 0; c < nc; ++c)
+                    if (stop[c] && sector_live_[T[c]] < 4) ++sector_live_[T[c]];
+                parallel(nv, [&](uint32_t v) { sector_live_[v] = sector_live_[v] >= 2 && sector_live_[v] <= 3; });
+            }
+            if (ct.repeated && opt_.sector_fold_angle_deg < 180.0) {
                 // A fan folded onto itself (a tangle the manifold repair left, untangle.hpp) has no
                 // sides to count: its "creases" are the fold, and the sector targets moved the
                 // Dragon's tangles to where untangle_mesh() could not lift them (ImproveOptions::
                 // sector_fold_angle_deg). Normals summed serially (deterministic), per corner.
-                const double cos_fold = std::cos(opt_.sector_fold_angle_deg * kPi / 180.0);
                 std::vector<V3>& nsum = fr_nsum_;
                 nsum.assign(nv, V3{0, 0, 0});
                 auto tri_n = [&](uint32_t t) { return tri_cross(T, t); };
@@ -712,9 +752,6 @@ public:
                         if (ct.opp[y] != kInvalid) emark_[std::min(y, ct.opp[y])] = 1;
             for (uint32_t c = 0; c < nc; ++c)
                 if (emark_[c]) emark_[c] = 0, held_back(c) ? void() : active.push_back(c);
-        } else {
-            compact_once(nc, active, fr_scratch_,
-                         [&](uint32_t c) { return ct.opp[c] != kInvalid && c < ct.opp[c] && !held_back(c); });
         }
         // Per-vertex scratch kept across calls (zero between rounds: every round clears what it set);
         // fresh arrays cost page faults at each of the ~20 calls (large N).
@@ -732,28 +769,75 @@ public:
         auto quad = [&](uint32_t c0, uint32_t* v) {
             v[0] = T[c0], v[1] = T[next_corner(c0)], v[2] = T[prev_corner(c0)], v[3] = T[ct.opp[c0]];
         };
+        // A candidate's key, as the largest at each of its four vertices so far.
+        auto offer = [&](uint32_t c0, uint64_t k) {
+            uint32_t v[4];
+            quad(c0, v);
+            for (uint32_t x : v) {
+                uint64_t cur = vmax[x].load(std::memory_order_relaxed);
+                while (cur < k && !vmax[x].compare_exchange_weak(cur, k, std::memory_order_relaxed)) {
+                }
+            }
+        };
+        // Limits only where they pay: not in the first call (the first smoothing moves are large:
+        // 0.3% of its limits held) nor in the later rounds of a call (edges near flips, whose
+        // limits the next flips clear); torus 1M -> 100k: -2.5% of the clean-up's instructions.
+        // Without `moved`, the first round judges every edge not held back in the same pass over the
+        // corners that finds them (fixed chunks, so the same list at any thread count), and keeps only
+        // the candidates as its active list: the rest of a round reads the candidates alone, and a
+        // list of the judged edges (a compaction, then a judging pass rereading their corners) was
+        // most of the first round's memory traffic.
+        bool judged_first = false;
+        if (!(moved && flips_converged_)) {
+            auto edge_kept = [&](uint32_t c) { return ct.opp[c] != kInvalid && c < ct.opp[c] && !held_back(c); };
+            if (max_rounds == 0) {
+                compact_once(nc, active, fr_scratch_, edge_kept);
+            } else {
+                fc_compute_ = fc_calls_ > 1;
+                judged_first = true;
+                const uint32_t nch = (nc + kChunk - 1) / kChunk;
+                std::vector<uint32_t>& sc = fr_scratch_;
+                std::vector<uint64_t>& sk = fr_scratch_key_;
+                if (sc.size() < nc) sc.resize(nc);
+                if (sk.size() < nc) sk.resize(nc);
+                std::vector<uint32_t> start(nch + 1, 0), judged(nch, 0);
+                parallel_range(nch, 1, [&](uint32_t k) {
+                    uint32_t m = k * kChunk, nj = 0;
+                    for (uint32_t c = k * kChunk, e = std::min(nc, c + kChunk); c < e; ++c) {
+                        if (!edge_kept(c)) continue;
+                        ++nj;
+                        const uint64_t kk = flip_key(ct, c, cos_max);
+                        if (!kk) continue;
+                        offer(c, kk);
+                        sc[m] = c, sk[m] = kk, ++m;
+                    }
+                    start[k + 1] = m - k * kChunk;
+                    judged[k] = nj;
+                });
+                for (uint32_t k = 0; k < nch; ++k) start[k + 1] += start[k], judged_ += judged[k];
+                active.resize(start[nch]);
+                key.resize(start[nch]);
+                parallel_range(nch, 1, [&](uint32_t k) {
+                    const std::size_t from = std::size_t(k) * kChunk, n = start[k + 1] - start[k];
+                    std::copy(sc.begin() + from, sc.begin() + from + n, active.begin() + start[k]);
+                    std::copy(sk.begin() + from, sk.begin() + from + n, key.begin() + start[k]);
+                });
+            }
+        }
         uint64_t flips = 0;
         for (uint32_t round = 0; round < max_rounds && !active.empty(); ++round) {
             const uint32_t na = static_cast<uint32_t>(active.size());
-            judged_ += na;
-            // Limits only where they pay: not in the first call (the first smoothing moves are large:
-            // 0.3% of its limits held) nor in the later rounds of a call (edges near flips, whose
-            // limits the next flips clear); torus 1M -> 100k: -2.5% of the clean-up's instructions.
-            fc_compute_ = fc_calls_ > 1 && round == 0;
-            key.assign(na, 0);
+            if (!(judged_first && round == 0)) {
+                judged_ += na;
+                fc_compute_ = fc_calls_ > 1 && round == 0;
+                key.assign(na, 0);
+                parallel(na, [&](uint32_t i) {
+                    uint64_t k = flip_key(ct, active[i], cos_max);
+                    key[i] = k;
+                    if (k) offer(active[i], k);
+                });
+            }
             sel.assign(na, 0);
-            parallel(na, [&](uint32_t i) {
-                uint64_t k = flip_key(ct, active[i], cos_max);
-                key[i] = k;
-                if (!k) return;
-                uint32_t v[4];
-                quad(active[i], v);
-                for (uint32_t x : v) {
-                    uint64_t cur = vmax[x].load(std::memory_order_relaxed);
-                    while (cur < k && !vmax[x].compare_exchange_weak(cur, k, std::memory_order_relaxed)) {
-                    }
-                }
-            });
             // The candidates (nonzero keys: a few percent of the judged edges), ascending: the passes
             // below skipped every other slot.
             std::vector<uint32_t>& cand = fr_cand_;
@@ -833,9 +917,14 @@ public:
             // Distinct already (marked): in corner order by a scan of the marks when many (the first
             // round of a call can gather a million), else by a sort.
             if (next.size() > nc / 32) {
+                // (In parallel fixed chunks: the same list at any thread count; keep() runs once per
+                // slot, so it clears the mark it reads.)
                 next.clear();
-                for (uint32_t c = 0; c < nc; ++c)
-                    if (emark_[c]) emark_[c] = 0, next.push_back(c);
+                compact_once(nc, next, fr_scratch_, [&](uint32_t c) {
+                    if (!emark_[c]) return false;
+                    emark_[c] = 0;
+                    return true;
+                });
             } else {
                 std::sort(next.begin(), next.end());
                 for (uint32_t e : next) emark_[e] = 0;
@@ -955,6 +1044,8 @@ public:
         const bool reuse_tn = tn_kept_ && td.size() == nf && tri_dirty_.size() == nf;
         tn_kept_ = false;
         td.resize(nf);
+        std::vector<uint8_t>& tok = B.tok;  // td[t].has_area()
+        tok.resize(nf);
         if (!reuse_tn || !again) {
             tri_dirty_.resize(nf);
             parallel(nf, [&](uint32_t t) {
@@ -962,7 +1053,7 @@ public:
                 tri_dirty_[t] = 0;
                 V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
                 td[t].n = cross(b - a, c - a);
-                td[t].area = 0.5 * norm(td[t].n);
+                tok[t] = td[t].has_area();
                 if (laplacian) td[t].sum = a + b + c;
             });
         }
@@ -982,7 +1073,7 @@ public:
         auto again_normal = [&](uint32_t v) {
             V3 n{0, 0, 0};
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
-                if (td[vt[i]].area > 0) n = n + td[vt[i]].n;
+                if (tok[vt[i]]) n = n + td[vt[i]].n;
             double ln = norm(n);
             vn[v] = ln > 0 ? (1.0 / ln) * n : V3{0, 0, 0};
         };
@@ -991,8 +1082,11 @@ public:
         // Boundary vertices with exactly two boundary edges slide along the boundary (onto the input's
         // boundary: issue #4 keeps boundary loops on it); others on a boundary are held. Holding them
         // all kept the worst triangles of open meshes (bunny_zipper) at the holes.
-        bnb.assign(2 * std::size_t(nv), kInvalid);
-        bcount.assign(nv, 0);
+        // (Closed meshes: no corner without an opposite, ever, so the arrays stay as first filled.)
+        if (has_open_corners_ || bcount.size() != nv) {
+            bnb.assign(2 * std::size_t(nv), kInvalid);
+            bcount.assign(nv, 0);
+        }
         // (A serial scan of every corner; closed meshes skip it: flips keep the number of corners
         // without an opposite, see has_open_corners_.)
         for (uint32_t c = 0; has_open_corners_ && c < 3 * nf; ++c) {
@@ -1020,13 +1114,15 @@ public:
             const bool spread = kind[v] < 2 && input_crease_[v];
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
                 uint32_t t = vt[i];
-                if (!(td[t].area > 0)) continue;
+                if (!tok[t]) continue;
                 n = n + td[t].n;
-                sa += td[t].area;
+                // (sa matters only to the spread: the others return below whatever it is.)
                 if (!spread) continue;
-                V3 u = (1.0 / (2 * td[t].area)) * td[t].n;
+                const double area = td[t].area();
+                sa += area;
+                V3 u = (1.0 / (2 * area)) * td[t].n;
                 Eigen::Vector3d e(u.x, u.y, u.z);
-                C += td[t].area * e * e.transpose();
+                C += area * e * e.transpose();
             }
             double ln = norm(n);
             if (ln > 0) vn[v] = (1.0 / ln) * n;
@@ -1060,7 +1156,8 @@ public:
         std::vector<uint8_t>& ridge = B.ridge;
         held.resize(nv), ridge.resize(nv);
         crease_nb_.resize(2 * std::size_t(nv));
-        parallel(nv, [&](uint32_t v) {
+        kind_.resize(nv);
+        auto move = [&](uint32_t v) {
             if (again)
                 again_normal(v);
             else
@@ -1093,7 +1190,7 @@ public:
                         sl += norm(pos(tv[k == 0 ? 1 : 0]) - p) + norm(pos(tv[k == 2 ? 1 : 2]) - p);
                     }
                     ne += 2;
-                    if (!(td[t].area > 0)) continue;
+                    if (!tok[t]) continue;
                     g = g + 0.5 * (td[t].sum - p);
                     sa += 1;
                 }
@@ -1104,7 +1201,7 @@ public:
                 // The two edges at v (and 0); the length only sizes the projection's search.
                 if (need_len) sl += norm(a - p) + norm(b - p) + norm(c - p);
                 ne += 2;
-                if (!(td[t].area > 0)) continue;
+                if (!tok[t]) continue;
                 if (laplacian) {
                     // Each neighbour is met twice around a closed ring: weight 1 per meeting.
                     g = g + 0.5 * (a + b + c - p);
@@ -1156,8 +1253,8 @@ public:
                     sa += a1 + a2;
                     continue;
                 }
-                g = g + td[t].area * x;
-                sa += td[t].area;
+                g = g + td[t].area() * x;
+                sa += td[t].area();
             }
             V3 n = vn[v];
             if (!(sa > 0) || dot(n, n) == 0) {
@@ -1278,11 +1375,13 @@ public:
             last_tri_[v] = h.triangle;
             drift_[v] = 0;
             for (int k = 0; k < 3; ++k) next[3 * std::size_t(v) + k] = static_cast<float>(h.point[k]);
+        };
+        // kind_ (the polish's kinds) per vertex after its move: a serial pass was left over here.
+        parallel(nv, [&](uint32_t v) {
+            move(v);
+            kind_[v] = held[v] ? (ridge[v] ? 0 : 2) : kind[v];
         });
         fixed_count_ = static_cast<uint32_t>(std::count(held.begin(), held.end(), uint8_t(1)));
-        kind_ = kind;
-        for (uint32_t v = 0; v < nv; ++v)
-            if (held[v]) kind_[v] = ridge[v] ? 0 : 2;
 
         // Undo moves that turn a triangle against the surface (over 60 degrees from its vertices' old
         // normals) or make it a sliver it was not; repeat, as undoing one move can spoil another.
@@ -1293,7 +1392,7 @@ public:
             parallel(nf, [&](uint32_t t) {
                 V3 a = pos(T[3 * t]), b = pos(T[3 * t + 1]), c = pos(T[3 * t + 2]);
                 td[t].n = cross(b - a, c - a);
-                td[t].area = 0.5 * norm(td[t].n);
+                tok[t] = td[t].has_area();
                 if (laplacian) td[t].sum = a + b + c;
             });
             B.vn0 = vn;
@@ -1305,9 +1404,21 @@ public:
         uint64_t reverted = 0;
         std::vector<uint8_t>& bad = B.bad;
         bad.resize(nf);
+        // After the first round only the triangles at a vertex the last round undid are evaluated
+        // again: the others' positions did not change, so neither did their test, their td (left
+        // from their last evaluation, of the same positions) nor, as their vertices are back at `old`
+        // if they are bad, their undoing (a no-op). The same rounds and bits as evaluating every
+        // triangle each round (the Dragon's folds took several rounds, each a pass over all).
+        std::vector<uint32_t>& redo = B.redo;    // this round's triangles (after the first)
+        std::vector<uint32_t>& undid = B.undid;  // vertices the last round undid
+        std::vector<uint8_t>& tmark = B.tmark;   // zero between rounds
+        tmark.resize(nf, 0);
+        redo.clear();
         for (int round = 0; round < 20; ++round) {
             m_.positions.swap(next);  // evaluate with the new positions
-            parallel(nf, [&](uint32_t t) {
+            const uint32_t count = round == 0 ? nf : static_cast<uint32_t>(redo.size());
+            parallel(count, [&](uint32_t it) {
+                const uint32_t t = round == 0 ? it : redo[it];
                 uint32_t i = T[3 * t], j = T[3 * t + 1], k = T[3 * t + 2];
                 V3 a = pos(i), b = pos(j), c = pos(k);
                 V3 nn = cross(b - a, c - a), ref = vref[i] + vref[j] + vref[k];
@@ -1315,7 +1426,8 @@ public:
                 double l = lnn * norm(ref);
                 {
                     // td is not read again in this call: left for the next one.
-                    td[t].n = nn, td[t].area = 0.5 * lnn;
+                    td[t].n = nn;
+                    tok[t] = td[t].has_area();
                     if (laplacian) td[t].sum = a + b + c;
                 }
                 double m = min_angle(a, b, c);
@@ -1324,9 +1436,9 @@ public:
                          (m < slim && m < min_angle(old_pos(i), old_pos(j), old_pos(k)));
             });
             m_.positions.swap(next);
-            uint64_t undone = 0;
-            for (uint32_t t = 0; t < nf; ++t) {
-                if (!bad[t]) continue;
+            undid.clear();
+            auto undo = [&](uint32_t t) {
+                if (!bad[t]) return;
                 for (int k = 0; k < 3; ++k) {
                     uint32_t v = T[3 * t + k];
                     float* q = next.data() + 3 * std::size_t(v);
@@ -1334,18 +1446,37 @@ public:
                     if (q[0] != p[0] || q[1] != p[1] || q[2] != p[2]) {
                         q[0] = p[0], q[1] = p[1], q[2] = p[2];
                         drift_[v] = old_drift[v];
-                        ++undone;
+                        undid.push_back(v);
                     }
                 }
-            }
+            };
+            if (round == 0)
+                for (uint32_t t = 0; t < nf; ++t) undo(t);
+            else
+                for (uint32_t t : redo) undo(t);
+            const uint64_t undone = undid.size();
             reverted += undone;
             if (undone == 0) {
                 tn_kept_ = true;  // this round saw the final positions
                 break;
             }
+            redo.clear();
+            for (uint32_t v : undid)
+                for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
+                    if (!tmark[vt[i]]) tmark[vt[i]] = 1, redo.push_back(vt[i]);
+            for (uint32_t t : redo) tmark[t] = 0;
+            std::sort(redo.begin(), redo.end());
         }
         m_.positions.swap(next);
         return reverted;
+    }
+
+    // sb_'s vertex -> triangle lists, brought up to date with the flips since they were built.
+    void ensure_vertex_triangles() {
+        if (vt_epoch_ != flip_epoch_ || sb_.vt_off.size() != std::size_t(m_.num_vertices()) + 1) {
+            refresh_vertex_triangles();
+            vt_epoch_ = flip_epoch_;
+        }
     }
 
     // sb_'s vertex -> triangle lists (ascending, as build_vertex_triangles gives them) for the current
@@ -1357,7 +1488,9 @@ public:
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         std::vector<uint32_t>& off = sb_.vt_off;
         std::vector<uint32_t>& vt = sb_.vt;
-        if (off.size() != std::size_t(nv) + 1) {
+        // A full build after many flips (the first sweeps from the placed mesh: torus 1M -> 100k,
+        // 4 entries per flip, the log's sort cost twice the build).
+        if (off.size() != std::size_t(nv) + 1 || vt_log_.size() > nv / 2) {
             build_vertex_triangles(m_, off, vt);
             vt_log_.clear();
             return;
@@ -1427,14 +1560,19 @@ public:
             refresh_vertex_triangles();
             vt_epoch_ = flip_epoch_;
         }
-        std::vector<double> tmin(nf);
+        // Buffers kept across rounds (fresh ones fault their pages in at each round), every slot
+        // written below before it is read.
+        std::vector<double>& tmin = pb_.tmin;
+        tmin.resize(nf);
         parallel(nf, [&](uint32_t t) {
             tmin[t] = min_angle(pos(T[3 * t]), pos(T[3 * t + 1]), pos(T[3 * t + 2]));
         });
         const double thr = std::sin(opt_.polish_angle_deg * kPi / 180.0);
-        std::vector<double> worst(nv, 1.0);
-        std::vector<uint8_t> bad(nv, 0);
+        std::vector<double>& worst = pb_.worst;
+        std::vector<uint8_t>& bad = pb_.bad;
+        worst.resize(nv), bad.resize(nv);
         parallel(nv, [&](uint32_t v) {
+            worst[v] = 1.0;
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) worst[v] = std::min(worst[v], tmin[vt[i]]);
             bad[v] = (kind_[v] == 0 || kind_[v] == 1 || kind_[v] == 3) && !ct.locked[v] && !stuck_[v] &&
                      vt_off[v + 1] - vt_off[v] >= 3 && worst[v] < thr;
@@ -1442,7 +1580,8 @@ public:
         auto before = [&](uint32_t v, uint32_t w) {
             return worst[v] < worst[w] || (worst[v] == worst[w] && v < w);
         };
-        std::vector<float> next = m_.positions;
+        std::vector<float>& next = pb_.next;
+        next = m_.positions;
         std::vector<uint8_t>& moved = polish_moved_;
         moved.assign(nv, 0);
         const auto stuck_before = std::count(stuck_.begin(), stuck_.end(), uint8_t(1));
@@ -1768,6 +1907,10 @@ public:
         double t0 = clock();
         if (opt_.smoothing_steps > 0) input_creases(vt_off0, vt0);
         st.seconds_creases = clock() - t0;
+        // The lists of the triangles as given seed sb_'s (kept up to date from the flips' log).
+        sb_.vt_off = std::move(vt_off0), sb_.vt = std::move(vt0);
+        vt_log_.clear();
+        vt_epoch_ = flip_epoch_;
         cos_feature_ = std::cos(opt_.feature_angle_deg * kPi / 180.0);
         if (opt_.sector_valences) {
             // Vertices whose fan can split into sectors (sector_valence_error): on a boundary (an
@@ -1852,9 +1995,15 @@ private:
         std::vector<TriData> td;
         std::vector<V3> vn, vn0;
         std::vector<double> old_drift;
-        std::vector<uint8_t> fixed, bcount, kind, held, ridge, bad;
+        std::vector<uint8_t> fixed, bcount, kind, held, ridge, bad, tmark, tok;
+        std::vector<uint32_t> redo, undid;
         std::vector<float> old, next;
     } sb_;
+    struct PolishBuffers {
+        std::vector<double> tmin, worst;
+        std::vector<uint8_t> bad;
+        std::vector<float> next;
+    } pb_;
     std::vector<uint32_t> last_tri_;  // input triangle of each vertex's last projection (warm start)
     // Flips since sb_'s vertex -> triangle lists were built: (vertex << 32 | triangle it gained, or
     // kInvalid for one that lost a triangle); and the refresh's output buffers.
@@ -1876,7 +2025,7 @@ private:
     uint64_t judged_ = 0;
     bool fc_compute_ = true;  // this round's rejections record their limits
     uint32_t fc_calls_ = 0;   // flip_rounds() calls so far  // flip_key() calls of flip_rounds()
-    std::vector<uint64_t> fr_key_;
+    std::vector<uint64_t> fr_key_, fr_scratch_key_;
     std::vector<uint32_t> fr_next_, fr_flipped_, fr_active_, fr_cand_, fr_scratch_;
 };
 

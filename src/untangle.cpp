@@ -87,21 +87,43 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
     // farther, so the answers are the same, at a fraction of the cost (the radius searches were
     // about half of this stage's time on the Dragon).
     uint32_t start = kInvalid;
+    // Only whether some input point lies within a radius matters below (cap_at: max(cap, distance)
+    // is cap exactly when one does), so an input triangle found near the same point before (`hint`,
+    // kInvalid: none; per coarse vertex and per coarse triangle's centre, kept across candidates and
+    // rounds) answers yes when it is within the radius itself: closest_walk() says no only when the
+    // radius search finds nothing within it, so it would have said yes too. The compass search moves
+    // the points by a fraction of an edge per try, so the hint mostly still is near enough (the walks
+    // and their fallbacks were most of this stage's time on the Dragon: 29k walks of ~8k instructions).
+    auto hint_within = [&](const double q[3], double limit, uint32_t hint) {
+        if (hint == kInvalid) return false;
+        double a[3], b[3], c[3], o[3];
+        input.triangle(hint, a, b, c);
+        return closest_point_on_triangle(q, a, b, c, o) <= limit * limit;
+    };
     // max(cap, distance from p to the input): the radius search answers it unless p is farther.
-    auto cap_at = [&](P3 p) {
+    auto cap_at = [&](P3 p, uint32_t& hint) {
         const double q[3] = {p.x, p.y, p.z};
+        if (hint_within(q, cap, hint)) {
+            if (start == kInvalid) start = hint;  // (where later walks start: their cost only)
+            return cap;
+        }
         const uint32_t hit = input.closest_walk(q, start, cap).triangle;
         if (hit != kInvalid) {
             if (start == kInvalid) start = hit;
+            hint = hit;
             return cap;
         }
         return std::max(cap, std::sqrt(input.closest(q).distance2));
     };
     // Within `limit` of the input.
-    auto near = [&](P3 p, double limit) {
+    auto near = [&](P3 p, double limit, uint32_t& hint) {
         const double q[3] = {p.x, p.y, p.z};
-        return input.closest_walk(q, start, limit).triangle != kInvalid;
+        if (hint_within(q, limit, hint)) return true;
+        const uint32_t hit = input.closest_walk(q, start, limit).triangle;
+        if (hit != kInvalid) hint = hit;
+        return hit != kInvalid;
     };
+    std::vector<uint32_t> vert_hint(nv, kInvalid), tri_hint(nf, kInvalid);
     std::vector<double> tmin(nf);
     std::vector<std::pair<double, uint32_t>> cand;
     std::vector<double> tri_cap;
@@ -190,11 +212,11 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
             const P3 p0 = pos(v);
             const std::pair<double, double> f0 = score(p0);
             start = kInvalid;  // set by the first hit near p0
-            const double cap_v = cap_at(p0);
+            const double cap_v = cap_at(p0, vert_hint[v]);
             tri_cap.clear();
             double edge = 0;
             for (uint32_t i = off[v]; i < off[v + 1]; ++i) {
-                tri_cap.push_back(cap_at(centre(i, p0)));
+                tri_cap.push_back(cap_at(centre(i, p0), tri_hint[vt[i]]));
                 const uint32_t* tv = &T[3 * vt[i]];
                 for (int k = 0; k < 3; ++k) edge += norm(pos(tv[k]) - p0);
             }
@@ -218,9 +240,9 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
             };
             auto feasible = [&](P3 x) {
                 if (!covers(x)) return false;
-                if (!near(x, cap_v)) return false;
+                if (!near(x, cap_v, vert_hint[v])) return false;
                 for (uint32_t i = off[v]; i < off[v + 1]; ++i)
-                    if (!near(centre(i, x), tri_cap[i - off[v]])) return false;
+                    if (!near(centre(i, x), tri_cap[i - off[v]], tri_hint[vt[i]])) return false;
                 return true;
             };
             P3 x = p0;
