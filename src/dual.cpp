@@ -37,16 +37,20 @@ std::vector<double> triangle_areas(const Mesh& m) {
     std::vector<double> area;
     huge_assign(area, nt, 0.0);
     const auto& P = m.positions;
-    for (uint32_t t = 0; t < nt; ++t) {
-        const uint32_t a = m.triangles[3 * t], b = m.triangles[3 * t + 1], c = m.triangles[3 * t + 2];
-        double u[3], w[3];
-        for (int k = 0; k < 3; ++k) {
-            u[k] = double(P[3 * b + k]) - P[3 * a + k];
-            w[k] = double(P[3 * c + k]) - P[3 * a + k];
+    // Each area on its own (no sum): the same at any thread count. In parallel: on the Dragon it runs
+    // inside the serial local repair (66M instructions at 871k triangles).
+    tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nt, 1u << 14), [&](const tbb::blocked_range<uint32_t>& r) {
+        for (uint32_t t = r.begin(); t != r.end(); ++t) {
+            const uint32_t a = m.triangles[3 * t], b = m.triangles[3 * t + 1], c = m.triangles[3 * t + 2];
+            double u[3], w[3];
+            for (int k = 0; k < 3; ++k) {
+                u[k] = double(P[3 * b + k]) - P[3 * a + k];
+                w[k] = double(P[3 * c + k]) - P[3 * a + k];
+            }
+            double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
+            area[t] = 0.5 * std::sqrt(x * x + y * y + z * z);
         }
-        double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
-        area[t] = 0.5 * std::sqrt(x * x + y * y + z * z);
-    }
+    });
     return area;
 }
 
@@ -626,7 +630,9 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
     const auto t_dual = Clock::now();
     double seconds_local = 0;
     Mesh& out = res.mesh;
-    out.triangles = tri_items ? dual_triangles : dual_of_vertex_clusters(input, label);
+    // The scan's dual is handed over, not copied: the local repair reads it as out.triangles, which
+    // only its result replaces.
+    out.triangles = tri_items ? std::move(dual_triangles) : dual_of_vertex_clusters(input, label);
     out.positions.assign(3 * std::size_t(n), 0.0f);
     std::vector<uint32_t> defects;
     const bool closed_input = topo_in.boundary_loops == 0;
@@ -637,7 +643,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
         need_areas();
         LocalRepair lr = repair_locally(input, adj, tri_area, label, n, topo_in, options.preserve_topology,
                                         options.cut_small_handles,
-                                        bad_cluster, defects, dual_triangles, dual_vertex);
+                                        bad_cluster, defects, out.triangles, dual_vertex);
         st.repair_rounds = lr.rounds;
         st.violations_found = lr.violations;
         st.clusters_dissolved = lr.clusters_dissolved;

@@ -37,9 +37,155 @@ uint64_t min_vertices_of_component(int64_t genus, uint64_t loops) {
     return static_cast<uint64_t>(std::ceil((7.0 + std::sqrt(1.0 + 48.0 * static_cast<double>(genus))) / 2.0));
 }
 
-}  // namespace
+/// The check of a mesh with no defect, read off each vertex's link: the corner of triangle (v, x, y) at
+/// v is the directed link edge x -> y, so v's corners (a counting sort of the 3F corners by vertex, 8 B
+/// each) hold its whole star. True, with `c` filled as check_dual_mesh_full would fill it, when the
+/// mesh is clean (no degenerate, duplicate, non-manifold or inconsistent element; with
+/// boundary_is_defect, no boundary edge either), that is when the full check would find no defect;
+/// false as soon as anything is off (the caller then runs the full check, which locates the defects).
+/// Why: the pipeline's dual is clean almost always (torus 1M -> 100 000: 200 000 triangles) and the
+/// full check's sorts and three union-finds (20 MB of fresh pages there) were the dual stage's cost.
+bool check_clean_mesh(const Mesh& mesh, bool boundary_is_defect, DualCheck& c) {
+    const uint32_t nv = static_cast<uint32_t>(mesh.num_vertices());
+    const uint32_t nt = static_cast<uint32_t>(mesh.num_triangles());
+    const uint32_t* T = mesh.triangles.data();
+    c = DualCheck();
+    c.vertices = nv;
+    c.triangles = nt;
+    // Corners by vertex (link edges x -> y), counted then placed.
+    std::vector<uint32_t> start(std::size_t(nv) + 1, 0);
+    for (uint32_t t = 0; t < nt; ++t) {
+        const uint32_t a = T[3 * t], b = T[3 * t + 1], d = T[3 * t + 2];
+        if (a == b || b == d || a == d || a >= nv || b >= nv || d >= nv) return false;  // degenerate
+        ++start[a + 1], ++start[b + 1], ++start[d + 1];
+    }
+    for (uint32_t v = 0; v < nv; ++v) {
+        c.unreferenced_vertices += start[v + 1] == 0 ? 1 : 0;
+        start[v + 1] += start[v];
+    }
+    struct LinkEdge {
+        uint32_t x, y;
+    };
+    std::vector<LinkEdge> link(3 * std::size_t(nt));
+    {
+        std::vector<uint32_t> at(start.begin(), start.end() - 1);
+        for (uint32_t t = 0; t < nt; ++t) {
+            const uint32_t a = T[3 * t], b = T[3 * t + 1], d = T[3 * t + 2];
+            link[at[a]++] = {b, d};
+            link[at[b]++] = {d, a};
+            link[at[d]++] = {a, b};
+        }
+    }
+    // Per vertex: link edges with distinct tails and distinct heads (every directed edge of the mesh
+    // once: no non-manifold or inconsistent edge, no same-way duplicate), forming one path or one cycle
+    // (one fan) other than a 2-cycle (a triangle and its reverse: a duplicate). A path runs from the
+    // outgoing boundary edge v -> x (x no head) to the incoming one y -> v (y no tail).
+    std::vector<uint32_t> bnext;  // boundary vertex -> the head of its outgoing boundary edge
+    constexpr uint32_t kSmall = 64;
+    for (uint32_t v = 0; v < nv; ++v) {
+        const LinkEdge* L = link.data() + start[v];
+        const uint32_t deg = start[v + 1] - start[v];
+        if (deg == 0) continue;
+        if (deg > kSmall) return false;  // not the dual of a fine clustering: the full check decides
+        // An interior vertex first (the common case): the walk from edge 0, each next edge the first
+        // whose tail is the head, comes back to edge 0 after exactly deg edges. That is one cycle, and
+        // then tails and heads are distinct too (an edge with the tail of an earlier one is never next).
+        uint32_t walked = 0, cur = 0, nxt = 0;
+        bool open = false;
+        while (true) {
+            nxt = deg;
+            for (uint32_t j = 0; j < deg; ++j)
+                if (L[j].x == L[cur].y) {
+                    nxt = j;
+                    break;
+                }
+            ++walked;
+            if (nxt == deg) {
+                open = true;  // a path, or a defect: checked below
+                break;
+            }
+            if (nxt == 0 || walked >= deg) break;
+            cur = nxt;
+        }
+        uint32_t first = 0;
+        if (!open) {
+            // Back at edge 0 after deg edges, none twice (a repeat would cycle without edge 0).
+            if (nxt != 0 || walked != deg || deg == 2) return false;  // several fans, or a duplicate pair
+        } else {
+            // A boundary vertex: distinct tails and heads, and one path from the edge whose tail is no
+            // head (v -> x is then a boundary edge) through all of them.
+            for (uint32_t i = 0; i < deg; ++i)
+                for (uint32_t j = i + 1; j < deg; ++j)
+                    if (L[i].x == L[j].x || L[i].y == L[j].y) return false;
+            bool found = false;
+            for (uint32_t i = 0; i < deg && !found; ++i) {
+                bool is_head = false;
+                for (uint32_t j = 0; j < deg && !is_head; ++j) is_head = L[j].y == L[i].x;
+                if (!is_head) first = i, found = true;
+            }
+            if (!found) return false;
+            walked = 0, cur = first;
+            while (true) {
+                ++walked;
+                uint32_t after = deg;
+                for (uint32_t j = 0; j < deg; ++j)
+                    if (L[j].x == L[cur].y) {
+                        after = j;
+                        break;
+                    }
+                if (after == deg || walked > deg) break;
+                cur = after;
+            }
+            if (walked != deg) return false;  // several fans
+            // The last edge's head y: y -> v is a boundary edge, counted as an edge at min(v, y).
+            if (L[cur].y > v) ++c.edges;
+        }
+        for (uint32_t i = 0; i < deg; ++i) c.edges += L[i].x > v ? 1 : 0;
+        if (open) {
+            if (boundary_is_defect) return false;
+            ++c.boundary_edges;  // v -> L[first].x, counted at its tail
+            if (bnext.empty()) bnext.assign(nv, kInvalid);
+            bnext[v] = L[first].x;
+        }
+    }
+    // Components: a flood over the vertices along the links (one fan each, so vertex and edge
+    // connectivity agree); boundary loops: the cycles of bnext.
+    {
+        std::vector<uint8_t> mark(nv, 0);
+        std::vector<uint32_t> stack;
+        for (uint32_t s = 0; s < nv; ++s) {
+            if (mark[s] || start[s + 1] == start[s]) continue;
+            ++c.components;
+            mark[s] = 1;
+            stack.assign(1, s);
+            while (!stack.empty()) {
+                const uint32_t v = stack.back();
+                stack.pop_back();
+                for (uint32_t i = start[v]; i < start[v + 1]; ++i) {
+                    const uint32_t w[2] = {link[i].x, link[i].y};
+                    for (uint32_t u : w)
+                        if (!mark[u]) mark[u] = 1, stack.push_back(u);
+                }
+            }
+        }
+        if (!bnext.empty()) {
+            std::fill(mark.begin(), mark.end(), uint8_t(0));
+            for (uint32_t s = 0; s < nv; ++s) {
+                if (bnext[s] == kInvalid || mark[s]) continue;
+                ++c.boundary_loops;
+                for (uint32_t v = s; v != kInvalid && !mark[v]; v = bnext[v]) mark[v] = 1;
+            }
+        }
+    }
+    c.manifold = c.oriented = true;
+    const int64_t euler = int64_t(nv - c.unreferenced_vertices) - int64_t(c.edges) + int64_t(nt);
+    const int64_t g2 = 2 * int64_t(c.components) - euler - int64_t(c.boundary_loops);
+    c.genus = g2 >= 0 && g2 % 2 == 0 ? g2 / 2 : -1;
+    return true;
+}
 
-DualCheck check_dual_mesh(const Mesh& mesh, std::vector<uint32_t>* defect_vertices, bool boundary_is_defect) {
+/// The full check: every defect counted and located.
+DualCheck check_dual_mesh_full(const Mesh& mesh, std::vector<uint32_t>* defect_vertices, bool boundary_is_defect) {
     DualCheck c;
     std::vector<uint32_t> where;
     auto mark = [&](uint32_t v) {
@@ -209,6 +355,17 @@ DualCheck check_dual_mesh(const Mesh& mesh, std::vector<uint32_t>* defect_vertic
     return c;
 }
 
+}  // namespace
+
+DualCheck check_dual_mesh(const Mesh& mesh, std::vector<uint32_t>* defect_vertices, bool boundary_is_defect) {
+    DualCheck c;
+    if (check_clean_mesh(mesh, boundary_is_defect, c)) {
+        if (defect_vertices) defect_vertices->clear();
+        return c;
+    }
+    return check_dual_mesh_full(mesh, defect_vertices, boundary_is_defect);
+}
+
 bool is_oriented_manifold(const Mesh& mesh, const Adjacency& adj) {
     const auto& T = mesh.triangles;
     for (uint32_t e = 0; e < adj.num_edges; ++e) {
@@ -252,12 +409,15 @@ InputTopology input_topology(const Mesh& mesh, const Adjacency& adj) {
     (void)mesh;  // the adjacency has all it needs
     InputTopology topo;
     const uint32_t nv = adj.num_vertices;
-    UnionFind verts(nv), bverts(nv);
+    // Unions keep the lower root, so each component's root is its lowest vertex: met first in a pass
+    // in vertex order. The per-component sums then live in arrays per component, not per vertex (the
+    // two 8-byte arrays per vertex were fresh pages, 8 MB at 1M triangles).
+    UnionFind verts(nv), bverts(0);  // bverts only on an open input
     // 6 (V - E + F) of a component summed over its vertices: 6 per vertex, -3 per edge end, +2 per
     // triangle corner. One find per vertex instead of one per edge and per triangle (half the time of
     // this pass on a 1M-triangle input).
     std::vector<int32_t> six_chi(nv, 0);
-    std::vector<uint8_t> on_boundary(nv, 0);
+    std::vector<uint8_t> on_boundary(nv, 0);  // 1 on the boundary; 2 also: a boundary loop's root, counted
     // Edges come grouped by their lower vertex: its root is found once per group and kept a root.
     uint32_t last_a = kInvalid, ra = kInvalid;
     for (uint32_t e = 0; e < adj.num_edges; ++e) {
@@ -271,40 +431,46 @@ InputTopology input_topology(const Mesh& mesh, const Adjacency& adj) {
         six_chi[a] -= 3;
         six_chi[b] -= 3;
         if (adj.edge_degree(e) == 1) {
+            if (bverts.parent.empty()) bverts = UnionFind(nv);
             bverts.unite(a, b);
             on_boundary[a] = on_boundary[b] = 1;
         }
     }
-    // Per component: chi and loops, indexed by the root vertex.
+    // Per component (numbered in the order of their roots): 6 chi and loops. A root's six_chi entry,
+    // once added, holds its component's number for the vertices after it.
     std::vector<int64_t> chi;
     std::vector<uint64_t> loops;
-    huge_assign(chi, nv, int64_t(0));
-    huge_assign(loops, nv, uint64_t(0));
-    std::vector<uint8_t> is_root(nv, 0), loop_seen(nv, 0);
     for (uint32_t v = 0; v < nv; ++v) {
         const uint32_t deg_t = adj.vt_offsets[v + 1] - adj.vt_offsets[v];
         if (deg_t == 0) continue;  // unreferenced (has no edge either)
-        uint32_t r = verts.find(v);
-        is_root[r] = 1;
-        chi[r] += 6 + six_chi[v] + 2 * int64_t(deg_t);
+        const uint32_t r = verts.find(v);
+        const int64_t add = 6 + int64_t(six_chi[v]) + 2 * int64_t(deg_t);
+        uint32_t id;
+        if (r == v) {
+            id = static_cast<uint32_t>(chi.size());
+            chi.push_back(0);
+            loops.push_back(0);
+            six_chi[v] = static_cast<int32_t>(id);
+        } else {
+            id = static_cast<uint32_t>(six_chi[r]);
+        }
+        chi[id] += add;
         if (on_boundary[v]) {
-            uint32_t b = bverts.find(v);
-            if (!loop_seen[b]) {
-                loop_seen[b] = 1;
-                ++loops[r];
+            const uint32_t b = bverts.find(v);
+            if (on_boundary[b] != 2) {
+                on_boundary[b] = 2;
+                ++loops[id];
             }
         }
     }
-    for (uint32_t r = 0; r < nv; ++r)
-        if (is_root[r]) chi[r] /= 6;
-    for (uint32_t r = 0; r < nv; ++r) {
-        if (!is_root[r]) continue;
+    for (std::size_t i = 0; i < chi.size(); ++i) {
+        chi[i] /= 6;
         ++topo.components;
-        topo.boundary_loops += loops[r];
-        topo.euler += chi[r];
-        int64_t g = (2 - chi[r] - int64_t(loops[r])) / 2;
+        topo.boundary_loops += loops[i];
+        topo.euler += chi[i];
+        int64_t g = (2 - chi[i] - int64_t(loops[i])) / 2;
         topo.genus += g;
-        topo.min_vertices += min_vertices_of_component(g, loops[r]);
+        topo.min_vertices += min_vertices_of_component(g, loops[i]);
     }
     return topo;
 }

@@ -316,15 +316,30 @@ DualScan scan_dual(const Mesh& mesh, const Adjacency& adj, const std::vector<uin
                 closed = ordered_fan(mesh, adj, v, fan);
                 cluster_sequence(fan, closed, label, seq, runs);
             }
-            sorted = seq;
-            std::sort(sorted.begin(), sorted.end());
-            for (std::size_t i = 0; i < sorted.size(); ++i) {
-                if (i > 0 && sorted[i] == sorted[i - 1]) {
-                    part.pinched.push_back(sorted[i]);
-                    continue;
+            // Each cluster once more in the sequence is a pinch; each once, a vertex of its closed
+            // cluster. A short sequence (3 or 4 clusters, nearly always) is compared pairwise: the copy
+            // and sort it had were a fifth of the scan (the pinches are sorted at the end anyway).
+            if (seq.size() <= 16) {
+                for (std::size_t i = 0; i < seq.size(); ++i) {
+                    bool again = false;
+                    for (std::size_t j = 0; j < i && !again; ++j) again = seq[j] == seq[i];
+                    if (again) {
+                        part.pinched.push_back(seq[i]);
+                    } else if (with_euler && seq[i] < num_clusters) {
+                        __atomic_fetch_add(&chi[seq[i]], int64_t(1), __ATOMIC_RELAXED);
+                    }
                 }
-                if (with_euler && sorted[i] < num_clusters)
-                    __atomic_fetch_add(&chi[sorted[i]], int64_t(1), __ATOMIC_RELAXED);
+            } else {
+                sorted = seq;
+                std::sort(sorted.begin(), sorted.end());
+                for (std::size_t i = 0; i < sorted.size(); ++i) {
+                    if (i > 0 && sorted[i] == sorted[i - 1]) {
+                        part.pinched.push_back(sorted[i]);
+                        continue;
+                    }
+                    if (with_euler && sorted[i] < num_clusters)
+                        __atomic_fetch_add(&chi[sorted[i]], int64_t(1), __ATOMIC_RELAXED);
+                }
             }
             const std::size_t n = seq.size();
             if (!closed || n < 3) continue;  // boundary vertices give no triangle (see find_violations)
