@@ -1,6 +1,9 @@
 // Write and read times of every mesh format on a ~1M-triangle generated torus (best of 3), plus
-// reading the full-resolution dragon when the shared meshes are present.
-// Usage: bench_io [num_triangles] [repeats]
+// reading the full-resolution dragon when the shared meshes are present, and the clean-up the
+// pipeline runs next on both (detail::clean with the arrays handed over and the adjacency handed out,
+// as coarsen() calls it: the torus takes the fast path unchanged, the Dragon welds 2100 vertices and
+// drops 108 degenerate triangles on it).
+// Usage: bench_io [num_triangles] [repeats] [threads]
 
 #include <sys/stat.h>
 #include <unistd.h>
@@ -9,9 +12,14 @@
 #include <cstdio>
 #include <cstdlib>
 #include <ctime>
+#include <memory>
 #include <string>
 #include <vector>
 
+#include <tbb/global_control.h>
+
+#include "adjacency.hpp"
+#include "clean_detail.hpp"
 #include "meshcvd/generate.hpp"
 #include "meshcvd/io.hpp"
 
@@ -52,11 +60,31 @@ Timing best_of(int n, F&& f) {
 
 volatile std::size_t g_sink;
 
+// The pipeline's clean-up of `m` (a copy handed over each time, made outside the timing).
+Timing time_clean(const Mesh& m, int reps) {
+    Timing best;
+    for (int i = 0; i < reps; ++i) {
+        Mesh copy = m;
+        Adjacency adj;
+        Components comps;
+        double t0 = now(), c0 = cpu_now();
+        CleanResult r = detail::clean(copy, CleanOptions{}, &adj, &comps, true, &copy);
+        best.wall = std::min(best.wall, now() - t0);
+        best.cpu = std::min(best.cpu, cpu_now() - c0);
+        g_sink = r.mesh.num_triangles() + adj.num_edges;
+    }
+    return best;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
     const uint32_t tris = argc > 1 ? uint32_t(std::atoi(argv[1])) : 1000000u;
     const int reps = argc > 2 ? std::atoi(argv[2]) : 3;
+    const int threads = argc > 3 ? std::atoi(argv[3]) : 0;
+    std::unique_ptr<tbb::global_control> limit;
+    if (threads > 0)
+        limit = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, threads);
     char tmpl[] = "/tmp/meshcvd_bench_io_XXXXXX";
     if (!::mkdtemp(tmpl)) {
         std::perror("mkdtemp");
@@ -98,6 +126,10 @@ int main(int argc, char** argv) {
         std::remove(p.c_str());
     }
     ::rmdir(dir.c_str());
+    {
+        Timing c = time_clean(mesh, reps);
+        std::printf("torus clean: %.1f ms (cpu %.1f ms)\n", c.wall * 1e3, c.cpu * 1e3);
+    }
 
     const std::string dragon = std::string(MESHCVD_SHARED_DIR) + "/meshes/dragon_vrip.ply";
     if (::access(dragon.c_str(), R_OK) == 0) {
@@ -107,6 +139,8 @@ int main(int argc, char** argv) {
         std::printf(
             "dragon_vrip.ply: %zu vertices, %zu triangles, %.1f MB, read %.1f ms (cpu %.1f ms, %.0f MB/s)\n",
             d.num_vertices(), d.num_triangles(), mb, r.wall * 1e3, r.cpu * 1e3, mb / r.wall);
+        Timing c = time_clean(d, reps);
+        std::printf("dragon_vrip.ply clean: %.1f ms (cpu %.1f ms)\n", c.wall * 1e3, c.cpu * 1e3);
     } else {
         std::printf("(%s absent: dragon skipped)\n", dragon.c_str());
     }

@@ -435,9 +435,33 @@ private:
             PType t[3] = {el.props[std::size_t(vr_.x)].type, el.props[std::size_t(vr_.y)].type,
                           el.props[std::size_t(vr_.z)].type};
             if (!swap && t[0] == PType::f32 && t[1] == PType::f32 && t[2] == PType::f32) {
-                // The common layout: a tight copy, then one finiteness scan.
+                // The common layout: a tight copy, then one finiteness scan. Large arrays are copied
+                // and scanned in parallel blocks (a reduction the compiler vectorizes: the smallest
+                // exponent field of the complemented bits is 0 exactly where a coordinate is inf or NaN);
+                // the serial scan below then only runs to find the first culprit for the message.
                 if (stride == 12 && off[0] == 0 && off[1] == 4 && off[2] == 8) {
-                    if (nv_ > 0) std::memcpy(out, p, 12 * nv_);
+                    const std::size_t n = 3 * nv_;
+                    constexpr std::size_t kBlock = 3 << 14;
+                    if (n >= 4 * kBlock) {
+                        std::atomic<bool> finite{true};
+                        using Range = tbb::blocked_range<std::size_t>;
+                        tbb::parallel_for(Range(0, (n + kBlock - 1) / kBlock, 1), [&](const Range& r) {
+                            for (std::size_t b = r.begin(); b < r.end(); ++b) {
+                                const std::size_t i0 = b * kBlock, i1 = std::min(n, i0 + kBlock);
+                                std::memcpy(out + i0, p + 4 * i0, 4 * (i1 - i0));
+                                uint32_t low = 0x7f800000u;
+                                for (std::size_t i = i0; i < i1; ++i) {
+                                    uint32_t u;
+                                    std::memcpy(&u, out + i, sizeof u);
+                                    low = std::min(low, ~u & 0x7f800000u);
+                                }
+                                if (low == 0) finite = false;
+                            }
+                        });
+                        if (finite) return p + nv_ * stride;
+                    } else if (nv_ > 0) {
+                        std::memcpy(out, p, 12 * nv_);
+                    }
                 } else {
                     for (std::size_t i = 0; i < nv_; ++i) {
                         const char* q = p + i * stride;
@@ -486,12 +510,16 @@ private:
             // The common layout (uchar count, int indices, nothing else): a tight loop.
             const bool is_signed = ip.type == PType::i32;
             // All triangles (13-byte records) with valid indices, the usual file: checked and copied in
-            // parallel (the same array); anything else takes the loop below, which finds the culprit.
+            // one parallel pass (the same array); anything else is undone and takes the loop below,
+            // which finds the culprit (or reads the polygons).
             const std::size_t nfc = static_cast<std::size_t>(el.count);
             if (nfc >= 65536 && nv_ <= 0xffffffffull && static_cast<std::size_t>(end - p) / 13 >= nfc) {
                 std::atomic<bool> ok{true};
                 using Range = tbb::blocked_range<std::size_t>;
                 const uint32_t nv = static_cast<uint32_t>(nv_);
+                const std::size_t base = mesh_.triangles.size();
+                mesh_.triangles.resize(base + 3 * nfc);
+                uint32_t* out = mesh_.triangles.data() + base;
                 tbb::parallel_for(Range(0, nfc, 32768), [&](const Range& r) {
                     bool good = true;
                     for (std::size_t i = r.begin(); i < r.end(); ++i) {
@@ -499,19 +527,12 @@ private:
                         uint32_t idx[3];
                         std::memcpy(idx, q + 1, 12);
                         good &= static_cast<uint8_t>(q[0]) == 3 && idx[0] < nv && idx[1] < nv && idx[2] < nv;
+                        std::memcpy(out + 3 * i, idx, 12);
                     }
                     if (!good) ok = false;
                 });
-                if (ok) {
-                    const std::size_t base = mesh_.triangles.size();
-                    mesh_.triangles.resize(base + 3 * nfc);
-                    uint32_t* out = mesh_.triangles.data() + base;
-                    tbb::parallel_for(Range(0, nfc, 32768), [&](const Range& r) {
-                        for (std::size_t i = r.begin(); i < r.end(); ++i)
-                            std::memcpy(out + 3 * i, p + 13 * i + 1, 12);
-                    });
-                    return p + 13 * nfc;
-                }
+                if (ok) return p + 13 * nfc;
+                mesh_.triangles.resize(base);
             }
             for (uint64_t i = 0; i < el.count; ++i) {
                 if (p == end) truncated(el, i, p);

@@ -5,6 +5,7 @@
 #include <tbb/parallel_invoke.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cassert>
 
 #include "cluster_memory.hpp"
@@ -88,7 +89,11 @@ Adjacency build_adjacency(const Mesh& mesh) {
     return build_adjacency(static_cast<uint32_t>(mesh.num_vertices()), mesh.triangles);
 }
 
-Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& triangles) {
+namespace {
+
+template <bool kCheck>
+Adjacency build_adjacency_impl(uint32_t num_vertices, const std::vector<uint32_t>& triangles,
+                               AdjacencyChecks* checks) {
     Adjacency a;
     const uint32_t nv = a.num_vertices = num_vertices;
     const uint32_t nf = a.num_triangles = static_cast<uint32_t>(triangles.size() / 3);
@@ -96,8 +101,12 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
     // Half-edge h = 3t + i goes from corner i to corner i+1. Its bucket is its lower vertex; off[v] is
     // where v's bucket starts (counted with the vertex -> triangles lists).
     std::vector<uint32_t> off;
-    vertex_triangles_two_halves(nv, T, nf, a.vt_offsets, a.vt_tris, &off);
     const uint32_t nh = 3 * nf;
+    // The arrays sized by the triangle count alone are allocated while passes that do not use them run:
+    // an assign touches its fresh pages serially (slow to fault in on a VM, see cluster_memory.hpp), and
+    // so, given a second thread, it no longer holds up the parallel passes. The arrays are the same.
+    tbb::parallel_invoke([&] { vertex_triangles_two_halves(nv, T, nf, a.vt_offsets, a.vt_tris, &off); },
+                         [&] { huge_assign(a.et_tris, nh, 0u); });
 
     // Each bucket, gathered from the vertex's triangles as keys (higher vertex, half-edge) and sorted:
     // that is the order of edges by (lower vertex, higher vertex) and, within an edge, of triangles.
@@ -109,7 +118,6 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
     // fresh pages for 16M triangles, at the clean-up's peak).
     const uint32_t chunks = static_cast<uint32_t>((uint64_t(nv) + kAdjGrain - 1) / kAdjGrain);
     std::vector<uint32_t> first_edge(size_t(chunks) + 1, 0);
-    huge_assign(a.et_tris, nh, 0u);
     auto higher = [T](uint32_t h) {
         const uint32_t t3 = h / 3 * 3;  // the half-edge's triangle's first corner
         return std::max(T[h], T[h - t3 == 2 ? t3 : h + 1]);
@@ -122,7 +130,8 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
     uint32_t* ET = a.et_tris.data();
     const uint32_t* OFF = off.data();
     uint32_t* FE = first_edge.data();
-    tbb::parallel_for(uint32_t(0), chunks, [=](uint32_t c) {
+    // As above: tri_edges and tri_neighbors are allocated while the buckets are sorted.
+    auto sort_buckets = [=](uint32_t c) {
         const uint32_t v0 = c * kAdjGrain;
         const uint32_t v1 = static_cast<uint32_t>(std::min<uint64_t>(nv, uint64_t(v0) + kAdjGrain));
         // Keys on the stack for the usual bucket (a vertex of valence up to ~40), else on the heap.
@@ -164,24 +173,34 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
             }
         }
         FE[c + 1] = count;
-    });
-    for (uint32_t c = 0; c < chunks; ++c) first_edge[c + 1] += first_edge[c];
-    const uint32_t ne = first_edge[chunks];
-    huge_assign(a.tri_edges, nh, 0u);
-    huge_assign(a.edge_verts, 2ull * ne, 0u);
-    huge_assign(a.et_offsets, size_t(ne) + 1, 0u);
+    };
     // Every half-edge is in one bucket: the neighbour across it is written with its edge, in the same
     // pass (a separate pass over the half-edges, reading each edge's triangles back, was a fifth of
     // the build).
-    huge_assign(a.tri_neighbors, nh, kInvalid);
+    tbb::parallel_invoke([&] { tbb::parallel_for(uint32_t(0), chunks, sort_buckets); },
+                         [&] {
+                             huge_assign(a.tri_edges, nh, 0u);
+                             huge_assign(a.tri_neighbors, nh, kInvalid);
+                         });
+    for (uint32_t c = 0; c < chunks; ++c) first_edge[c + 1] += first_edge[c];
+    const uint32_t ne = first_edge[chunks];
+    huge_assign(a.edge_verts, 2ull * ne, 0u);
+    huge_assign(a.et_offsets, size_t(ne) + 1, 0u);
     uint32_t* EV = a.edge_verts.data();
     uint32_t* EO = a.et_offsets.data();
     uint32_t* TE = a.tri_edges.data();
     uint32_t* TN = a.tri_neighbors.data();
+    // kCheck: per chunk, bit 0 an edge with more than two triangles, bit 1 a two-triangle edge run the
+    // same way by both (read off the runs this pass finds anyway).
+    std::vector<uint8_t> flags(kCheck ? chunks : 0, 0);
+    uint8_t* FL = flags.data();
     tbb::parallel_for(uint32_t(0), chunks, [=](uint32_t c) {
         const uint32_t v0 = c * kAdjGrain;
         const uint32_t v1 = static_cast<uint32_t>(std::min<uint64_t>(nv, uint64_t(v0) + kAdjGrain));
         uint32_t edge = FE[c];
+        // kCheck: an edge with more than two triangles; a two-triangle edge whose half-edges start at
+        // the same vertex (run the same way).
+        bool too_many = false, same_way = false;
         for (uint32_t v = v0; v < v1; ++v) {
             const uint32_t b = OFF[v], e = OFF[v + 1];
             uint32_t next_hv = b < e ? higher(ET[b]) : 0;
@@ -197,6 +216,10 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
                 // inside one triangle have degree 1 per triangle, and two half-edges of the same triangle
                 // on one edge are not a neighbour relation.
                 const uint32_t t0 = h0 / 3, t1 = j == i + 2 ? ET[i + 1] / 3 : t0;
+                if constexpr (kCheck) {
+                    too_many |= j > i + 2;
+                    same_way |= j == i + 2 && T[h0] == T[ET[i + 1]];
+                }
                 for (uint32_t k = i; k < j; ++k) {
                     const uint32_t h = ET[k];
                     TE[h] = edge;
@@ -207,10 +230,27 @@ Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& tr
                 i = j;
             }
         }
+        if constexpr (kCheck) FL[c] = uint8_t(too_many | same_way << 1);
     });
     a.et_offsets[ne] = nh;
     a.num_edges = ne;
+    if constexpr (kCheck) {
+        uint8_t all = 0;
+        for (uint8_t f : flags) all |= f;
+        checks->at_most_two_per_edge = (all & 1) == 0;
+        checks->consistent = (all & 2) == 0;
+    }
     return a;
+}
+
+}  // namespace
+
+Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& triangles) {
+    return build_adjacency_impl<false>(num_vertices, triangles, nullptr);
+}
+
+Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& triangles, AdjacencyChecks& checks) {
+    return build_adjacency_impl<true>(num_vertices, triangles, &checks);
 }
 
 void drop_edge_lists(Adjacency& a) {
@@ -219,11 +259,19 @@ void drop_edge_lists(Adjacency& a) {
 }
 
 std::vector<uint8_t> boundary_half_edges(const Adjacency& a) {
-    bool any = false;
-    for (uint32_t e = 0; e < a.num_edges && !any; ++e) any = a.edge_degree(e) == 1;
+    // Any boundary edge: a parallel scan (closed meshes, the usual case, read every edge) whose blocks
+    // reduce with an OR the compiler vectorizes.
+    using Range = tbb::blocked_range<uint32_t>;
+    std::atomic<bool> any{false};
+    const uint32_t* off = a.et_offsets.data();
+    tbb::parallel_for(Range(0, a.num_edges, 8 * kAdjGrain), [off, &any](const Range& r) {
+        if (any.load(std::memory_order_relaxed)) return;
+        uint32_t one = 0;
+        for (uint32_t e = r.begin(); e < r.end(); ++e) one |= off[e + 1] - off[e] == 1;
+        if (one) any = true;
+    });
     if (!any) return {};
     std::vector<uint8_t> b(3ull * a.num_triangles);
-    using Range = tbb::blocked_range<uint32_t>;
     tbb::parallel_for(Range(0, 3 * a.num_triangles, 3 * kAdjGrain), [&](const Range& r) {
         for (uint32_t h = r.begin(); h < r.end(); ++h) b[h] = a.edge_degree(a.tri_edges[h]) == 1;
     });

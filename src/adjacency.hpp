@@ -50,6 +50,17 @@ inline uint32_t two_half_prefix(uint32_t* first, uint32_t* second, uint32_t num_
 /// The same for a bare triangle array over `num_vertices` vertices (no positions needed).
 Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& triangles);
 
+/// What the adjacency build can tell about a mesh without a triangle repeating an index, read off
+/// the data its passes hold anyway (clean's fast path: no second pass over the mesh's scattered
+/// triangles for these).
+struct AdjacencyChecks {
+    bool at_most_two_per_edge = true;  ///< no edge has more than two triangles
+    /// The two triangles of every two-triangle edge run it opposite ways (orientation consistent).
+    bool consistent = true;
+};
+/// build_adjacency(num_vertices, triangles) (the same adjacency), with the checks above.
+Adjacency build_adjacency(uint32_t num_vertices, const std::vector<uint32_t>& triangles, AdjacencyChecks& checks);
+
 /// Frees tri_edges and et_tris, keeping the rest (edge_degree() too): after the boundary half-edges
 /// are listed, the clustering and the dual read neither (only the dual's fallback, which rebuilds
 /// them), so the pipeline drops them there: ~24 B per input triangle off both peaks (issue #6).

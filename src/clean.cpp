@@ -3,9 +3,12 @@
 // vertex_triangles), and non-manifold configurations are cut by splitting vertices into one copy per
 // fan of triangles, which removes non-manifold edges and vertices alike. Fast path: a mesh that is
 // manifold once welded (nearly every real one) is checked, oriented and measured on one adjacency
-// (adjacency.hpp), which is then handed on to the pipeline (detail::clean) instead of being rebuilt.
-// Components come from a parallel union-find; only a mesh with neighbours running a shared edge the
-// same way (something to flip) takes the serial orienting search. Hot loops capture raw pointers by
+// (adjacency.hpp), which is then handed on to the pipeline (detail::clean) instead of being rebuilt;
+// its build also tells whether every edge has at most two triangles and whether the orientation is
+// consistent (AdjacencyChecks), read off the edge runs it forms anyway. Components come from a
+// parallel union-find; only a mesh with neighbours running a shared edge the same way (something to
+// flip) takes the serial orienting search. Arrays handed over by the caller are remapped and compacted
+// in place (no fresh pages: slow to fault in on the target VM). Hot loops capture raw pointers by
 // value: through captured references every store forces the compiler to reload them.
 #include "meshcvd/clean.hpp"
 
@@ -223,6 +226,17 @@ bool connected_components(const uint32_t* T, uint32_t nt, const uint32_t* NB, co
     for_chunks(nt, [=, &open_tris, &inconsistent](uint32_t chunk, uint32_t begin, uint32_t end) {
         if (check_orientation && inconsistent.load(std::memory_order_relaxed)) return;  // given up already
         for (uint32_t t = begin; t < end; ++t) {
+            // The neighbours kAhead triangles on: their parents (and rows, to compare) are requested
+            // now, so that the misses of the finds overlap (the neighbours of a triangle of a
+            // scan-ordered input lie far apart in places).
+            constexpr uint32_t kAhead = 8;
+            if (t + kAhead < end)
+                for (uint32_t i = 0; i < 3; ++i) {
+                    const uint32_t m = NB[3ull * (t + kAhead) + i];
+                    if (m == kInvalid) continue;
+                    __builtin_prefetch(parent + m, 1);
+                    if (check_orientation) __builtin_prefetch(T + 3ull * m);
+                }
             if (sk && sk[t]) continue;
             const uint32_t a = T[3 * t], b = T[3 * t + 1], c = T[3 * t + 2];
             const uint32_t m0 = NB[3 * t], m1 = NB[3 * t + 1], m2 = NB[3 * t + 2];
@@ -594,18 +608,7 @@ bool single_fan_no_duplicates(uint32_t v, const uint32_t* T, const uint32_t* off
 // no duplicate, which is what nearly every real mesh is. Then the neighbour relation build_neighbours
 // would give is the adjacency's own (every edge with at most two triangles, paired as they are), and
 // nothing is to be cut. Deterministic: the answer is a yes/no over fixed chunks.
-bool at_most_two_per_edge(const Adjacency& a) {
-    std::atomic<bool> ok{true};
-    const uint32_t* off = a.et_offsets.data();
-    for_chunks(a.num_edges, [off, &ok](uint32_t, uint32_t begin, uint32_t end) {
-        uint32_t over = 0;  // an OR of comparisons: vectorized
-        for (uint32_t e = begin; e < end; ++e) over |= off[e + 1] - off[e] > 2;
-        if (over) ok = false;
-    });
-    return ok;
-}
-
-// Given at_most_two_per_edge(a).
+// Given at most two triangles per edge (AdjacencyChecks).
 bool manifold_without_duplicates(const Adjacency& a, const std::vector<uint32_t>& tris, bool check_duplicates) {
     const uint32_t* T = tris.data();
     const uint32_t* nb = a.tri_neighbors.data();
@@ -622,12 +625,22 @@ bool manifold_without_duplicates(const Adjacency& a, const std::vector<uint32_t>
     if (!ok) return false;
     const uint32_t* off = a.vt_offsets.data();
     const uint32_t* vt = a.vt_tris.data();
+    const uint32_t nv = a.num_vertices;
+    constexpr uint32_t kFanAhead = 2;
     for_chunks(a.num_vertices, [=, &ok](uint32_t, uint32_t begin, uint32_t end) {
+        // A vertex's triangles lie anywhere in T on scan-ordered inputs (the Dragon): the walk's rows
+        // (of T and nb) for the vertex kFanAhead on are requested first, so that the misses overlap.
         for (uint32_t v = begin; v < end; v += 64) {
             if (!ok.load(std::memory_order_relaxed)) return;
             bool fine = true;
-            for (uint32_t w = v; w < std::min(end, v + 64); ++w)
+            for (uint32_t w = v; w < std::min(end, v + 64); ++w) {
+                if (w + kFanAhead < nv)
+                    for (uint32_t k = off[w + kFanAhead]; k < off[w + kFanAhead + 1]; ++k) {
+                        __builtin_prefetch(T + 3ull * vt[k]);
+                        __builtin_prefetch(nb + 3ull * vt[k]);
+                    }
                 fine &= check_duplicates ? single_fan_no_duplicates(w, T, off, vt, nb) : single_fan(w, T, off, vt, nb);
+            }
             if (!fine) ok = false;
         }
     });
@@ -767,6 +780,36 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
                 for_chunks(nf, [&](uint32_t, uint32_t begin, uint32_t end) {
                     for (uint32_t t = begin; t < end; ++t) inert[t] = status[t] >> 1;
                 });
+        } else if (owned) {
+            // The caller's array, remapped and compacted in place (no fresh copy: 10 MB at the Dragon,
+            // with its welded vertices and degenerate triangles). Each chunk moves its kept triangles to
+            // the front of its own range (in parallel: a triangle only moves down, within its chunk),
+            // then the blocks move down to their offsets in chunk order (serial: a block's target may
+            // hold the previous chunk's block until that one has moved).
+            T = std::move(owned->triangles);  // the storage moves along: I still points at it
+            if (!origin_identity) huge_assign(origin, nk, 0u);
+            const uint32_t* R = rep.welded_vertices == 0 ? nullptr : rep_of.data();
+            uint32_t* X = T.data();
+            uint32_t* OR = origin_identity ? nullptr : origin.data();
+            uint8_t* IN = any_inert ? inert.data() : nullptr;
+            for_chunks(nf, [=](uint32_t chunk, uint32_t begin, uint32_t end) {
+                uint32_t w = begin, o = kp[chunk];
+                for (uint32_t t = begin; t < end; ++t) {
+                    if (!st[t]) continue;
+                    for (int c = 0; c < 3; ++c) X[3ull * w + c] = R ? R[X[3ull * t + c]] : X[3ull * t + c];
+                    if (OR) OR[o] = t;
+                    if (IN) IN[o] = st[t] >> 1;
+                    ++w;
+                    ++o;
+                }
+            });
+            if (nk < nf)
+                for (uint32_t c = 0; c < chunks; ++c) {
+                    const uint32_t begin = c * kGrain;
+                    if (kp[c] != begin)
+                        std::memmove(X + 3ull * kp[c], X + 3ull * begin, 3ull * (kp[c + 1] - kp[c]) * sizeof(uint32_t));
+                }
+            T.resize(3ull * nk);
         } else {
         huge_assign(T, 3ull * nk, 0u);
         if (!origin_identity) huge_assign(origin, nk, 0u);
@@ -802,13 +845,15 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     // triangle_components(output, its adjacency) sums them (component_areas; the positions are the
     // input's, src is empty).
     std::vector<double> caller_area;
-    auto search = [&](const uint32_t* NB) {
+    // consistent: 1 where every two neighbours are known to run their shared edge opposite ways, 0
+    // where some are known not to, -1 where unknown (the union-find then checks as it goes).
+    auto search = [&](const uint32_t* NB, int consistent) {
         comp_state.clear();
         comp_origin.clear();
         caller_area.clear();
         std::vector<uint32_t> first;
         std::vector<uint8_t> open;
-        if (connected_components(T.data(), nt, NB, inert, true, comp, first, open)) {
+        if (consistent != 0 && connected_components(T.data(), nt, NB, inert, consistent < 0, comp, first, open)) {
             // Consistently oriented already (the usual case): nothing to flip, no conflict, and the
             // components come from a parallel union-find instead of the serial search.
             huge_assign(flip, nt, uint8_t(0));
@@ -871,11 +916,12 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
         });
     };
     if (inert.empty() && fast_path) {
-        adj = build_adjacency(nv, T);
-        if (at_most_two_per_edge(adj)) {
-            // The (parallel) checks and the (serial) search at once; the search counts if they pass.
+        AdjacencyChecks checks;
+        adj = build_adjacency(nv, T, checks);
+        if (checks.at_most_two_per_edge) {
+            // The (parallel) checks and the search at once; the search counts if they pass.
             tbb::parallel_invoke([&] { fast = manifold_without_duplicates(adj, T, o.drop_duplicates); },
-                                 [&] { search(adj.tri_neighbors.data()); });
+                                 [&] { search(adj.tri_neighbors.data(), checks.consistent ? 1 : 0); });
         }
         searched = fast;
         if (!fast) adj = Adjacency();
@@ -990,7 +1036,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
     }  // !fast
     const uint32_t* NB = fast ? adj.tri_neighbors.data() : nbr.nb.data();
 
-    if (!searched) search(NB);
+    if (!searched) search(NB, -1);
     // The caller's component areas (fast path only, see detail::clean): in the pass below where it runs
     // over fixed chunks, else by component_areas.
     const bool want_areas = fast && comps_out != nullptr;
@@ -1214,30 +1260,78 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             huge_assign(used, ncur, uint8_t(0));
             for (uint32_t x : out.triangles) used[x] = 1;
         }
-        for (uint32_t v = 0; v < ncur; ++v) {
-            const bool survivor = v >= nv || rep_of[v] == v;  // welded duplicates never survive
-            if (!survivor) continue;
-            if ((lists ? vo[v + 1] > vo[v] : used[v] != 0) || (!o.drop_unreferenced && v < nv))
-                new_id[v] = nout++;
-            else
-                ++rep.unreferenced_vertices;
-        }
-        huge_assign(out.positions, 3ull * nout, 0.0f);
-        for_chunks(ncur, [&](uint32_t, uint32_t begin, uint32_t end) {
-            for (uint32_t v = begin; v < end; ++v)
-                if (new_id[v] != kInvalid) {
-                    const uint32_t s = src_or(src, v);
-                    std::copy(P + 3ull * s, P + 3ull * s + 3, &out.positions[3ull * new_id[v]]);
-                }
+        // Numbered in fixed chunks (count, prefix, number): the serial order at any thread count.
+        const uint32_t vchunks = num_chunks(ncur);
+        std::vector<uint32_t> kept_in(size_t(vchunks) + 1, 0), unreferenced_in(vchunks, 0);
+        const uint32_t* R = rep_of.data();
+        const uint8_t* U = used.data();
+        const bool keep_unreferenced = !o.drop_unreferenced;
+        // 1 keep, 0 a survivor no triangle uses (dropped), 2 not a survivor (welded duplicates never are).
+        auto fate = [=](uint32_t v) -> uint32_t {
+            if (v < nv && R[v] != v) return 2;
+            return (lists ? vo[v + 1] > vo[v] : U[v] != 0) || (keep_unreferenced && v < nv) ? 1 : 0;
+        };
+        for_chunks(ncur, [=, &kept_in, &unreferenced_in](uint32_t chunk, uint32_t begin, uint32_t end) {
+            uint32_t k = 0, u = 0;
+            for (uint32_t v = begin; v < end; ++v) {
+                const uint32_t f = fate(v);
+                k += f == 1;
+                u += f == 0;
+            }
+            kept_in[chunk + 1] = k;
+            unreferenced_in[chunk] = u;
         });
+        for (uint32_t c = 0; c < vchunks; ++c) {
+            kept_in[c + 1] += kept_in[c];
+            rep.unreferenced_vertices += unreferenced_in[c];
+        }
+        nout = kept_in[vchunks];
+        uint32_t* N = new_id.data();
+        const uint32_t* KI = kept_in.data();
+        for_chunks(ncur, [=](uint32_t chunk, uint32_t begin, uint32_t end) {
+            uint32_t next = KI[chunk];
+            for (uint32_t v = begin; v < end; ++v)
+                if (fate(v) == 1) N[v] = next++;
+        });
+        if (owned && src.empty()) {
+            // The caller's positions, compacted in place (no fresh copy) as the triangles above: new_id
+            // only numbers down (no copies were made, so ncur == nv), chunk blocks then move down in order.
+            out.positions = std::move(owned->positions);  // the storage moves along: P still points at it
+            float* Q = out.positions.data();
+            for_chunks(ncur, [=](uint32_t, uint32_t begin, uint32_t end) {
+                uint32_t w = begin;
+                for (uint32_t v = begin; v < end; ++v)
+                    if (N[v] != kInvalid) {
+                        if (w != v) std::copy(Q + 3ull * v, Q + 3ull * v + 3, Q + 3ull * w);
+                        ++w;
+                    }
+            });
+            for (uint32_t c = 0; c < vchunks; ++c) {
+                const uint32_t begin = c * kGrain;
+                if (KI[c] != begin)
+                    std::memmove(Q + 3ull * KI[c], Q + 3ull * begin, 3ull * (KI[c + 1] - KI[c]) * sizeof(float));
+            }
+            out.positions.resize(3ull * nout);
+        } else {
+            huge_assign(out.positions, 3ull * nout, 0.0f);
+            for_chunks(ncur, [&](uint32_t, uint32_t begin, uint32_t end) {
+                for (uint32_t v = begin; v < end; ++v)
+                    if (new_id[v] != kInvalid) {
+                        const uint32_t s = src_or(src, v);
+                        std::copy(P + 3ull * s, P + 3ull * s + 3, &out.positions[3ull * new_id[v]]);
+                    }
+            });
+        }
         uint32_t* X = out.triangles.data();
         for_chunks(static_cast<uint32_t>(out.triangles.size() / 3), [&](uint32_t, uint32_t begin, uint32_t end) {
             for (uint32_t i = 3 * begin; i < 3 * end; ++i) X[i] = new_id[X[i]];
         });
-        huge_assign(res.vertex_of_input_vertex, nv, 0u);
-        for_chunks(nv, [&](uint32_t, uint32_t begin, uint32_t end) {
-            for (uint32_t v = begin; v < end; ++v) res.vertex_of_input_vertex[v] = new_id[rep_of[v]];
+        // In place of rep_of (each entry read, then written; new_id alone is looked up).
+        uint32_t* RW = rep_of.data();
+        for_chunks(nv, [=](uint32_t, uint32_t begin, uint32_t end) {
+            for (uint32_t v = begin; v < end; ++v) RW[v] = N[RW[v]];
         });
+        res.vertex_of_input_vertex = std::move(rep_of);
     }
     if (adj_out && fast && !any_drop) {
         // The output is T with some triangles flipped and the vertices renumbered in order (the ones
