@@ -94,6 +94,13 @@ void parallel_range(uint32_t n, uint32_t grain, F&& f) {
     });
 }
 
+// ridge_axis(): a ring whose normals spread across the ridge by more than this fraction of their
+// spread around the mean normal (second against largest eigenvalue) is a tip, not a ridge. Two sheets
+// at dihedral angle theta give tan^2(theta / 2): 0.5 lets ridges of up to 70 degrees slide. On the
+// seven shared cases the same output as 1.0 (no ridge that sharp slides), 0.25 keeps 0.03 to 0.07
+// degree of the mean min angle gains.
+constexpr double kRidgeSpread = 0.5;
+
 // A valence-driven flip may lower the sine of the pair's smallest angle to this fraction of what it was.
 constexpr double kValenceCost = 0.7;
 
@@ -1014,6 +1021,34 @@ public:
     // the next call (the same expressions, so the same bits).
     // `check` false (a move followed by another of the same step): no fold check; the next move's
     // check covers both, against the positions, drifts and normals from before this one.
+    // The axis of a ridge at v (unit): the eigenvector of the smallest eigenvalue of the area-weighted
+    // spread of v's ring's unit normals, the direction they are all nearly perpendicular to. False
+    // where the normals spread along two axes as much as around the mean normal (the tip of a cone
+    // or a spike, where sliding would cut the tip off) or the ring has no area. td, vt_off, vt as
+    // smooth_step() has them.
+    bool ridge_axis(const std::vector<TriData>& td, const std::vector<uint32_t>& vt_off,
+                    const std::vector<uint32_t>& vt, uint32_t v, V3* axis) const {
+        Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+        double sa = 0;
+        for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+            const uint32_t t = vt[i];
+            if (!td[t].has_area()) continue;
+            const double area = td[t].area();
+            const V3 u = (1.0 / (2 * area)) * td[t].n;
+            const Eigen::Vector3d e(u.x, u.y, u.z);
+            C += area * e * e.transpose();
+            sa += area;
+        }
+        if (!(sa > 0)) return false;
+        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+        es.computeDirect(C / sa);
+        const Eigen::Vector3d ev = es.eigenvalues();  // ascending
+        if (!(ev[1] < kRidgeSpread * ev[2])) return false;
+        const Eigen::Vector3d e0 = es.eigenvectors().col(0);
+        *axis = V3{e0(0), e0(1), e0(2)};
+        return true;
+    }
+
     uint64_t smooth_step(const CornerTable& ct, bool project, bool again = false, bool check = true) {
         const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
         const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
@@ -1296,7 +1331,14 @@ public:
                         }
                     }
                 }
-                if (!many && nw == 0) {
+                V3 axis;
+                if (!many && nw == 0 && opt_.slide_ridges && ridge_axis(td, vt_off, vt, v, &axis)) {
+                    // Bent, on no crease line, the ring's normals spread across one axis only (a ridge
+                    // rounded at this resolution): the move keeps only its part along the ridge, so
+                    // the vertex stays on the ridge (see ImproveOptions::slide_ridges).
+                    dlt = dot(dlt, axis) * axis;
+                    ridge[v] = 1;
+                } else if (!many && nw == 0) {
                     // Bent, but on no crease line (a ridge rounded at this resolution): held by the
                     // smoothing (freed, such vertices slid off the ridges: Hausdorff distance of
                     // max_planck 0.94% -> 1.11%, dragon 0.65% -> 0.84%), free for the polish's small
@@ -1379,7 +1421,7 @@ public:
         // kind_ (the polish's kinds) per vertex after its move: a serial pass was left over here.
         parallel(nv, [&](uint32_t v) {
             move(v);
-            kind_[v] = held[v] ? (ridge[v] ? 0 : 2) : kind[v];
+            kind_[v] = held[v] || ridge[v] ? (ridge[v] ? 0 : 2) : kind[v];
         });
         fixed_count_ = static_cast<uint32_t>(std::count(held.begin(), held.end(), uint8_t(1)));
 

@@ -68,6 +68,19 @@ struct ImproveOptions {
     /// Crease vertices slide along their crease line (to the middle of their two crease neighbours)
     /// instead of being held; crease ends and junctions (corners) are held.
     bool slide_creases = true;
+    /// A vertex whose ring bends like a crease, where the input has one too (input_creases()), but
+    /// with no crease edge in its ring (a ridge rounded at the coarse resolution: an ear's rim, a
+    /// finger) slides along the ridge's axis (ridge_axis()) instead of being held, so it stays on the
+    /// ridge (freed in every direction, such vertices slid off: see the note at the hold in
+    /// smooth_step()). Measured on the seven shared cases (seed 0, mean min angle / min angle /
+    /// Hausdorff %): bunny -> 300 50.74 -> 51.17 / = / 3.530 -> 3.488, max_planck 53.24 -> 53.28 /
+    /// 32.02 -> 31.99 / 1.000 -> 0.999, elephant 52.26 -> 52.29 / = / 0.762 -> 0.765, fandisk 50.98 ->
+    /// 51.00 / = / =, igea 53.92 -> 53.94 / 35.64 -> 35.49 / 0.310 -> 0.290, horse 53.28 -> 53.37 /
+    /// 28.07 -> 31.25 / =, Dragon 53.50 -> 53.53 / 21.20 -> 20.08 (its tangles, whose worst triangles
+    /// have no ridge vertex; seed 1: 20.05 -> 20.35, seed 2: 14.78 -> 14.69) / =; torus 1M -> 10k the
+    /// same bytes. Improve instructions at Dragon -> 20000 (callgrind, 1 thread) 1.387G -> 1.413G
+    /// (the axes, and the projections of the vertices no longer held).
+    bool slide_ridges = true;
     /// Boundary vertices (two boundary edges) slide along the boundary, kept on the input's boundary,
     /// instead of being held (and the polish moves them the same way). Off: on bunny_zipper -> 300 it
     /// lifts the smallest angle from 6.7 to 11.3 degrees but the Hausdorff distance from 3.97% to 4.23%

@@ -441,6 +441,52 @@ TEST(Improve, CreaseVerticesSlideAlongTheCrease) {
             EXPECT_EQ(out2.positions[3 * std::size_t(v) + k], coarse.positions[3 * std::size_t(v) + k]) << v;
 }
 
+TEST(Improve, RidgeVerticesSlideAlongTheRidge) {
+    // A roof bent by 50 degrees: the ridge vertices' rings bend as a crease does, but no edge by the
+    // feature angle (60), so there is no crease line to slide along (a ridge rounded at the coarse
+    // resolution). Bunched along the ridge, they spread out along it and stay on it; held (as before
+    // slide_ridges) they stay put.
+    const float slope = float(std::tan(25.0 * kPi / 180.0));
+    auto roof = [&](uint32_t n) {
+        Mesh m = make_grid(n, n);
+        for (size_t v = 0; v < m.num_vertices(); ++v)
+            m.positions[3 * v + 2] = slope * (0.5f - std::fabs(m.positions[3 * v + 1] - 0.5f));
+        return m;
+    };
+    const Mesh input = roof(48);
+    ClosestPointIndex index(input);
+    Mesh coarse = roof(12);
+    std::vector<uint32_t> ridge;
+    std::mt19937_64 rng(7);
+    std::uniform_real_distribution<double> U(-0.3 / 12, 0.3 / 12);
+    for (uint32_t v = 0; v < coarse.num_vertices(); ++v) {
+        float* p = coarse.positions.data() + 3 * std::size_t(v);
+        if (p[1] != 0.5f) continue;
+        ridge.push_back(v);
+        if (p[0] != 0.f && p[0] != 1.f) p[0] += float(U(rng));
+    }
+    ASSERT_EQ(ridge.size(), 13u);
+    const double before = crease_spread(coarse, ridge);
+    ImproveOptions opt;
+    opt.valence_flips = false;  // the grid's diagonals stay: every ridge vertex keeps its ridge edges
+    opt.polish_rounds = 0;      // (the polish moves ridge vertices a little either way)
+    Mesh out = coarse;
+    improve_mesh(out, index, opt, 2);
+    for (uint32_t v : ridge) {
+        const float* p = out.positions.data() + 3 * std::size_t(v);
+        EXPECT_NEAR(p[1], 0.5f, 1e-5) << v;
+        EXPECT_NEAR(p[2], 0.5f * slope, 1e-5) << v;
+    }
+    EXPECT_LT(crease_spread(out, ridge), 0.8 * before) << before;
+
+    opt.slide_ridges = false;
+    Mesh held = coarse;
+    improve_mesh(held, index, opt, 2);
+    for (uint32_t v : ridge)
+        if (coarse.positions[3 * std::size_t(v)] != 0.f && coarse.positions[3 * std::size_t(v)] != 1.f)
+            EXPECT_EQ(held.positions[3 * std::size_t(v)], coarse.positions[3 * std::size_t(v)]) << v;
+}
+
 TEST(Improve, EverySmoothingTargetImprovesAndKeepsTopology) {
     const BadSphere s;
     const ClosestPointIndex& index = s.index;
