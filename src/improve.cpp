@@ -101,6 +101,12 @@ void parallel_range(uint32_t n, uint32_t grain, F&& f) {
 // degree of the mean min angle gains.
 constexpr double kRidgeSpread = 0.5;
 
+// smooth_step(): a sliding crease vertex's target stays within this fraction of the distance between its
+// two crease neighbours from each (0.5: their middle). Measured with crease_ring_pull 0.5 on the seven
+// shared cases: 0.3 lets elephant's min angle drop 34.26 -> 32.41 (a shortened crease edge), 0.4
+// keeps it at 35.04 and every other figure within 0.01 degree of 0.3.
+constexpr double kCreaseClamp = 0.4;
+
 // A valence-driven flip may lower the sine of the pair's smallest angle to this fraction of what it was.
 constexpr double kValenceCost = 0.7;
 
@@ -1359,7 +1365,16 @@ public:
                     }
                     crease_nb_[2 * std::size_t(v)] = w[0], crease_nb_[2 * std::size_t(v) + 1] = w[1];
                     dir = (1.0 / ld) * dir;
-                    dlt = wgt * dot(0.5 * (a + b) - p, dir) * dir;
+                    // Towards the middle of the two crease neighbours, pulled along the crease towards
+                    // the ring's own target (crease_ring_pull): the middle alone spaces the crease
+                    // evenly whatever its sides' rows do, and the triangles on the crease edges were
+                    // skewed (fandisk -> 2000: their apexes' feet at 0.28 of the edge from its middle
+                    // on average). Kept within kCreaseClamp of the two neighbours (a crease edge
+                    // shortened by the pull was elephant's worst triangle).
+                    const double pull = opt_.crease_ring_pull;
+                    const V3 tgt = (1 - pull) * (0.5 * (a + b)) + pull * ((1.0 / sa) * g);
+                    const double u = std::min(1 - kCreaseClamp, std::max(kCreaseClamp, dot(tgt - a, dir) / ld));
+                    dlt = wgt * dot(a + (u * ld) * dir - p, dir) * dir;
                 }
             } else if (kind[v] == 3) {
                 // Along the boundary, to the middle of its two boundary neighbours, then onto the

@@ -68,6 +68,17 @@ struct ImproveOptions {
     /// Crease vertices slide along their crease line (to the middle of their two crease neighbours)
     /// instead of being held; crease ends and junctions (corners) are held.
     bool slide_creases = true;
+    /// A sliding crease vertex's target along the crease: this fraction of the way from the middle of
+    /// its two crease neighbours to its ring's smoothing target (the mean of all its neighbours), so
+    /// the crease's vertices follow the rows beside it. Measured on the seven shared cases (seed 0,
+    /// after slide_ridges; mean min angle / min angle / Hausdorff %, 0 -> 0.5): fandisk -> 2000 51.00
+    /// -> 51.39 / 30.97 -> 31.87 / 0.965 =, max_planck 53.28 -> 53.41 / 31.99 -> 35.21 / 0.999 ->
+    /// 0.862, bunny 51.17 -> 51.32 / 16.52 = / 3.488 -> 3.394, elephant 52.29 -> 52.40 / 34.26 ->
+    /// 35.04 / 0.765 -> 0.766, igea 53.94 -> 53.96 / 35.49 -> 35.33 / 0.290 -> 0.307, horse 53.37 ->
+    /// 53.41 / 31.25 -> 30.58 / 0.552 -> 0.556, Dragon 53.53 -> 53.57 / 20.08 -> 20.49 / 0.771 =;
+    /// torus 1M -> 10k the same bytes. 0.65: fandisk 51.45 but elephant's min angle 32.89, horse's
+    /// Hausdorff 0.69%; 1 (the ring's target alone): fandisk 51.40, bunny 50.83.
+    double crease_ring_pull = 0.5;
     /// A vertex whose ring bends like a crease, where the input has one too (input_creases()), but
     /// with no crease edge in its ring (a ridge rounded at the coarse resolution: an ear's rim, a
     /// finger) slides along the ridge's axis (ridge_axis()) instead of being held, so it stays on the

@@ -441,6 +441,36 @@ TEST(Improve, CreaseVerticesSlideAlongTheCrease) {
             EXPECT_EQ(out2.positions[3 * std::size_t(v) + k], coarse.positions[3 * std::size_t(v) + k]) << v;
 }
 
+TEST(Improve, CreaseVerticesFollowTheRowsBesideThem) {
+    // A roof whose crease vertices are evenly spaced while the rows beside the crease are bunched
+    // towards x = 0: spaced evenly (crease_ring_pull 0) the crease vertices stand beside the rows'
+    // vertices, not between them, and the triangles on the crease edges stay skewed; pulled towards
+    // their rings' targets they follow the rows.
+    const Mesh input = make_roof(48);
+    ClosestPointIndex index(input);
+    Mesh coarse = make_roof(12);
+    for (uint32_t v = 0; v < coarse.num_vertices(); ++v) {
+        float* p = coarse.positions.data() + 3 * std::size_t(v);
+        if (p[1] != 0.5f) p[0] = float(std::pow(double(p[0]), 1.6));
+    }
+    auto crease_mean = [&](const Mesh& m) {  // mean min angle of the triangles on a crease edge
+        Mesh sub;
+        sub.positions = m.positions;
+        for (size_t t = 0; t < m.num_triangles(); ++t) {
+            int on = 0;
+            for (int c = 0; c < 3; ++c) on += m.positions[3 * std::size_t(m.triangles[3 * t + c]) + 1] == 0.5f;
+            if (on == 2) sub.triangles.insert(sub.triangles.end(), &m.triangles[3 * t], &m.triangles[3 * t] + 3);
+        }
+        return check(sub).mean_min_angle_deg;
+    };
+    ImproveOptions even;
+    even.crease_ring_pull = 0;
+    Mesh a = coarse, b = coarse;
+    improve_mesh(a, index, even, 2);
+    improve_mesh(b, index, ImproveOptions{}, 2);
+    EXPECT_GT(crease_mean(b), crease_mean(a) + 0.5) << crease_mean(a) << " " << crease_mean(b);
+}
+
 TEST(Improve, RidgeVerticesSlideAlongTheRidge) {
     // A roof bent by 50 degrees: the ridge vertices' rings bend as a crease does, but no edge by the
     // feature angle (60), so there is no crease line to slide along (a ridge rounded at the coarse
