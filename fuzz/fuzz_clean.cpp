@@ -178,6 +178,22 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
                  std::memcmp(g.mesh.positions.data(), r.mesh.positions.data(), 4 * r.mesh.positions.size()) == 0));
         require(g.report.flipped_triangles == r.report.flipped_triangles &&
                 g.report.components == r.report.components);
+        // A mesh handed over (the command's path) is remapped and compacted in place: the same result,
+        // with the identity maps left empty.
+        {
+            Mesh copy = m;
+            Adjacency adj2;
+            Components comps2;
+            const CleanResult h = detail::clean(copy, o, &adj2, &comps2, true, &copy);
+            require(h.mesh.triangles == r.mesh.triangles);
+            require(h.mesh.positions.size() == r.mesh.positions.size() &&
+                    (r.mesh.positions.empty() ||
+                     std::memcmp(h.mesh.positions.data(), r.mesh.positions.data(), 4 * r.mesh.positions.size()) == 0));
+            require(h.triangle_origin == r.triangle_origin ||
+                    (h.triangle_origin.empty() && r.triangle_origin.size() == m.num_triangles()));
+            require(h.vertex_of_input_vertex == r.vertex_of_input_vertex ||
+                    (h.vertex_of_input_vertex.empty() && r.mesh.num_vertices() == m.num_vertices()));
+        }
         if (adj.num_triangles > 0) {
             const Adjacency want = build_adjacency(r.mesh);
             require(adj.num_vertices == want.num_vertices && adj.num_edges == want.num_edges);
