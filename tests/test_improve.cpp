@@ -400,14 +400,9 @@ double crease_spread(const Mesh& m, const std::vector<uint32_t>& crease) {
     return hi / lo;
 }
 
-}  // namespace
-
-TEST(Improve, CreaseVerticesSlideAlongTheCrease) {
-    // Ridge vertices bunched along the ridge: they must stay on the ridge line, spread out along it,
-    // and stay put when sliding is off.
-    const Mesh input = make_roof(48);
-    ClosestPointIndex index(input);
-    Mesh coarse = make_roof(12);
+// The vertices of the line y = 0.5 of a 12 x 12 grid-like mesh, the inner ones jittered along x by up
+// to 0.3 of a spacing (bunched), for the sliding tests.
+std::vector<uint32_t> bunch_ridge(Mesh& coarse) {
     std::vector<uint32_t> ridge;
     std::mt19937_64 rng(7);
     std::uniform_real_distribution<double> U(-0.3 / 12, 0.3 / 12);
@@ -417,6 +412,18 @@ TEST(Improve, CreaseVerticesSlideAlongTheCrease) {
         ridge.push_back(v);
         if (p[0] != 0.f && p[0] != 1.f) p[0] += float(U(rng));
     }
+    return ridge;
+}
+
+}  // namespace
+
+TEST(Improve, CreaseVerticesSlideAlongTheCrease) {
+    // Ridge vertices bunched along the ridge: they must stay on the ridge line, spread out along it,
+    // and stay put when sliding is off.
+    const Mesh input = make_roof(48);
+    ClosestPointIndex index(input);
+    Mesh coarse = make_roof(12);
+    const std::vector<uint32_t> ridge = bunch_ridge(coarse);
     ASSERT_EQ(ridge.size(), 13u);
     const double before = crease_spread(coarse, ridge);
 
@@ -486,15 +493,7 @@ TEST(Improve, RidgeVerticesSlideAlongTheRidge) {
     const Mesh input = roof(48);
     ClosestPointIndex index(input);
     Mesh coarse = roof(12);
-    std::vector<uint32_t> ridge;
-    std::mt19937_64 rng(7);
-    std::uniform_real_distribution<double> U(-0.3 / 12, 0.3 / 12);
-    for (uint32_t v = 0; v < coarse.num_vertices(); ++v) {
-        float* p = coarse.positions.data() + 3 * std::size_t(v);
-        if (p[1] != 0.5f) continue;
-        ridge.push_back(v);
-        if (p[0] != 0.f && p[0] != 1.f) p[0] += float(U(rng));
-    }
+    const std::vector<uint32_t> ridge = bunch_ridge(coarse);
     ASSERT_EQ(ridge.size(), 13u);
     const double before = crease_spread(coarse, ridge);
     ImproveOptions opt;
