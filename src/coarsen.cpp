@@ -546,7 +546,8 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     dopt.placement = options.placement;
     // Placement (below) sets every vertex the dual places (the dual still places those of the fallback).
     dopt.place_vertices = false;
-    DualResult dual = build_dual(work, adj, clustering, dopt);
+    DualResult dual = build_dual(work, adj, clustering.items, clustering.num_clusters,
+                                 std::move(clustering.cluster_of_item), dopt);
     st.dual = dual.stats;
     // Nothing after the dual reads the adjacency or the clustering: released here, so that placement and
     // improve do not run on top of them (about 60 B per input triangle). The index, built meanwhile,

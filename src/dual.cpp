@@ -580,23 +580,28 @@ DualResult build_dual(const Mesh& input, const Clustering& clustering, const Dua
 
 DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering& clustering,
                       const DualOptions& options) {
-    const uint32_t n = clustering.num_clusters;
-    const bool tri_items = clustering.items == ItemKind::triangles;
+    return build_dual(input, adj, clustering.items, clustering.num_clusters, clustering.cluster_of_item, options);
+}
+
+DualResult build_dual(const Mesh& input, const Adjacency& adj, ItemKind items, uint32_t n,
+                      std::vector<uint32_t> label, const DualOptions& options) {
+    const bool tri_items = items == ItemKind::triangles;
     const std::size_t n_items = tri_items ? input.num_triangles() : input.num_vertices();
     if (n == 0) throw JobError("", "the clustering has no clusters");
-    if (clustering.cluster_of_item.size() != n_items)
-        throw JobError("", "the clustering does not match the mesh (" +
-                               std::to_string(clustering.cluster_of_item.size()) + " labels for " +
-                               std::to_string(n_items) + " items)");
+    if (label.size() != n_items)
+        throw JobError("", "the clustering does not match the mesh (" + std::to_string(label.size()) +
+                               " labels for " + std::to_string(n_items) + " items)");
     for (std::size_t i = 0; i < n_items; ++i)
-        if (clustering.cluster_of_item[i] >= n && clustering.cluster_of_item[i] != kInvalid)
+        if (label[i] >= n && label[i] != kInvalid)
             throw JobError("", "cluster id out of range",
                            (tri_items ? "triangle " : "vertex ") + std::to_string(i));
 
     DualResult res;
     DualStats& st = res.stats;
     const auto t_repair = Clock::now();
-    std::vector<uint32_t> label = clustering.cluster_of_item;
+    // The clustering as given, for the fallback (step 3), kept only once the local repair is about to
+    // change `label`: the pipeline hands its labels over, and a copy is 4 B per item of fresh pages.
+    std::vector<uint32_t> given;
     // Step 1: one parallel scan builds the paper's dual (6.2) and finds the violations its check cannot
     // see (pinches; with preserve_topology, clusters that are not disks); the input's topology and the
     // triangle areas (sequential passes) alongside.
@@ -641,6 +646,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
         // Step 2: the local repair, where the violations and the dual's defects are.
         const auto t_local = Clock::now();
         need_areas();
+        given = label;
         LocalRepair lr = repair_locally(input, adj, tri_area, label, n, topo_in, options.preserve_topology,
                                         options.cut_small_handles,
                                         bad_cluster, defects, out.triangles, dual_vertex);
@@ -672,7 +678,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering&
         const uint32_t nv = adj.num_vertices;
         need_areas();
         // From the clustering as given: the local repair that failed only moved cells around.
-        label = clustering.cluster_of_item;
+        if (!given.empty()) label = std::move(given);
         std::vector<uint8_t> first_bad;
         if (tri_items)
             find_violations(input, adj, label, n, !options.preserve_topology, &first_bad, nullptr);

@@ -11,4 +11,9 @@ namespace meshcvd {
 DualResult build_dual(const Mesh& input, const Adjacency& adj, const Clustering& clustering,
                       const DualOptions& options);
 
+/// The same from the clustering's parts, its labels taken by value: the pipeline moves them in (no
+/// copy of 4 B per item; torus 1M: 4 MB of fresh pages).
+DualResult build_dual(const Mesh& input, const Adjacency& adj, ItemKind items, uint32_t num_clusters,
+                      std::vector<uint32_t> cluster_of_item, const DualOptions& options);
+
 }  // namespace meshcvd
