@@ -448,3 +448,283 @@ uint32_t cover_boundary_clusters(const Mesh& input, ItemKind kind, const std::ve
 }
 
 }  // namespace meshcvd
+
+namespace meshcvd {
+
+namespace {
+
+// The input's boundary loops, each as its chain of vertices in the order of its half-edges, with the
+// running arc length.
+struct InputLoops {
+    std::vector<size_t> off{0};  // loop l: points off[l] .. off[l + 1] (the first again at the end)
+    std::vector<double> p;       // 3 per point
+    std::vector<double> cum;     // per point: arc length from the loop's first point
+
+    uint32_t count() const { return static_cast<uint32_t>(off.size() - 1); }
+    double length(uint32_t l) const { return cum[off[l + 1] - 1]; }
+    // Arc length u of loop l taken into [0, length).
+    double wrap(uint32_t l, double u) const {
+        const double len = length(l);
+        u = std::fmod(u, len);
+        return u < 0 ? u + len : u;
+    }
+    void point(uint32_t l, double u, double out[3]) const {
+        u = wrap(l, u);
+        const double* c = cum.data() + off[l];
+        const size_t m = off[l + 1] - off[l] - 1;  // segments
+        size_t i = static_cast<size_t>(std::upper_bound(c, c + m + 1, u) - c);
+        i = i == 0 ? 0 : std::min(m - 1, i - 1);
+        const double sl = c[i + 1] - c[i];
+        const double f = sl > 0 ? std::min(1.0, std::max(0.0, (u - c[i]) / sl)) : 0.0;
+        const double* a = &p[3 * (off[l] + i)];
+        for (int k = 0; k < 3; ++k) out[k] = a[k] + f * (a[3 + k] - a[k]);
+    }
+    // The loop, arc length and squared distance of the boundary point nearest to x (all segments:
+    // called for the few rim vertices at a poor triangle only).
+    void locate(const double x[3], uint32_t* loop, double* arc, double* d2) const {
+        *d2 = HUGE_VAL;
+        for (uint32_t l = 0; l < count(); ++l)
+            for (size_t i = off[l]; i + 1 < off[l + 1]; ++i) {
+                const double* a = &p[3 * i];
+                double d[3], e[3], dd = 0, de = 0;
+                for (int k = 0; k < 3; ++k) d[k] = a[3 + k] - a[k], e[k] = x[k] - a[k];
+                for (int k = 0; k < 3; ++k) dd += d[k] * d[k], de += d[k] * e[k];
+                const double f = dd > 0 ? std::min(1.0, std::max(0.0, de / dd)) : 0.0;
+                double r = 0;
+                for (int k = 0; k < 3; ++k) r += (e[k] - f * d[k]) * (e[k] - f * d[k]);
+                if (r < *d2) *d2 = r, *loop = l, *arc = cum[i] + f * (cum[i + 1] - cum[i]);
+            }
+    }
+    // Largest distance from the loop's points strictly between arc lengths u0 < u1 (unwrapped, u1 - u0
+    // under the length) to the chord from x0 to x1: how far the coarse edge cuts the input's boundary.
+    double deviation(uint32_t l, double u0, double u1, const double x0[3], const double x1[3]) const {
+        const double len = length(l);
+        const size_t first = off[l], m = off[l + 1] - off[l] - 1;
+        double d[3], dd = 0;
+        for (int k = 0; k < 3; ++k) d[k] = x1[k] - x0[k], dd += d[k] * d[k];
+        double worst = 0;
+        // Points i with arc in (u0, u1), over at most two turns of the loop.
+        for (int turn = 0; turn < 2; ++turn)
+            for (size_t i = 0; i < m; ++i) {
+                const double a = cum[first + i] + turn * len;
+                if (!(a > u0) || !(a < u1)) continue;
+                const double* q = &p[3 * (first + i)];
+                double e[3], de = 0;
+                for (int k = 0; k < 3; ++k) e[k] = q[k] - x0[k], de += d[k] * e[k];
+                const double f = dd > 0 ? std::min(1.0, std::max(0.0, de / dd)) : 0.0;
+                double r = 0;
+                for (int k = 0; k < 3; ++k) r += (e[k] - f * d[k]) * (e[k] - f * d[k]);
+                worst = std::max(worst, r);
+            }
+        return std::sqrt(worst);
+    }
+};
+
+InputLoops input_loops(const Mesh& input, const std::vector<uint32_t>& boundary) {
+    const uint32_t* T = input.triangles.data();
+    auto from = [&](uint32_t h) { return T[h]; };
+    auto to = [&](uint32_t h) { return T[h - h % 3 + (h % 3 + 1) % 3]; };
+    std::vector<std::pair<uint32_t, uint32_t>> by_start;
+    by_start.reserve(boundary.size());
+    for (uint32_t h : boundary) by_start.emplace_back(from(h), h);
+    std::sort(by_start.begin(), by_start.end());
+    std::vector<uint8_t> used(boundary.size(), 0);
+    InputLoops out;
+    auto push = [&](uint32_t v) {
+        for (int k = 0; k < 3; ++k) out.p.push_back(input.positions[3 * size_t(v) + k]);
+        double step = 0;
+        if (out.cum.size() > out.off.back()) {
+            const double* a = &out.p[out.p.size() - 6];
+            for (int k = 0; k < 3; ++k) step += (a[3 + k] - a[k]) * (a[3 + k] - a[k]);
+            step = std::sqrt(step);
+        }
+        out.cum.push_back(out.cum.size() > out.off.back() ? out.cum.back() + step : 0.0);
+    };
+    for (size_t s = 0; s < boundary.size(); ++s) {
+        if (used[s]) continue;
+        const size_t mark = out.cum.size();
+        push(from(boundary[s]));
+        bool closed = false;
+        for (uint32_t h = boundary[s];;) {
+            const size_t q = static_cast<size_t>(std::lower_bound(boundary.begin(), boundary.end(), h) - boundary.begin());
+            if (q >= boundary.size() || boundary[q] != h || used[q]) break;
+            used[q] = 1;
+            push(to(h));
+            auto it = std::lower_bound(by_start.begin(), by_start.end(), std::make_pair(to(h), 0u));
+            if (it == by_start.end() || it->first != to(h)) break;
+            if (it->second == boundary[s]) {
+                closed = true;
+                break;
+            }
+            h = it->second;
+        }
+        // Only closed simple loops of 3 edges or more (the manifold meshes clean makes have no other).
+        if (!closed || out.cum.size() - mark < 4 || !(out.cum.back() > 0)) {
+            out.p.resize(3 * mark);
+            out.cum.resize(mark);
+            continue;
+        }
+        out.off.push_back(out.cum.size());
+    }
+    return out;
+}
+
+}  // namespace
+
+uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boundary, Mesh& coarse,
+                            const RimSlideOptions& opt) {
+    if (boundary.empty() || opt.rounds == 0) return 0;
+    const uint32_t nv = coarse.num_vertices();
+    const uint32_t* T = coarse.triangles.data();
+    float* X = coarse.positions.data();
+    // Each coarse boundary vertex's boundary neighbours: `prev` ends the boundary half-edge into it,
+    // `next` the one out of it (kInvalid where a vertex has not exactly one of each).
+    const Adjacency adj = build_adjacency(coarse);
+    const std::vector<uint32_t> half = boundary_half_edge_list(adj);
+    if (half.empty()) return 0;
+    std::vector<uint32_t> prev(nv, kInvalid), next(nv, kInvalid);
+    std::vector<uint8_t> outs(nv, 0), ins(nv, 0);
+    for (uint32_t h : half) {
+        const uint32_t a = T[h], b = T[h - h % 3 + (h % 3 + 1) % 3];
+        next[a] = b, prev[b] = a;
+        ++outs[a], ++ins[b];
+    }
+    const InputLoops loops = input_loops(input, boundary);
+    if (loops.count() == 0) return 0;
+    std::vector<uint32_t> vt_off, vt;
+    build_vertex_triangles(coarse, vt_off, vt);
+    auto corner = [&](uint32_t v, double out[3]) {
+        for (int k = 0; k < 3; ++k) out[k] = X[3 * size_t(v) + k];
+    };
+    // Sine of the smallest angle of triangle t with vertex v at x; its (unnormalized) normal in nn.
+    auto tri_sine = [&](uint32_t t, uint32_t v, const double x[3], double nn[3]) {
+        double p[3][3];
+        for (int k = 0; k < 3; ++k) {
+            const uint32_t w = T[3 * size_t(t) + k];
+            if (w == v)
+                for (int d = 0; d < 3; ++d) p[k][d] = x[d];
+            else
+                corner(w, p[k]);
+        }
+        double u[3], w[3];
+        for (int d = 0; d < 3; ++d) u[d] = p[1][d] - p[0][d], w[d] = p[2][d] - p[0][d];
+        nn[0] = u[1] * w[2] - u[2] * w[1], nn[1] = u[2] * w[0] - u[0] * w[2], nn[2] = u[0] * w[1] - u[1] * w[0];
+        const double a2 = std::sqrt(nn[0] * nn[0] + nn[1] * nn[1] + nn[2] * nn[2]);
+        double s = 1;
+        for (int k = 0; k < 3; ++k) {
+            double l1 = 0, l2 = 0;
+            for (int d = 0; d < 3; ++d) {
+                l1 += (p[(k + 1) % 3][d] - p[k][d]) * (p[(k + 1) % 3][d] - p[k][d]);
+                l2 += (p[(k + 2) % 3][d] - p[k][d]) * (p[(k + 2) % 3][d] - p[k][d]);
+            }
+            s = std::min(s, l1 > 0 && l2 > 0 ? a2 / std::sqrt(l1 * l2) : 0.0);
+        }
+        return s;
+    };
+    const double thr = std::sin(opt.angle_deg * 3.14159265358979323846 / 180.0);
+    const double reliable = std::sin(10.0 * 3.14159265358979323846 / 180.0);
+    std::vector<double> n0;   // the ring's normals before a move
+    std::vector<double> s0;   // and their smallest-angle sines
+    std::vector<std::pair<double, uint32_t>> order;
+    uint32_t moved = 0;
+    for (uint32_t round = 0; round < opt.rounds; ++round) {
+        // The rim vertices at a poor triangle, worst first (ties: lower index): one fixed order.
+        order.clear();
+        for (uint32_t v = 0; v < nv; ++v) {
+            if (outs[v] != 1 || ins[v] != 1 || prev[v] == next[v]) continue;
+            double worst = 1, x[3], nn[3];
+            corner(v, x);
+            for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) worst = std::min(worst, tri_sine(vt[i], v, x, nn));
+            if (worst < thr) order.emplace_back(worst, v);
+        }
+        std::sort(order.begin(), order.end());
+        uint32_t moved_now = 0;
+        for (const auto& [worst0, v] : order) {
+            double xv[3], xp[3], xn[3];
+            corner(v, xv), corner(prev[v], xp), corner(next[v], xn);
+            uint32_t lv = 0, lp = 0, ln = 0;
+            double av = 0, ap = 0, an = 0, dv = HUGE_VAL, dp = HUGE_VAL, dn = HUGE_VAL;
+            loops.locate(xv, &lv, &av, &dv);
+            loops.locate(xp, &lp, &ap, &dp);
+            loops.locate(xn, &ln, &an, &dn);
+            double lp2 = 0, ln2 = 0;
+            for (int k = 0; k < 3; ++k) lp2 += (xv[k] - xp[k]) * (xv[k] - xp[k]), ln2 += (xn[k] - xv[k]) * (xn[k] - xv[k]);
+            const double edge = 0.5 * (std::sqrt(lp2) + std::sqrt(ln2));
+            // All three on one loop, on it (improve put them there), in the loop's direction.
+            const double on = 1e-6 * edge * edge;
+            if (lv != lp || lv != ln || !(dv <= on) || !(dp <= on) || !(dn <= on) || !(edge > 0)) continue;
+            const double len = loops.length(lv);
+            const double gp = loops.wrap(lv, av - ap), gn = loops.wrap(lv, an - av);
+            if (!(gp > 0) || !(gn > 0) || !(gp + gn < len)) continue;
+            // A corner of the input's loop (it turns by more than 60 degrees, kCornerCos, between the
+            // points a quarter of a rim edge before and after) is a feature: held, as
+            // placement and improve hold it. A scan's ragged hole turns that much only from one input
+            // edge to the next, far below this scale.
+            {
+                const double q = std::min(0.25 * edge, 0.45 * std::min(gp, gn));
+                double c0[3], c1[3], c2[3], dot = 0, l0 = 0, l1 = 0;
+                loops.point(lv, av - q, c0), loops.point(lv, av, c1), loops.point(lv, av + q, c2);
+                for (int k = 0; k < 3; ++k) {
+                    const double e0 = c1[k] - c0[k], e1 = c2[k] - c1[k];
+                    dot += e0 * e1, l0 += e0 * e0, l1 += e1 * e1;
+                }
+                if (!(dot > kCornerCos * std::sqrt(l0 * l1))) continue;
+            }
+            // The window: short of each neighbour, and at most a fraction of the local edge length.
+            const double lo = -std::min(opt.reach * edge, 0.45 * gp), hi = std::min(opt.reach * edge, 0.45 * gn);
+            n0.clear(), s0.clear();
+            for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+                double nn[3];
+                s0.push_back(tri_sine(vt[i], v, xv, nn));
+                n0.insert(n0.end(), nn, nn + 3);
+            }
+            // The cut the two rim edges make into the input's boundary may grow only up to this.
+            const double dev_before = std::max(loops.deviation(lv, av - gp, av, xp, xv),
+                                               loops.deviation(lv, av, av + gn, xv, xn));
+            const double dev_cap = std::max(dev_before, opt.max_cut * edge);
+            auto score = [&](double d, double x[3]) {
+                loops.point(lv, av + d, x);
+                double f = 1;
+                for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
+                    double nn[3];
+                    const double s = tri_sine(vt[i], v, x, nn);
+                    const double* o = &n0[3 * size_t(i - vt_off[v])];
+                    const double dot = nn[0] * o[0] + nn[1] * o[1] + nn[2] * o[2];
+                    const double l = std::sqrt((nn[0] * nn[0] + nn[1] * nn[1] + nn[2] * nn[2]) *
+                                               (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]));
+                    // No triangle turns by 60 degrees or more (a sliver's normal says little: it may
+                    // only not turn over).
+                    if (!(dot > (s0[i - vt_off[v]] < reliable ? 0.0 : 0.5) * l)) return -1.0;
+                    f = std::min(f, s);
+                }
+                const double dev = std::max(loops.deviation(lv, av - gp, av + d, xp, x),
+                                            loops.deviation(lv, av + d, av + gn, x, xn));
+                return dev <= dev_cap ? f : -1.0;
+            };
+            double x[3];
+            const double f0 = worst0;
+            double best_d = 0, best_f = f0;
+            constexpr int kSamples = 16;
+            for (int i = 0; i <= kSamples; ++i) {
+                const double d = lo + (hi - lo) * i / kSamples;
+                const double f = score(d, x);
+                if (f > best_f) best_f = f, best_d = d;
+            }
+            for (double h = (hi - lo) / kSamples / 2; h > 1e-3 * edge; h *= 0.5)
+                for (double d : {best_d - h, best_d + h}) {
+                    if (d < lo || d > hi) continue;
+                    const double f = score(d, x);
+                    if (f > best_f) best_f = f, best_d = d;
+                }
+            if (!(best_f > f0 + 1e-4)) continue;
+            score(best_d, x);
+            for (int k = 0; k < 3; ++k) X[3 * size_t(v) + k] = static_cast<float>(x[k]);
+            ++moved_now;
+        }
+        moved += moved_now;
+        if (moved_now == 0) break;
+    }
+    return moved;
+}
+
+}  // namespace meshcvd

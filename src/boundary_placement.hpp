@@ -47,4 +47,19 @@ uint32_t place_boundary_vertices(const Mesh& input, ItemKind kind, const std::ve
 uint32_t cover_boundary_clusters(const Mesh& input, ItemKind kind, const std::vector<uint32_t>& cluster_of_item,
                                  const ClosestPointIndex& input_index, Mesh& coarse);
 
+struct RimSlideOptions {
+    uint32_t rounds = 4;       ///< passes over the rim vertices (0: off)
+    double angle_deg = 35.0;   ///< a rim vertex with a triangle under this smallest angle slides
+    double reach = 0.5;        ///< at most this many of its two rim edges' mean length along the loop
+    double max_cut = 0.1;      ///< its rim edges may cut the input's boundary by this much of that length
+};
+
+/// After improve: a coarse boundary vertex (one boundary edge in, one out) with a triangle under
+/// opt.angle_deg slides along the input's boundary loop (1D, by arc length, between its two rim
+/// neighbours) to where its ring's smallest angle is largest, if no triangle of its ring turns by 60
+/// degrees and its two rim edges cut into the input's boundary no deeper than they did or than
+/// opt.max_cut of their length. Serial, worst first: one fixed result. Returns the moves.
+uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boundary, Mesh& coarse,
+                            const RimSlideOptions& opt = RimSlideOptions());
+
 }  // namespace meshcvd

@@ -614,6 +614,19 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // 300 and 2000 and bunny_zipper -> 2000 unchanged, ogre -> 300 3.359% -> 3.365%.
     if (!input_boundary.empty() && (options.flip_passes > 0 || options.smoothing_steps > 0))
         cover_boundary_clusters(work, options.items, dual.cluster_of_item, index, out);
+    // Open inputs: a rim vertex at a poor triangle slides along the input's boundary loop to where its
+    // ring's smallest angle is largest (boundary_placement.hpp). improve's own boundary moves go along
+    // the chord of the two rim neighbours and hold every vertex where the coarse rim turns by more than
+    // the feature angle, which on a hole of 4-6 coarse edges is nearly all of them: bunny_zipper ->
+    // 300's worst triangles sat there (min angle / mean min / Q avg / Hausdorff %, seed 0: 16.52 /
+    // 51.32 / .893 / 3.394 -> 22.13 / 51.41 / .894 / 3.394; seed 1: 17.37 / 50.66 / .885 / 3.700 ->
+    // 21.35 / 50.77 / .887 / 3.677; seed 2: 14.10 / 50.04 / .878 / 3.672 -> 20.47 / 50.21 / .879 /
+    // 3.606); bunny_zipper -> 2000 Hausdorff 0.945 -> 0.861, face_scan -> 2000 min 32.18 -> 32.52,
+    // ogre -> 300 mean min 49.22 -> 49.10 (Hausdorff 3.829 -> 3.843); camelhead, lion at 300 and 2000
+    // and ogre -> 2000 unchanged. Closed inputs never get here (the torus, the six other shared
+    // cases: the same bytes).
+    if (!input_boundary.empty() && (options.flip_passes > 0 || options.smoothing_steps > 0))
+        slide_rim_vertices(work, input_boundary, out);
     // Untangle (issue #4): where the manifold repair merged dissolved clusters back, the input's tiny
     // handles survive as tubes of small clusters whose rings are folded flat, so improve's fold test
     // refuses every move there; those vertices move in space, near the input (untangle.hpp).

@@ -169,6 +169,49 @@ TEST(BoundaryPlacement, RimClustersConvexEdgeIsCovered) {
         }
 }
 
+// Smallest angle (degrees) of any triangle of m.
+double smallest_angle(const Mesh& m) {
+    double worst = 180;
+    for (size_t t = 0; t < m.num_triangles(); ++t)
+        for (int k = 0; k < 3; ++k) {
+            const float* p = &m.positions[3ull * m.triangles[3 * t + k]];
+            const float* a = &m.positions[3ull * m.triangles[3 * t + (k + 1) % 3]];
+            const float* b = &m.positions[3ull * m.triangles[3 * t + (k + 2) % 3]];
+            double u[3], w[3], uw = 0, uu = 0, ww = 0;
+            for (int d = 0; d < 3; ++d) u[d] = double(a[d]) - p[d], w[d] = double(b[d]) - p[d];
+            for (int d = 0; d < 3; ++d) uw += u[d] * w[d], uu += u[d] * u[d], ww += w[d] * w[d];
+            worst = std::min(worst, std::acos(std::clamp(uw / std::sqrt(uu * ww), -1.0, 1.0)) * 180 / 3.14159265358979323846);
+        }
+    return worst;
+}
+
+// A rim vertex placed close to its neighbour on a straight stretch of the boundary (as placement
+// leaves one where a cluster's run is short, and improve then holds it where the coarse rim turns by
+// more than the feature angle: bunny_zipper -> 300's worst triangles, 16.5 degrees) slides along the
+// input's boundary until its ring's triangles open up: the coarse square below has a fan around its
+// middle with a bottom-edge vertex at x = 0.1, 6.3 degrees at the middle; after the slide 44.97 degrees
+// (the vertex near x = 0.5).
+// The square's corners are corners of the input's loop: held.
+TEST(BoundaryPlacement, RimVertexSlidesAlongTheInputBoundary) {
+    const Mesh in = make_grid(20, 20);
+    const std::vector<uint32_t> boundary = boundary_half_edge_list(build_adjacency(in));
+    Mesh coarse;
+    coarse.positions = {0, 0, 0, 0.1f, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0, 0.5f, 0.5f, 0};
+    coarse.triangles = {0, 1, 5, 1, 2, 5, 2, 3, 5, 3, 4, 5, 4, 0, 5};
+    ASSERT_LT(smallest_angle(coarse), 7.0);
+    const std::vector<float> before = coarse.positions;
+    EXPECT_GT(slide_rim_vertices(in, boundary, coarse), 0u);
+    EXPECT_GT(smallest_angle(coarse), 30.0);
+    // The slid vertex is still on the bottom side, between its neighbours; the rest has not moved.
+    EXPECT_EQ(coarse.positions[4], 0.f);
+    EXPECT_GT(coarse.positions[3], 0.2f);
+    EXPECT_LT(coarse.positions[3], 0.8f);
+    for (size_t i = 0; i < before.size(); ++i)
+        if (i / 3 != 1) {
+            EXPECT_EQ(coarse.positions[i], before[i]) << i;
+        }
+}
+
 TEST(BoundaryPlacement, ClosedMeshesHaveNoBoundaryList) {
     const Mesh t = make_torus(2000, 0.35, 0.5, 1);
     EXPECT_TRUE(boundary_half_edge_list(build_adjacency(t)).empty());
