@@ -619,12 +619,16 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // the chord of the two rim neighbours and hold every vertex where the coarse rim turns by more than
     // the feature angle, which on a hole of 4-6 coarse edges is nearly all of them: bunny_zipper ->
     // 300's worst triangles sat there (min angle / mean min / Q avg / Hausdorff %, seed 0: 16.52 /
-    // 51.32 / .893 / 3.394 -> 22.13 / 51.41 / .894 / 3.394; seed 1: 17.37 / 50.66 / .885 / 3.700 ->
-    // 21.35 / 50.77 / .887 / 3.677; seed 2: 14.10 / 50.04 / .878 / 3.672 -> 20.47 / 50.21 / .879 /
-    // 3.606); bunny_zipper -> 2000 Hausdorff 0.945 -> 0.861, face_scan -> 2000 min 32.18 -> 32.52,
-    // ogre -> 300 mean min 49.22 -> 49.10 (Hausdorff 3.829 -> 3.843); camelhead, lion at 300 and 2000
-    // and ogre -> 2000 unchanged. Closed inputs never get here (the torus, the six other shared
-    // cases: the same bytes).
+    // 51.32 / .893 / 3.394 -> 22.13 / 51.42 / .894 / 3.394; seed 1: 17.37 / 50.66 / .885 / 3.700 ->
+    // 21.35 / 50.75 / .887 / 3.702; seed 2: 14.10 / 50.04 / .878 / 3.672 -> 19.65 / 50.19 / .879 /
+    // 3.606; seeds 3 and 4 the same min angle, mean min +0.09 / -0.07; seed 5 min 7.69 -> 9.32, H
+    // 3.515 -> 3.416: their worst triangles are folds the input's own lips make at the holes);
+    // bunny_zipper -> 2000 Hausdorff 0.945 -> 0.861, face_scan -> 2000 min 32.18 -> 32.52, ogre ->
+    // 300 mean min 49.22 -> 49.10 (Hausdorff 3.829 -> 3.843); camelhead, lion at 300 and 2000 and ogre
+    // -> 2000 unchanged. Closed inputs never get here (the torus, the six other shared cases: the
+    // same bytes). Tried: freeing improve's held rim vertices (its chord-and-project slide) lifts the
+    // Hausdorff distance over ACVD's (seed 2: 4.37%); evening the rim by arc length at placement,
+    // mixed (seed 0 min 19.9, seed 5 4.24%); this slide inside improve before its polish: seed 2 4.32%.
     if (!input_boundary.empty() && (options.flip_passes > 0 || options.smoothing_steps > 0))
         slide_rim_vertices(work, input_boundary, out);
     // Untangle (issue #4): where the manifold repair merged dissolved clusters back, the input's tiny
