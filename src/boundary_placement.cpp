@@ -503,8 +503,8 @@ struct InputLoops {
         double d[3], dd = 0;
         for (int k = 0; k < 3; ++k) d[k] = x1[k] - x0[k], dd += d[k] * d[k];
         double worst = 0;
-        // Points i with arc in (u0, u1), over at most two turns of the loop.
-        for (int turn = 0; turn < 2; ++turn)
+        // Points i with arc in (u0, u1) (u0 may be below 0 and u1 over the length, by less than a turn).
+        for (int turn = -1; turn < 2; ++turn)
             for (size_t i = 0; i < m; ++i) {
                 const double a = cum[first + i] + turn * len;
                 if (!(a > u0) || !(a < u1)) continue;
