@@ -1,6 +1,7 @@
 #include "boundary_placement.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cassert>
 #include <cmath>
 #include <utility>
@@ -725,6 +726,136 @@ uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boun
         if (moved_now == 0) break;
     }
     return moved;
+}
+
+}  // namespace meshcvd
+
+namespace meshcvd {
+
+uint32_t flip_rim_edges(const ClosestPointIndex& input_index, Mesh& coarse, const RimFlipOptions& opt) {
+    const uint32_t nv = coarse.num_vertices();
+    std::vector<uint32_t>& T = coarse.triangles;
+    const float* X = coarse.positions.data();
+    uint32_t flipped = 0;
+    const double cos_bend = std::cos(opt.max_bend_deg * 3.14159265358979323846 / 180.0);
+    for (uint32_t pass = 0; pass < opt.passes; ++pass) {
+        const Adjacency adj = build_adjacency(coarse);
+        std::vector<uint8_t> rim(nv, 0);
+        for (uint32_t e = 0; e < adj.num_edges; ++e)
+            if (adj.edge_degree(e) == 1) rim[adj.edge_verts[2 * e]] = rim[adj.edge_verts[2 * e + 1]] = 1;
+        auto p = [&](uint32_t v) {
+            return std::array<double, 3>{X[3 * size_t(v)], X[3 * size_t(v) + 1], X[3 * size_t(v) + 2]};
+        };
+        auto normal = [&](uint32_t a, uint32_t b, uint32_t c) {
+            const auto pa = p(a), pb = p(b), pc = p(c);
+            const double u[3] = {pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]};
+            const double w[3] = {pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]};
+            return std::array<double, 3>{u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]};
+        };
+        auto sine = [&](uint32_t a, uint32_t b, uint32_t c) {  // of the smallest angle
+            const auto n = normal(a, b, c);
+            const double a2 = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+            const uint32_t v[3] = {a, b, c};
+            double s = 1;
+            for (int k = 0; k < 3; ++k) {
+                const auto x = p(v[k]), y = p(v[(k + 1) % 3]), z = p(v[(k + 2) % 3]);
+                double l1 = 0, l2 = 0;
+                for (int d = 0; d < 3; ++d) l1 += (y[d] - x[d]) * (y[d] - x[d]), l2 += (z[d] - x[d]) * (z[d] - x[d]);
+                s = std::min(s, l1 > 0 && l2 > 0 ? a2 / std::sqrt(l1 * l2) : 0.0);
+            }
+            return s;
+        };
+        auto cosang = [](const std::array<double, 3>& m, const std::array<double, 3>& n) {
+            const double l = std::sqrt((m[0] * m[0] + m[1] * m[1] + m[2] * m[2]) * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]));
+            return l > 0 ? (m[0] * n[0] + m[1] * n[1] + m[2] * n[2]) / l : -1.0;
+        };
+        auto off_input = [&](uint32_t a, uint32_t b) {
+            const auto pa = p(a), pb = p(b);
+            const double m[3] = {0.5 * (pa[0] + pb[0]), 0.5 * (pa[1] + pb[1]), 0.5 * (pa[2] + pb[2])};
+            const ClosestPointIndex::HitD h = input_index.closest(m);
+            return h.triangle == kInvalid ? HUGE_VAL : std::sqrt(h.distance2);
+        };
+        // Valences (edges at each vertex) and the candidates, best gain first.
+        std::vector<uint32_t> valence(nv, 0);
+        for (uint32_t e = 0; e < adj.num_edges; ++e) ++valence[adj.edge_verts[2 * e]], ++valence[adj.edge_verts[2 * e + 1]];
+        struct Candidate {
+            double gain;
+            uint32_t e;
+        };
+        std::vector<Candidate> cand;
+        auto judge = [&](uint32_t e, uint32_t* out) -> double {
+            if (adj.edge_degree(e) != 2) return 0;
+            const uint32_t t0 = adj.et_tris[adj.et_offsets[e]], t1 = adj.et_tris[adj.et_offsets[e] + 1];
+            // t0 = (c, a, b) with a -> b its half-edge on e; t1 then holds b -> a and d.
+            int k0 = 0;
+            while (k0 < 3 && adj.tri_edges[3 * size_t(t0) + k0] != e) ++k0;
+            if (k0 == 3) return 0;
+            const uint32_t a = T[3 * size_t(t0) + k0], b = T[3 * size_t(t0) + (k0 + 1) % 3], c = T[3 * size_t(t0) + (k0 + 2) % 3];
+            uint32_t d = kInvalid;
+            bool opposite = false;
+            for (int k = 0; k < 3; ++k) {
+                const uint32_t x = T[3 * size_t(t1) + k], y = T[3 * size_t(t1) + (k + 1) % 3];
+                if (x == b && y == a) opposite = true, d = T[3 * size_t(t1) + (k + 2) % 3];
+            }
+            if (!opposite || d == kInvalid || c == d) return 0;
+            if (!rim[a] && !rim[b] && !rim[c] && !rim[d]) return 0;
+            // a and b each lose an edge: an interior one keeps 3 at least, a rim one 2.
+            if (valence[a] <= (rim[a] ? 2u : 3u) || valence[b] <= (rim[b] ? 2u : 3u)) return 0;
+            // c-d must not be an edge already.
+            for (uint32_t i = adj.vt_offsets[c]; i < adj.vt_offsets[c + 1]; ++i)
+                for (int k = 0; k < 3; ++k)
+                    if (T[3 * size_t(adj.vt_tris[i]) + k] == d) return 0;
+            const double q_old = std::min(sine(c, a, b), sine(d, b, a));
+            const double q_new = std::min(sine(c, a, d), sine(d, b, c));
+            if (!(q_new > q_old + opt.min_gain)) return 0;
+            // No sharper bend than the old pair had (or than max_bend), and each new triangle facing
+            // the way one of the old ones did.
+            const auto o0 = normal(c, a, b), o1 = normal(d, b, a), n0 = normal(c, a, d), n1 = normal(d, b, c);
+            const double bend_old = cosang(o0, o1), bend_new = cosang(n0, n1);
+            if (!(bend_new >= std::min(bend_old, cos_bend))) return 0;
+            if (!(std::max(cosang(n0, o0), cosang(n0, o1)) > 0.5) || !(std::max(cosang(n1, o0), cosang(n1, o1)) > 0.5)) return 0;
+            // The new edge no farther from the input than the old one (a crease of the input is not cut).
+            double lcd = 0;
+            {
+                const auto pc = p(c), pd = p(d);
+                for (int k = 0; k < 3; ++k) lcd += (pd[k] - pc[k]) * (pd[k] - pc[k]);
+                lcd = std::sqrt(lcd);
+            }
+            if (!(off_input(c, d) <= std::max(off_input(a, b), 0.005 * lcd))) return 0;
+            out[0] = t0, out[1] = k0, out[2] = d;
+            return q_new - q_old;
+        };
+        for (uint32_t e = 0; e < adj.num_edges; ++e) {
+            uint32_t info[3];
+            const double g = judge(e, info);
+            if (g > 0) cand.push_back({g, e});
+        }
+        if (cand.empty()) break;
+        std::sort(cand.begin(), cand.end(), [](const Candidate& x, const Candidate& y) {
+            return x.gain > y.gain || (x.gain == y.gain && x.e < y.e);
+        });
+        // The best one per pass around any vertex: flips sharing a vertex are judged again next pass.
+        std::vector<uint8_t> touched(nv, 0);
+        uint32_t now = 0;
+        for (const Candidate& cd : cand) {
+            const uint32_t t0 = adj.et_tris[adj.et_offsets[cd.e]], t1 = adj.et_tris[adj.et_offsets[cd.e] + 1];
+            bool busy = false;
+            for (int k = 0; k < 3; ++k) busy = busy || touched[T[3 * size_t(t0) + k]] || touched[T[3 * size_t(t1) + k]];
+            if (busy) continue;
+            uint32_t info[3];
+            if (!(judge(cd.e, info) > 0)) continue;
+            const uint32_t k0 = info[1], d = info[2];
+            const uint32_t a = T[3 * size_t(t0) + k0], b = T[3 * size_t(t0) + (k0 + 1) % 3], c = T[3 * size_t(t0) + (k0 + 2) % 3];
+            for (int k = 0; k < 3; ++k) touched[T[3 * size_t(t0) + k]] = touched[T[3 * size_t(t1) + k]] = 1;
+            // (c, a, d) and (d, b, c): the orientation of (c, a, b) and (d, b, a).
+            T[3 * size_t(t0)] = c, T[3 * size_t(t0) + 1] = a, T[3 * size_t(t0) + 2] = d;
+            T[3 * size_t(t1)] = d, T[3 * size_t(t1) + 1] = b, T[3 * size_t(t1) + 2] = c;
+            ++now;
+        }
+        flipped += now;
+        if (now == 0) break;
+    }
+    return flipped;
 }
 
 }  // namespace meshcvd

@@ -62,4 +62,17 @@ struct RimSlideOptions {
 uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boundary, Mesh& coarse,
                             const RimSlideOptions& opt = RimSlideOptions());
 
+struct RimFlipOptions {
+    uint32_t passes = 4;
+    double min_gain = 0.05;      ///< in the sine of the pair's smallest angle
+    double max_bend_deg = 30.0;  ///< the new pair may bend this much, or as much as the old one did
+};
+
+/// Edge flips at the rim: an edge whose quad has a boundary vertex flips when the pair's smallest
+/// angle (sine) gains opt.min_gain, the new pair bends no more than the old one did (or than
+/// opt.max_bend_deg), each new triangle faces within 60 degrees of an old one, and the new edge's
+/// middle is no farther from the input than the old edge's. Serial, best gain first. Returns the flips.
+uint32_t flip_rim_edges(const ClosestPointIndex& input_index, Mesh& coarse,
+                        const RimFlipOptions& opt = RimFlipOptions());
+
 }  // namespace meshcvd

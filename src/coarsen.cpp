@@ -629,8 +629,18 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // same bytes). Tried: freeing improve's held rim vertices (its chord-and-project slide) lifts the
     // Hausdorff distance over ACVD's (seed 2: 4.37%); evening the rim by arc length at placement,
     // mixed (seed 0 min 19.9, seed 5 4.24%); this slide inside improve before its polish: seed 2 4.32%.
-    if (!input_boundary.empty() && (options.flip_passes > 0 || options.smoothing_steps > 0))
+    if (!input_boundary.empty() && (options.flip_passes > 0 || options.smoothing_steps > 0)) {
         slide_rim_vertices(work, input_boundary, out);
+        // Then flips at the rim that improve's normal test refused (the rim's pairs bend by 90 degrees
+        // and more where a scan's lips curl into its holes), on flip_rim_edges()' terms, and the slide
+        // again where they flipped. Measured (min angle / mean min / Hausdorff %): bunny_zipper -> 300
+        // seed 0 22.13 / 51.42 / 3.394 -> 22.13 / 51.46 / 3.394, seed 1 21.35 / 50.75 / 3.702 -> 23.13
+        // / 50.82 / 3.356, seed 2 the same, seeds 3 and 4 mean min +0.08, seed 5 the same; face_scan
+        // -> 2000 min 32.52 -> 35.18, bunny_zipper -> 2000 mean min 52.63 -> 52.65; camelhead, lion,
+        // ogre at 300 and 2000, face_scan -> 300 unchanged. A gain of 0.02 instead of 0.05: seed 2 min
+        // 19.65 -> 18.87; more rounds of flips and slides: the same meshes.
+        if (flip_rim_edges(index, out) > 0) slide_rim_vertices(work, input_boundary, out);
+    }
     // Untangle (issue #4): where the manifold repair merged dissolved clusters back, the input's tiny
     // handles survive as tubes of small clusters whose rings are folded flat, so improve's fold test
     // refuses every move there; those vertices move in space, near the input (untangle.hpp).

@@ -212,6 +212,32 @@ TEST(BoundaryPlacement, RimVertexSlidesAlongTheInputBoundary) {
         }
 }
 
+// A pair of rim triangles split along their long diagonal (two 5.7-degree slivers of a thin kite, all
+// four vertices on the boundary) flips to the short one (11.4 degrees) when the new edge lies on the
+// input as the old one did; improve flips pairs like these only when they are flat, which at a scan's
+// holes they are not (bunny_zipper -> 300: 90-160 degrees between the normals).
+TEST(BoundaryPlacement, RimPairFlipsToItsBetterDiagonal) {
+    const Mesh in = make_grid(30, 10, 3.0, 1.0);
+    const ClosestPointIndex index(in);
+    Mesh coarse;
+    coarse.positions = {0.5f, 0.5f, 0, 1.5f, 0.4f, 0, 2.5f, 0.5f, 0, 1.5f, 0.6f, 0};
+    coarse.triangles = {0, 1, 2, 0, 2, 3};
+    ASSERT_LT(smallest_angle(coarse), 6.0);
+    EXPECT_EQ(flip_rim_edges(index, coarse), 1u);
+    EXPECT_GT(smallest_angle(coarse), 11.0);
+    const Topology t = check_topology(coarse);
+    EXPECT_TRUE(t.manifold);
+    EXPECT_TRUE(t.oriented);
+    EXPECT_EQ(t.boundary_loops, 1u);
+    // The new diagonal joins vertices 1 and 3, in both triangles.
+    for (size_t k = 0; k < 2; ++k) {
+        const uint32_t* tri = &coarse.triangles[3 * k];
+        EXPECT_TRUE(std::count(tri, tri + 3, 1u) == 1 && std::count(tri, tri + 3, 3u) == 1) << k;
+    }
+    // Nothing left to flip.
+    EXPECT_EQ(flip_rim_edges(index, coarse), 0u);
+}
+
 TEST(BoundaryPlacement, ClosedMeshesHaveNoBoundaryList) {
     const Mesh t = make_torus(2000, 0.35, 0.5, 1);
     EXPECT_TRUE(boundary_half_edge_list(build_adjacency(t)).empty());
