@@ -480,21 +480,32 @@ struct InputLoops {
         const double* a = &p[3 * (off[l] + i)];
         for (int k = 0; k < 3; ++k) out[k] = a[k] + f * (a[3 + k] - a[k]);
     }
-    // The loop, arc length and squared distance of the boundary point nearest to x (all segments:
-    // called for the few rim vertices at a poor triangle only).
-    void locate(const double x[3], uint32_t* loop, double* arc, double* d2) const {
+    // (input triangle, first point of a segment on one of its edges), sorted: locate()'s map.
+    std::vector<std::pair<uint32_t, uint32_t>> segment_of;
+
+    // The loop, arc length and squared distance of the boundary point nearest to x, if one is within
+    // radius (else d2 = HUGE_VAL), found with the index (built over the same input).
+    void locate(const ClosestPointIndex& index, const double x[3], double radius, uint32_t* loop, double* arc,
+                double* d2) const {
         *d2 = HUGE_VAL;
-        for (uint32_t l = 0; l < count(); ++l)
-            for (size_t i = off[l]; i + 1 < off[l + 1]; ++i) {
-                const double* a = &p[3 * i];
-                double d[3], e[3], dd = 0, de = 0;
-                for (int k = 0; k < 3; ++k) d[k] = a[3 + k] - a[k], e[k] = x[k] - a[k];
-                for (int k = 0; k < 3; ++k) dd += d[k] * d[k], de += d[k] * e[k];
-                const double f = dd > 0 ? std::min(1.0, std::max(0.0, de / dd)) : 0.0;
-                double r = 0;
-                for (int k = 0; k < 3; ++k) r += (e[k] - f * d[k]) * (e[k] - f * d[k]);
-                if (r < *d2) *d2 = r, *loop = l, *arc = cum[i] + f * (cum[i + 1] - cum[i]);
+        const ClosestPointIndex::HitD h = index.closest_on_boundary(x, radius);
+        if (h.triangle == kInvalid) return;
+        auto it = std::lower_bound(segment_of.begin(), segment_of.end(), std::make_pair(h.triangle, 0u));
+        for (; it != segment_of.end() && it->first == h.triangle; ++it) {
+            const size_t i = it->second;
+            const double* a = &p[3 * i];
+            double d[3], e[3], dd = 0, de = 0;
+            for (int k = 0; k < 3; ++k) d[k] = a[3 + k] - a[k], e[k] = x[k] - a[k];
+            for (int k = 0; k < 3; ++k) dd += d[k] * d[k], de += d[k] * e[k];
+            const double f = dd > 0 ? std::min(1.0, std::max(0.0, de / dd)) : 0.0;
+            double r = 0;
+            for (int k = 0; k < 3; ++k) r += (e[k] - f * d[k]) * (e[k] - f * d[k]);
+            if (r < *d2) {
+                *d2 = r;
+                *loop = static_cast<uint32_t>(std::upper_bound(off.begin(), off.end(), i) - off.begin() - 1);
+                *arc = cum[i] + f * (cum[i + 1] - cum[i]);
             }
+        }
     }
     // Largest distance from the loop's points strictly between arc lengths u0 < u1 (unwrapped, u1 - u0
     // under the length) to the chord from x0 to x1: how far the coarse edge cuts the input's boundary.
@@ -504,11 +515,12 @@ struct InputLoops {
         double d[3], dd = 0;
         for (int k = 0; k < 3; ++k) d[k] = x1[k] - x0[k], dd += d[k] * d[k];
         double worst = 0;
-        // Points i with arc in (u0, u1) (u0 may be below 0 and u1 over the length, by less than a turn).
+        // Points i with arc in (u0, u1) (u0 may be below 0 and u1 over the length, by less than a turn):
+        // for each turn, the run of arcs in (u0 - turn, u1 - turn), found by bisection.
+        const double* c = cum.data() + first;
         for (int turn = -1; turn < 2; ++turn)
-            for (size_t i = 0; i < m; ++i) {
-                const double a = cum[first + i] + turn * len;
-                if (!(a > u0) || !(a < u1)) continue;
+            for (size_t i = static_cast<size_t>(std::upper_bound(c, c + m, u0 - turn * len) - c);
+                 i < m && c[i] + turn * len < u1; ++i) {
                 const double* q = &p[3 * (first + i)];
                 double e[3], de = 0;
                 for (int k = 0; k < 3; ++k) e[k] = q[k] - x0[k], de += d[k] * e[k];
@@ -543,13 +555,14 @@ InputLoops input_loops(const Mesh& input, const std::vector<uint32_t>& boundary)
     };
     for (size_t s = 0; s < boundary.size(); ++s) {
         if (used[s]) continue;
-        const size_t mark = out.cum.size();
+        const size_t mark = out.cum.size(), mark_segments = out.segment_of.size();
         push(from(boundary[s]));
         bool closed = false;
         for (uint32_t h = boundary[s];;) {
             const size_t q = static_cast<size_t>(std::lower_bound(boundary.begin(), boundary.end(), h) - boundary.begin());
             if (q >= boundary.size() || boundary[q] != h || used[q]) break;
             used[q] = 1;
+            out.segment_of.emplace_back(h / 3, static_cast<uint32_t>(out.cum.size() - 1));
             push(to(h));
             auto it = std::lower_bound(by_start.begin(), by_start.end(), std::make_pair(to(h), 0u));
             if (it == by_start.end() || it->first != to(h)) break;
@@ -563,17 +576,19 @@ InputLoops input_loops(const Mesh& input, const std::vector<uint32_t>& boundary)
         if (!closed || out.cum.size() - mark < 4 || !(out.cum.back() > 0)) {
             out.p.resize(3 * mark);
             out.cum.resize(mark);
+            out.segment_of.resize(mark_segments);
             continue;
         }
         out.off.push_back(out.cum.size());
     }
+    std::sort(out.segment_of.begin(), out.segment_of.end());
     return out;
 }
 
 }  // namespace
 
-uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boundary, Mesh& coarse,
-                            const RimSlideOptions& opt) {
+uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boundary,
+                            const ClosestPointIndex& input_index, Mesh& coarse, const RimSlideOptions& opt) {
     if (boundary.empty() || opt.rounds == 0) return 0;
     const uint32_t nv = coarse.num_vertices();
     const uint32_t* T = coarse.triangles.data();
@@ -643,14 +658,15 @@ uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boun
         for (const auto& [worst0, v] : order) {
             double xv[3], xp[3], xn[3];
             corner(v, xv), corner(prev[v], xp), corner(next[v], xn);
-            uint32_t lv = 0, lp = 0, ln = 0;
-            double av = 0, ap = 0, an = 0, dv = HUGE_VAL, dp = HUGE_VAL, dn = HUGE_VAL;
-            loops.locate(xv, &lv, &av, &dv);
-            loops.locate(xp, &lp, &ap, &dp);
-            loops.locate(xn, &ln, &an, &dn);
             double lp2 = 0, ln2 = 0;
             for (int k = 0; k < 3; ++k) lp2 += (xv[k] - xp[k]) * (xv[k] - xp[k]), ln2 += (xn[k] - xv[k]) * (xn[k] - xv[k]);
             const double edge = 0.5 * (std::sqrt(lp2) + std::sqrt(ln2));
+            if (!(edge > 0)) continue;
+            uint32_t lv = 0, lp = 0, ln = 0;
+            double av = 0, ap = 0, an = 0, dv = HUGE_VAL, dp = HUGE_VAL, dn = HUGE_VAL;
+            loops.locate(input_index, xv, 1e-2 * edge, &lv, &av, &dv);
+            loops.locate(input_index, xp, 1e-2 * edge, &lp, &ap, &dp);
+            loops.locate(input_index, xn, 1e-2 * edge, &ln, &an, &dn);
             // All three on one loop, on it (improve put them there), in the loop's direction.
             const double on = 1e-6 * edge * edge;
             if (lv != lp || lv != ln || !(dv <= on) || !(dp <= on) || !(dn <= on) || !(edge > 0)) continue;

@@ -58,8 +58,11 @@ struct RimSlideOptions {
 /// opt.angle_deg slides along the input's boundary loop (1D, by arc length, between its two rim
 /// neighbours) to where its ring's smallest angle is largest, if no triangle of its ring turns by 60
 /// degrees and its two rim edges cut into the input's boundary no deeper than they did or than
-/// opt.max_cut of their length. Serial, worst first: one fixed result. Returns the moves.
-uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boundary, Mesh& coarse,
+/// opt.max_cut of their length. Corners of the input's loop are held. `input_index` is over `input`
+/// (it finds where on the loops a vertex lies). Serial, worst first: one fixed result. Returns the
+/// moves.
+uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boundary,
+                            const ClosestPointIndex& input_index, Mesh& coarse,
                             const RimSlideOptions& opt = RimSlideOptions());
 
 struct RimFlipOptions {

@@ -630,7 +630,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // Hausdorff distance over ACVD's (seed 2: 4.37%); evening the rim by arc length at placement,
     // mixed (seed 0 min 19.9, seed 5 4.24%); this slide inside improve before its polish: seed 2 4.32%.
     if (!input_boundary.empty() && (options.flip_passes > 0 || options.smoothing_steps > 0)) {
-        slide_rim_vertices(work, input_boundary, out);
+        slide_rim_vertices(work, input_boundary, index, out);
         // Then flips at the rim that improve's normal test refused (the rim's pairs bend by 90 degrees
         // and more where a scan's lips curl into its holes), on flip_rim_edges()' terms, and the slide
         // again where they flipped. Measured (min angle / mean min / Hausdorff %): bunny_zipper -> 300
@@ -639,7 +639,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
         // -> 2000 min 32.52 -> 35.18, bunny_zipper -> 2000 mean min 52.63 -> 52.65; camelhead, lion,
         // ogre at 300 and 2000, face_scan -> 300 unchanged. A gain of 0.02 instead of 0.05: seed 2 min
         // 19.65 -> 18.87; more rounds of flips and slides: the same meshes.
-        if (flip_rim_edges(index, out) > 0) slide_rim_vertices(work, input_boundary, out);
+        if (flip_rim_edges(index, out) > 0) slide_rim_vertices(work, input_boundary, index, out);
     }
     // Untangle (issue #4): where the manifold repair merged dissolved clusters back, the input's tiny
     // handles survive as tubes of small clusters whose rings are folded flat, so improve's fold test

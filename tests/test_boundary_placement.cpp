@@ -195,12 +195,13 @@ double smallest_angle(const Mesh& m) {
 TEST(BoundaryPlacement, RimVertexSlidesAlongTheInputBoundary) {
     const Mesh in = make_grid(20, 20);
     const std::vector<uint32_t> boundary = boundary_half_edge_list(build_adjacency(in));
+    const ClosestPointIndex index(in);
     Mesh coarse;
     coarse.positions = {0, 0, 0, 0.1f, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0, 0.5f, 0.5f, 0};
     coarse.triangles = {0, 1, 5, 1, 2, 5, 2, 3, 5, 3, 4, 5, 4, 0, 5};
     ASSERT_LT(smallest_angle(coarse), 7.0);
     const std::vector<float> before = coarse.positions;
-    EXPECT_GT(slide_rim_vertices(in, boundary, coarse), 0u);
+    EXPECT_GT(slide_rim_vertices(in, boundary, index, coarse), 0u);
     EXPECT_GT(smallest_angle(coarse), 30.0);
     // The slid vertex is still on the bottom side, between its neighbours; the rest has not moved.
     EXPECT_EQ(coarse.positions[4], 0.f);
