@@ -128,15 +128,18 @@ struct ClosestPointIndex::Impl {
     std::vector<float> own_verts;  // copies for a grouped index that does not borrow
     std::vector<uint32_t> own_tris;
 
-    // Boundary edges, gathered on first use, sorted by the x of their midpoint (a query scans the
-    // slab |x - p.x| <= radius + the longest half edge).
+    // Boundary edges, gathered on first use, sorted by the x of their midpoint (ties by vertices): the
+    // order breaks exact ties. A query asks a BVH of the edges' boxes (Embree user geometry, one
+    // primitive per edge): the former scan of the slab |x - p.x| <= radius + the longest half edge read
+    // a few percent of all boundary edges per query, which on a 1M-triangle torus with 208 holes -> 10k
+    // was a fifth of the run's CPU samples (improve 1.4 s against 0.05 s for the closed torus).
     std::once_flag boundary_once;
     struct BoundaryEdge {
         double mid_x;
         uint32_t a, b, tri;
     };
     std::vector<BoundaryEdge> boundary;
-    double boundary_half = 0;
+    RTCScene boundary_scene = nullptr;
 
     void gather_boundary() {
         // Undirected edge keys with their triangle; an edge that occurs once is a boundary edge.
@@ -156,7 +159,6 @@ struct ClosestPointIndex::Impl {
                 if (a != b) {
                     const float *pa = verts + 3 * std::size_t(a), *pb = verts + 3 * std::size_t(b);
                     boundary.push_back({0.5 * (double(pa[0]) + pb[0]), a, b, keys[i].second});
-                    boundary_half = std::max(boundary_half, 0.5 * std::abs(double(pa[0]) - pb[0]));
                 }
             }
             i = j;
@@ -164,6 +166,27 @@ struct ClosestPointIndex::Impl {
         std::sort(boundary.begin(), boundary.end(), [](const BoundaryEdge& x, const BoundaryEdge& y) {
             return x.mid_x < y.mid_x || (x.mid_x == y.mid_x && (x.a < y.a || (x.a == y.a && x.b < y.b)));
         });
+        if (boundary.empty()) return;
+        boundary_scene = rtcNewScene(device);
+        rtcSetSceneBuildQuality(boundary_scene, RTC_BUILD_QUALITY_MEDIUM);
+        RTCGeometry geom = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_USER);
+        rtcSetGeometryUserPrimitiveCount(geom, static_cast<unsigned>(boundary.size()));
+        rtcSetGeometryUserData(geom, this);
+        rtcSetGeometryBoundsFunction(geom, &Impl::boundary_bounds, this);
+        rtcCommitGeometry(geom);
+        rtcAttachGeometry(boundary_scene, geom);
+        rtcReleaseGeometry(geom);
+        rtcCommitScene(boundary_scene);
+    }
+
+    // The box of boundary edge primID: its end points are floats, so the box holds it exactly.
+    static void boundary_bounds(const RTCBoundsFunctionArguments* args) {
+        const auto* impl = static_cast<const Impl*>(args->geometryUserPtr);
+        const BoundaryEdge& e = impl->boundary[args->primID];
+        const float *pa = impl->verts + 3 * std::size_t(e.a), *pb = impl->verts + 3 * std::size_t(e.b);
+        RTCBounds* o = args->bounds_o;
+        o->lower_x = std::min(pa[0], pb[0]), o->lower_y = std::min(pa[1], pb[1]), o->lower_z = std::min(pa[2], pb[2]);
+        o->upper_x = std::max(pa[0], pb[0]), o->upper_y = std::max(pa[1], pb[1]), o->upper_z = std::max(pa[2], pb[2]);
     }
 
     // Vertex -> triangle lists (CSR), gathered on the first walk.
@@ -187,6 +210,7 @@ struct ClosestPointIndex::Impl {
     }
 
     ~Impl() {
+        if (boundary_scene) rtcReleaseScene(boundary_scene);
         if (scene) rtcReleaseScene(scene);
         if (device) rtcReleaseDevice(device);
     }
@@ -683,30 +707,74 @@ ClosestPointIndex::HitD ClosestPointIndex::closest_walk(const double p[3], uint3
     return HitD{{best[0], best[1], best[2]}, cur, d2};
 }
 
+namespace {
+
+struct BoundaryQuery {
+    const ClosestPointIndex::Impl* impl;
+    double p[3];
+    double best_d2;
+    double best[3];
+    uint32_t best_tri, best_edge;
+};
+
+// One boundary edge: the nearest wins, ties by the lower triangle and then the lower edge (its place in
+// the sorted list), so the answer does not depend on the order Embree visits the edges in; a point at
+// exactly the radius is taken only as a tie with one already found (as the former slab scan did).
+bool boundary_callback(RTCPointQueryFunctionArguments* args) {
+    auto* q = static_cast<BoundaryQuery*>(args->userPtr);
+    const auto* impl = q->impl;
+    const uint32_t e = args->primID;
+    const auto& edge = impl->boundary[e];
+    double a[3], b[3], c[3];
+    for (int k = 0; k < 3; ++k) {
+        a[k] = impl->verts[3 * std::size_t(edge.a) + k];
+        b[k] = impl->verts[3 * std::size_t(edge.b) + k];
+    }
+    closest_on_segment(q->p, a, b, c);
+    const double d2 = dist2(q->p, c);
+    const bool have = q->best_tri != kInvalid;
+    if (!(d2 < q->best_d2 ||
+          (d2 == q->best_d2 && have && (edge.tri < q->best_tri || (edge.tri == q->best_tri && e < q->best_edge)))))
+        return false;
+    q->best_d2 = d2;
+    q->best_tri = edge.tri;
+    q->best_edge = e;
+    q->best[0] = c[0], q->best[1] = c[1], q->best[2] = c[2];
+    // Widened as in query_callback, so that an edge at the same distance is still visited.
+    const float r = static_cast<float>(std::sqrt(d2) * (1 + 1e-5) + impl->abs_slack);
+    if (r < args->query->radius) {
+        args->query->radius = r;
+        return true;
+    }
+    return false;
+}
+
+}  // namespace
+
 ClosestPointIndex::HitD ClosestPointIndex::closest_on_boundary(const double p[3], double radius) const {
     HitD hit{{p[0], p[1], p[2]}, kInvalid, HUGE_VAL};
     Impl& m = *impl_;
     if (m.nf == 0 || !(radius >= 0)) return hit;
-    std::call_once(m.boundary_once, [&] { m.gather_boundary(); });
-    const double reach = radius + m.boundary_half;
-    auto lo = std::lower_bound(m.boundary.begin(), m.boundary.end(), p[0] - reach,
-                               [](const Impl::BoundaryEdge& e, double x) { return e.mid_x < x; });
-    double best = radius * radius;
-    for (auto it = lo; it != m.boundary.end() && it->mid_x <= p[0] + reach; ++it) {
-        double a[3], b[3], q[3];
-        for (int k = 0; k < 3; ++k) {
-            a[k] = m.verts[3 * std::size_t(it->a) + k];
-            b[k] = m.verts[3 * std::size_t(it->b) + k];
-        }
-        closest_on_segment(p, a, b, q);
-        double d2 = dist2(p, q);
-        if (d2 < best || (d2 == best && hit.triangle != kInvalid && it->tri < hit.triangle)) {
-            best = d2;
-            hit.point[0] = q[0], hit.point[1] = q[1], hit.point[2] = q[2];
-            hit.triangle = it->tri;
-            hit.distance2 = d2;
-        }
-    }
+    // Isolated: the gathering and the BVH build run parallel tasks, and a thread waiting for them must
+    // not pick up another query of the caller's loop (a second call_once on the same flag).
+    std::call_once(m.boundary_once, [&] { tbb::this_task_arena::isolate([&] { m.gather_boundary(); }); });
+    if (!m.boundary_scene) return hit;
+    BoundaryQuery q{&m, {p[0], p[1], p[2]}, HUGE_VAL, {p[0], p[1], p[2]}, kInvalid, kInvalid};
+    if (std::isfinite(radius)) q.best_d2 = radius * radius;
+    RTCPointQuery query;
+    query.x = static_cast<float>(p[0]);
+    query.y = static_cast<float>(p[1]);
+    query.z = static_cast<float>(p[2]);
+    query.time = 0.f;
+    query.radius = std::isfinite(radius) ? static_cast<float>(radius * (1 + 1e-5) + m.abs_slack)
+                                         : std::numeric_limits<float>::infinity();
+    RTCPointQueryContext ctx;
+    rtcInitPointQueryContext(&ctx);
+    rtcPointQuery(m.boundary_scene, &query, &ctx, boundary_callback, &q);
+    if (q.best_tri == kInvalid) return hit;
+    hit.point[0] = q.best[0], hit.point[1] = q.best[1], hit.point[2] = q.best[2];
+    hit.triangle = q.best_tri;
+    hit.distance2 = q.best_d2;
     return hit;
 }
 
