@@ -185,8 +185,10 @@ struct ClosestPointIndex::Impl {
         const BoundaryEdge& e = impl->boundary[args->primID];
         const float *pa = impl->verts + 3 * std::size_t(e.a), *pb = impl->verts + 3 * std::size_t(e.b);
         RTCBounds* o = args->bounds_o;
-        o->lower_x = std::min(pa[0], pb[0]), o->lower_y = std::min(pa[1], pb[1]), o->lower_z = std::min(pa[2], pb[2]);
-        o->upper_x = std::max(pa[0], pb[0]), o->upper_y = std::max(pa[1], pb[1]), o->upper_z = std::max(pa[2], pb[2]);
+        o->lower_x = std::min(pa[0], pb[0]), o->lower_y = std::min(pa[1], pb[1]),
+        o->lower_z = std::min(pa[2], pb[2]);
+        o->upper_x = std::max(pa[0], pb[0]), o->upper_y = std::max(pa[1], pb[1]),
+        o->upper_z = std::max(pa[2], pb[2]);
     }
 
     // Vertex -> triangle lists (CSR), gathered on the first walk.
@@ -733,8 +735,8 @@ bool boundary_callback(RTCPointQueryFunctionArguments* args) {
     closest_on_segment(q->p, a, b, c);
     const double d2 = dist2(q->p, c);
     const bool have = q->best_tri != kInvalid;
-    if (!(d2 < q->best_d2 ||
-          (d2 == q->best_d2 && have && (edge.tri < q->best_tri || (edge.tri == q->best_tri && e < q->best_edge)))))
+    if (!(d2 < q->best_d2 || (d2 == q->best_d2 && have &&
+                              (edge.tri < q->best_tri || (edge.tri == q->best_tri && e < q->best_edge)))))
         return false;
     q->best_d2 = d2;
     q->best_tri = edge.tri;

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -458,6 +459,103 @@ TEST(ClosestPointIndex, ClosestOnBoundary) {
     Mesh torus = make_torus(2000);
     ClosestPointIndex closed(torus);
     EXPECT_EQ(closed.closest_on_boundary(p, 10.0).triangle, kInvalid);
+}
+
+// Against a brute-force scan of every boundary edge, on a torus with many holes punched out (the BVH
+// of the boundary edges must find the same point, distance and triangle, ties included: query points
+// at the edges' vertices and midpoints, and random ones at several radii).
+TEST(ClosestPointIndex, ClosestOnBoundaryMatchesBruteForce) {
+    Mesh torus = make_torus(20000, 0.35, 0.5, 3);
+    std::mt19937_64 rng(7);
+    std::vector<std::array<double, 3>> holes;
+    for (int h = 0; h < 40; ++h) {
+        const uint32_t v = static_cast<uint32_t>(rng() % torus.num_vertices());
+        holes.push_back({torus.positions[3 * v], torus.positions[3 * v + 1], torus.positions[3 * v + 2]});
+    }
+    Mesh m;
+    m.positions = torus.positions;
+    for (size_t t = 0; t < torus.num_triangles(); ++t) {
+        double c[3] = {0, 0, 0};
+        for (int i = 0; i < 3; ++i)
+            for (int k = 0; k < 3; ++k)
+                c[k] += torus.positions[3 * size_t(torus.triangles[3 * t + i]) + k] / 3;
+        bool cut = false;
+        for (const auto& h : holes)
+            cut = cut || (c[0] - h[0]) * (c[0] - h[0]) + (c[1] - h[1]) * (c[1] - h[1]) +
+                                 (c[2] - h[2]) * (c[2] - h[2]) <
+                             0.06 * 0.06;
+        if (!cut) m.triangles.insert(m.triangles.end(), &torus.triangles[3 * t], &torus.triangles[3 * t + 3]);
+    }
+    // The boundary edges, by brute force.
+    std::vector<std::array<uint32_t, 3>> edges;  // a, b, triangle
+    {
+        std::vector<std::pair<uint64_t, uint32_t>> keys;
+        for (uint32_t t = 0; t < m.num_triangles(); ++t)
+            for (int i = 0; i < 3; ++i) {
+                uint64_t a = m.triangles[3 * t + i], b = m.triangles[3 * t + (i + 1) % 3];
+                keys.push_back({std::min(a, b) << 32 | std::max(a, b), t});
+            }
+        std::sort(keys.begin(), keys.end());
+        for (size_t i = 0; i < keys.size();) {
+            size_t j = i + 1;
+            while (j < keys.size() && keys[j].first == keys[i].first) ++j;
+            if (j == i + 1)
+                edges.push_back({uint32_t(keys[i].first >> 32), uint32_t(keys[i].first), keys[i].second});
+            i = j;
+        }
+    }
+    ASSERT_GT(edges.size(), 500u);
+    ClosestPointIndex index(m);
+    auto brute = [&](const double p[3], double radius, double* d2_out, uint32_t* tri_out) {
+        double best = radius * radius;
+        uint32_t tri = kInvalid;
+        for (const auto& e : edges) {
+            double a[3], b[3], ab[3], ap[3];
+            for (int k = 0; k < 3; ++k) {
+                a[k] = m.positions[3 * size_t(e[0]) + k];
+                b[k] = m.positions[3 * size_t(e[1]) + k];
+                ab[k] = b[k] - a[k];
+                ap[k] = p[k] - a[k];
+            }
+            const double l2 = ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2];
+            const double t =
+                l2 > 0 ? std::clamp((ap[0] * ab[0] + ap[1] * ab[1] + ap[2] * ab[2]) / l2, 0.0, 1.0) : 0.0;
+            double d2 = 0;
+            for (int k = 0; k < 3; ++k) d2 += (p[k] - (a[k] + t * ab[k])) * (p[k] - (a[k] + t * ab[k]));
+            if (d2 < best || (d2 == best && tri != kInvalid && e[2] < tri)) {
+                best = d2;
+                tri = e[2];
+            }
+        }
+        *d2_out = best;
+        *tri_out = tri;
+    };
+    std::uniform_real_distribution<double> u(-1.3, 1.3);
+    int found = 0;
+    for (int q = 0; q < 600; ++q) {
+        double p[3];
+        const auto& e = edges[rng() % edges.size()];
+        if (q % 3 == 0) {  // a vertex of the boundary: ties between its two edges
+            for (int k = 0; k < 3; ++k) p[k] = m.positions[3 * size_t(e[0]) + k];
+        } else if (q % 3 == 1) {  // near an edge's midpoint
+            for (int k = 0; k < 3; ++k)
+                p[k] = 0.5 * (m.positions[3 * size_t(e[0]) + k] + m.positions[3 * size_t(e[1]) + k]) +
+                       0.01 * u(rng);
+        } else {
+            p[0] = u(rng), p[1] = u(rng), p[2] = 0.3 * u(rng);
+        }
+        for (double radius : {0.005, 0.03, 0.2, 5.0}) {
+            double d2;
+            uint32_t tri;
+            brute(p, radius, &d2, &tri);
+            const ClosestPointIndex::HitD h = index.closest_on_boundary(p, radius);
+            ASSERT_EQ(h.triangle, tri) << "query " << q << " radius " << radius;
+            if (tri == kInvalid) continue;
+            ++found;
+            EXPECT_EQ(h.distance2, d2) << "query " << q << " radius " << radius;
+        }
+    }
+    EXPECT_GT(found, 1000);
 }
 
 // The feet (improve's warm starts): for project and qem, the triangle each placed point lies on
