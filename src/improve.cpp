@@ -2090,9 +2090,51 @@ private:
 
 ImproveStats improve_mesh(Mesh& coarse, const ClosestPointIndex& input_index, const ImproveOptions& opt,
                           int threads, const std::vector<uint32_t>* seeds) {
+    // The triangles in the order of their lowest vertex while improve runs (a stable counting sort),
+    // and back in their slots at the end. The passes go over the vertices in order and read their
+    // rings' per-triangle data (smooth_step()'s td, 48 B per triangle): in the dual's order a ring's
+    // triangles lay hundreds of slots apart (torus 1M -> 100k: median span 441), so nearly every
+    // triangle was a cache miss at each move, a third of the move's time (perf); in this order the
+    // rings of consecutive vertices share and follow each other's cache lines (the prefetcher sees a
+    // stream). The sums over a ring and the flips' corner order (ties) follow the order, so the output
+    // could differ at the rounding level; measured: the same bytes on the md5 cases (torus 1M -> 1k,
+    // 10k, 100k, Dragon -> 20k, bunny -> 300, fandisk -> 2000, horse -> 5000, threads 1 and 2).
+    // Torus 1M -> 100k (bench_improve replay, perf samples over 3 runs, interleaved): the moves
+    // 3288-3493 -> 1738-2080 samples; the simulated D1 misses of the moves only 6.2M -> 5.7M (the
+    // gain is the hardware prefetch, which callgrind does not model).
+    const uint32_t nf = static_cast<uint32_t>(coarse.num_triangles());
+    const uint32_t nv = static_cast<uint32_t>(coarse.num_vertices());
+    std::vector<uint32_t> slot;  // slot[i]: where the i-th triangle of the sorted order came from
+    if (opt.sort_triangles && nf > 1) {
+        std::vector<uint32_t>& T = coarse.triangles;
+        std::vector<uint32_t> start(std::size_t(nv) + 1, 0);
+        auto low = [&](uint32_t t) { return std::min({T[3 * t], T[3 * t + 1], T[3 * t + 2]}); };
+        bool valid = true;
+        for (uint32_t t = 0; t < nf && valid; ++t) {
+            const uint32_t l = low(t);
+            valid = l < nv;
+            if (valid) ++start[l + 1];
+        }
+        if (valid) {
+            for (uint32_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+            slot.resize(nf);
+            for (uint32_t t = 0; t < nf; ++t) slot[start[low(t)]++] = t;
+            std::vector<uint32_t> sorted(T.size());
+            for (uint32_t i = 0; i < nf; ++i)
+                for (int k = 0; k < 3; ++k) sorted[3 * std::size_t(i) + k] = T[3 * std::size_t(slot[i]) + k];
+            T.swap(sorted);
+        }
+    }
     Improver imp(coarse, input_index, opt, seeds);
     ImproveStats st;
     run_in_arena(threads, [&] { st = imp.run(); });
+    if (!slot.empty()) {
+        std::vector<uint32_t>& T = coarse.triangles;
+        std::vector<uint32_t> back(T.size());
+        for (uint32_t i = 0; i < nf; ++i)
+            for (int k = 0; k < 3; ++k) back[3 * std::size_t(slot[i]) + k] = T[3 * std::size_t(i) + k];
+        T.swap(back);
+    }
     return st;
 }
 

@@ -65,6 +65,11 @@ struct ImproveOptions {
     /// 100k unchanged (nothing undone there); improve -6% instructions at torus 1M -> 100k.
     uint32_t moves_per_step = 2;
     Smoothing smoothing = Smoothing::laplacian;
+    /// Work on the triangles sorted by their lowest vertex (put back in their slots at the end): the
+    /// passes over the vertices then read their rings' triangle data nearly in order (see
+    /// improve_mesh(); torus 1M -> 100k: the moves' CPU time -40%, the same output bytes on the
+    /// md5 cases). Off: the triangles as given.
+    bool sort_triangles = true;
     /// Crease vertices slide along their crease line (to the middle of their two crease neighbours)
     /// instead of being held; crease ends and junctions (corners) are held.
     bool slide_creases = true;
