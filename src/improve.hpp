@@ -67,8 +67,10 @@ struct ImproveOptions {
     Smoothing smoothing = Smoothing::laplacian;
     /// Work on the triangles sorted by their lowest vertex (put back in their slots at the end): the
     /// passes over the vertices then read their rings' triangle data nearly in order (see
-    /// improve_mesh(); torus 1M -> 100k: the moves' CPU time -40%, the same output bytes on the
-    /// md5 cases). Off: the triangles as given.
+    /// improve_mesh(); torus 1M -> 100k: the moves' CPU time -40%; whole command, perf samples in
+    /// Improver's code, 3 runs interleaved with a2ce6ac: torus 1M -> 100k 2261-2361 -> 1844-1862,
+    /// Dragon -> 20k 1062-1137 -> 480-804; the same output bytes on the seven shared cases at seeds
+    /// 0-2 but fandisk seed 1, where one vertex moved by 5e-18). Off: the triangles as given.
     bool sort_triangles = true;
     /// Crease vertices slide along their crease line (to the middle of their two crease neighbours)
     /// instead of being held; crease ends and junctions (corners) are held.
