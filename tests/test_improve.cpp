@@ -172,6 +172,51 @@ TEST(Improve, DeterministicAcrossThreads) {
     EXPECT_GT(after.mean_min_angle_deg, before.mean_min_angle_deg);
 }
 
+// sort_triangles: improve works on the triangles sorted by their lowest vertex and puts them back in
+// their slots. Triangles shuffled first (so the sort moves nearly all of them): without flips the
+// triangles come back exactly as given and the positions match the unsorted run to rounding; with
+// flips both runs keep the topology and reach the same quality.
+TEST(Improve, SortedTrianglesGoBackToTheirSlots) {
+    Mesh input = make_torus(20000, 0.35, 0.5, 3);
+    ClosestPointIndex index(input);
+    Mesh coarse = make_torus(1500, 0.35, 1.0, 9);
+    {
+        std::mt19937_64 rng(5);
+        const size_t nf = coarse.num_triangles();
+        std::vector<uint32_t> order(nf), shuffled(coarse.triangles.size());
+        for (size_t t = 0; t < nf; ++t) order[t] = uint32_t(t);
+        std::shuffle(order.begin(), order.end(), rng);
+        for (size_t t = 0; t < nf; ++t)
+            for (int k = 0; k < 3; ++k) shuffled[3 * t + k] = coarse.triangles[3 * size_t(order[t]) + k];
+        coarse.triangles = shuffled;
+    }
+    ImproveOptions sorted, unsorted;
+    unsorted.sort_triangles = false;
+    sorted.flip_passes = unsorted.flip_passes = 0;
+    Mesh a = coarse, b = coarse;
+    improve_mesh(a, index, sorted, 2);
+    improve_mesh(b, index, unsorted, 2);
+    EXPECT_EQ(a.triangles, coarse.triangles);
+    EXPECT_EQ(b.triangles, coarse.triangles);
+    ASSERT_EQ(a.positions.size(), b.positions.size());
+    double worst = 0;
+    for (size_t i = 0; i < a.positions.size(); ++i)
+        worst = std::max(worst, double(std::fabs(a.positions[i] - b.positions[i])));
+    EXPECT_LT(worst, 1e-5);
+    EXPECT_NE(a.positions, coarse.positions);  // it did smooth
+    sorted.flip_passes = unsorted.flip_passes = ImproveOptions{}.flip_passes;
+    Mesh c = coarse, d = coarse;
+    ImproveStats sc = improve_mesh(c, index, sorted, 2);
+    ImproveStats sd = improve_mesh(d, index, unsorted, 2);
+    EXPECT_GT(sc.flips, 0u);
+    EXPECT_GT(sd.flips, 0u);
+    const Check before = check(coarse), cc = check(c), cd = check(d);
+    EXPECT_TRUE(cc.manifold_oriented);
+    EXPECT_EQ(cc.euler, before.euler);
+    EXPECT_NEAR(cc.mean_min_angle_deg, cd.mean_min_angle_deg, 0.1);
+    EXPECT_GT(cc.mean_min_angle_deg, before.mean_min_angle_deg);
+}
+
 // Edges whose last rejection provably still holds are not judged again (flip_rejection_cache): the
 // same mesh as judging every edge at every flip sweep, with fewer judgements. On the jittered bad
 // sphere (many flips, large early moves), the torus, and an open sphere (boundary sliding).
