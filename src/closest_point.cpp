@@ -220,6 +220,19 @@ struct ClosestPointIndex::Impl {
 
 namespace {
 
+// Embree's query sphere for a search within `radius` of p: widened a little (relative and absolute
+// slack), since Embree culls boxes in float and a primitive at exactly the radius must still be seen.
+RTCPointQuery point_query(const double p[3], double radius, double abs_slack) {
+    RTCPointQuery query;
+    query.x = static_cast<float>(p[0]);
+    query.y = static_cast<float>(p[1]);
+    query.z = static_cast<float>(p[2]);
+    query.time = 0.f;
+    query.radius = std::isfinite(radius) ? static_cast<float>(radius * (1 + 1e-5) + abs_slack)
+                                         : std::numeric_limits<float>::infinity();
+    return query;
+}
+
 struct QueryState {
     const ClosestPointIndex::Impl* impl;
     double p[3];
@@ -592,12 +605,7 @@ void ClosestPointIndex::triangles_within(const double p[3], double radius, std::
     if (impl_->nf == 0 || !(radius >= 0) || !std::isfinite(radius)) return;
     const std::size_t first = out.size();
     GatherState q{impl_.get(), {p[0], p[1], p[2]}, radius * radius, &out};
-    RTCPointQuery query;
-    query.x = static_cast<float>(p[0]);
-    query.y = static_cast<float>(p[1]);
-    query.z = static_cast<float>(p[2]);
-    query.time = 0.f;
-    query.radius = static_cast<float>(radius * (1 + 1e-5) + impl_->abs_slack);
+    RTCPointQuery query = point_query(p, radius, impl_->abs_slack);
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(impl_->scene, &query, &ctx, gather_callback, &q);
@@ -626,13 +634,7 @@ ClosestPointIndex::HitD ClosestPointIndex::closest_within(const double p[3], dou
     if (impl_->nf == 0 || !(radius >= 0)) return hit;
     QueryState q{impl_.get(), {p[0], p[1], p[2]}, HUGE_VAL, {p[0], p[1], p[2]}, kInvalid};
     if (std::isfinite(radius)) q.best_d2 = radius * radius;
-    RTCPointQuery query;
-    query.x = static_cast<float>(p[0]);
-    query.y = static_cast<float>(p[1]);
-    query.z = static_cast<float>(p[2]);
-    query.time = 0.f;
-    query.radius = std::isfinite(radius) ? static_cast<float>(radius * (1 + 1e-5) + impl_->abs_slack)
-                                         : std::numeric_limits<float>::infinity();
+    RTCPointQuery query = point_query(p, radius, impl_->abs_slack);
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(impl_->scene, &query, &ctx, query_callback, &q);
@@ -763,13 +765,7 @@ ClosestPointIndex::HitD ClosestPointIndex::closest_on_boundary(const double p[3]
     if (!m.boundary_scene) return hit;
     BoundaryQuery q{&m, {p[0], p[1], p[2]}, HUGE_VAL, {p[0], p[1], p[2]}, kInvalid, kInvalid};
     if (std::isfinite(radius)) q.best_d2 = radius * radius;
-    RTCPointQuery query;
-    query.x = static_cast<float>(p[0]);
-    query.y = static_cast<float>(p[1]);
-    query.z = static_cast<float>(p[2]);
-    query.time = 0.f;
-    query.radius = std::isfinite(radius) ? static_cast<float>(radius * (1 + 1e-5) + m.abs_slack)
-                                         : std::numeric_limits<float>::infinity();
+    RTCPointQuery query = point_query(p, radius, m.abs_slack);
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(m.boundary_scene, &query, &ctx, boundary_callback, &q);
