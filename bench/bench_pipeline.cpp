@@ -5,7 +5,7 @@
 //
 // Usage: bench_pipeline MESHCVD_BINARY [--quick] [--json FILE] [--threads T]
 //   --quick: only the 1M torus and the Dragon (when ../shared exists); default adds 4M and 16M
-//   tori and the N sweep (1k, 10k, 100k on 1M triangles).
+//   tori, the N sweep (1k, 10k, 100k on 1M triangles) and the 1M torus with 200 holes -> 10k.
 
 #include <sys/resource.h>
 #include <sys/stat.h>
@@ -13,6 +13,8 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <array>
+#include <random>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -106,6 +108,36 @@ int main(int argc, char** argv) {
         }
         return p;
     };
+    // The 1M torus with 200 round holes of radius 0.04 (about a cluster wide at 10k) cut out: a scan's
+    // holes make every boundary stage run (rim placement, boundary projection, the repair's loop checks).
+    uint64_t holed_triangles = 0;
+    auto holed_torus = [&]() {
+        std::string p = dir + "/torus_1M_holes.ply";
+        std::fprintf(stderr, "generating irregular torus with holes, 1M triangles...\n");
+        const meshcvd::Mesh t = meshcvd::make_torus(1000000, 0.35, 0.8, 1);
+        std::mt19937_64 rng(1);
+        std::vector<std::array<float, 3>> centre(200);
+        for (auto& c : centre) {
+            const size_t v = rng() % t.num_vertices();
+            c = {t.positions[3 * v], t.positions[3 * v + 1], t.positions[3 * v + 2]};
+        }
+        meshcvd::Mesh m;
+        m.positions = t.positions;
+        for (size_t f = 0; f < t.num_triangles(); ++f) {
+            float g[3] = {0, 0, 0};
+            for (int i = 0; i < 3; ++i)
+                for (int k = 0; k < 3; ++k) g[k] += t.positions[3 * size_t(t.triangles[3 * f + i]) + k] / 3;
+            bool cut = false;
+            for (const auto& c : centre) {
+                const float dx = g[0] - c[0], dy = g[1] - c[1], dz = g[2] - c[2];
+                cut = cut || dx * dx + dy * dy + dz * dz < 0.04f * 0.04f;
+            }
+            if (!cut) m.triangles.insert(m.triangles.end(), &t.triangles[3 * f], &t.triangles[3 * f + 3]);
+        }
+        holed_triangles = m.num_triangles();
+        meshcvd::write_mesh(p, m);
+        return p;
+    };
     std::string t1 = torus(1000000, "1M");
     cases.push_back({"torus 1M -> 10k", t1, 10000, 1000000});
     std::string dragon = std::string(MESHCVD_SHARED_DIR) + "/meshes/dragon_vrip.ply";
@@ -117,6 +149,8 @@ int main(int argc, char** argv) {
     if (!quick) {
         cases.push_back({"torus 1M -> 1k", t1, 1000, 1000000});
         cases.push_back({"torus 1M -> 100k", t1, 100000, 1000000});
+        const std::string holed = holed_torus();
+        cases.push_back({"torus 1M, 200 holes -> 10k", holed, 10000, holed_triangles});
         cases.push_back({"torus 4M -> 40k", torus(4000000, "4M"), 40000, 4000000});
         cases.push_back({"torus 16M -> 100k", torus(16000000, "16M"), 100000, 16000000});
     }
