@@ -649,6 +649,14 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // -> 28.07; bunny_zipper -> 300 mean min 50.36 -> 50.41; igea, elephant, max_planck unchanged (bytes).
     if (options.flip_passes > 0 || options.smoothing_steps > 0)
         st.untangle_moves = untangle_mesh(out, index, UntangleOptions()).moves;
+    std::vector<Relocation> crease_relocations;
+    if (options.flip_passes > 0 || options.smoothing_steps > 0) {
+        ImproveOptions again;
+        again.flip_passes = std::min(options.flip_passes, 4u);
+        again.smoothing_steps = std::min(options.smoothing_steps, 4u);
+        again.slide_boundaries = true;
+        st.relocations += relocate_creases_and_clean(out, index, again, options.threads, &crease_relocations).relocations;
+    }
     const double seconds_improve = since(t);
 
     // relocate (issue #4, off by default): a vertex of valence 3-4 at a triangle still under
@@ -710,6 +718,8 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
                                    broken + " (try another N or --seed)");
     }
 
+    if (!crease_relocations.empty())
+        reassign_relocated_items(work, options.items, out, crease_relocations, dual.cluster_of_item);
     // The items of relocated vertices follow them (relocate.hpp: collapse target, nearer fan half).
     if (!relocations.empty())
         reassign_relocated_items(work, options.items, out, relocations, dual.cluster_of_item);

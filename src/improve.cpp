@@ -1929,6 +1929,8 @@ public:
         std::vector<uint32_t> vt_off0, vt0;
         build_vertex_triangles(m_, vt_off0, vt0);
         CornerTable ct(m_.triangles, nv, vt_off0, vt0);
+        if (opt_.held && opt_.held->size() == nv)
+            for (uint32_t v = 0; v < nv; ++v) ct.locked[v] |= (*opt_.held)[v] != 0 ? 1 : 0;
         // A flip moves opposite-less slots between the quad's corners but never adds or removes one.
         has_open_corners_ = std::find(ct.opp.begin(), ct.opp.end(), kInvalid) != ct.opp.end();
         drift_.assign(nv, 0.0);

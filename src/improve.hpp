@@ -167,6 +167,11 @@ struct ImproveOptions {
     /// at 45 the organic cases (max_planck, elephant) hold many false creases, min angle 14-23 degrees
     /// instead of 26-28, with the Hausdorff distance unchanged.
     double feature_angle_deg = 60.0;
+    /// Vertices the caller holds (per vertex, non-zero: held; null or another size: none): never moved,
+    /// and no edge at them flips, like the non-manifold ones. coarsen() frees only the neighbourhoods
+    /// of its crease relocations (relocate.hpp) for the clean-up after them, so that the rest of the
+    /// mesh (the Dragon's untangled tubes above all) keeps what the first clean-up made of it.
+    const std::vector<uint8_t>* held = nullptr;
 };
 
 struct ImproveStats {

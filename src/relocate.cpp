@@ -53,6 +53,15 @@ double min_angle_sine(V3 a, V3 b, V3 c) {
     return d > 0 ? twice_area / d : 0.0;
 }
 
+double tri_min_sine(const Mesh& m, uint32_t t) {
+    auto p = [&](uint32_t v) {
+        const float* q = &m.positions[3ull * v];
+        return V3{q[0], q[1], q[2]};
+    };
+    const uint32_t* T = &m.triangles[3ull * t];
+    return min_angle_sine(p(T[0]), p(T[1]), p(T[2]));
+}
+
 class Relocator {
 public:
     Relocator(Mesh& m, const ClosestPointIndex* index, const RelocateOptions& opt)
@@ -166,7 +175,135 @@ public:
         return st;
     }
 
+    // Crease relocations (relocate_crease_vertices()): a crease vertex whose fan has a side of only
+    // two triangles (two 90-degree corners at it: the row beside the crease has fewer vertices than
+    // the crease) is collapsed along the crease into one of its two crease neighbours, and re-inserted
+    // by splitting the nearest interior, non-crease fan of valence >= min_split_valence.
+    RelocateStats run_creases(std::vector<Relocation>* log) {
+        RelocateStats st;
+        const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
+        std::vector<uint32_t> remove, hubs;
+        std::vector<std::pair<double, uint32_t>> near;
+        for (uint32_t round = 0; round < opt_.max_crease_rounds; ++round) {
+            remove.clear();
+            hubs.clear();
+            // The scan reads each triangle's unit normal (zero: unreliable) from one pass; the
+            // loop below computes them afresh (its collapses and splits change triangles).
+            const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
+            tn_.resize(nf);
+            for (uint32_t t = 0; t < nf; ++t)
+                tn_[t] = m_.triangles[3 * t] == kInvalid || tri_sine(t) < kReliableSine ? V3{} : unit(tri_cross(t));
+            tn_valid_ = true;
+            for (uint32_t v = 0; v < nv; ++v) {
+                if (boundary_[v] || tc_[v] == 0) continue;
+                uint32_t e0, e1;
+                int s0, s1;
+                if (crease_sides(v, &e0, &e1, &s0, &s1)) {
+                    if (std::min(s0, s1) == 2 && (!opt_.keep || !(*opt_.keep)[v]) && held(v)) remove.push_back(v);
+                } else if (static_cast<int>(tc_[v]) >= opt_.min_split_valence) {
+                    hubs.push_back(v);
+                }
+            }
+            tn_valid_ = false;
+            if (remove.empty() || hubs.empty()) break;
+            ++epoch_;
+            uint64_t done = 0;
+            for (const uint32_t a : remove) {
+                if (in_use_[a] == epoch_ || tc_[a] == 0) continue;
+                uint32_t e0, e1;
+                int s0, s1;
+                if (!crease_sides(a, &e0, &e1, &s0, &s1) || std::min(s0, s1) != 2) continue;
+                // The neighbour to collapse into: one of the two crease neighbours (tried in turn);
+                // the collapse is kept only if that neighbour is then a crease vertex (two crease
+                // edges) with both sides at most 4 triangles (tested on the collapsed mesh).
+                const V3 pa = pos(a);
+                near.clear();
+                for (const uint32_t c : hubs)
+                    if (c != a && in_use_[c] != epoch_ && static_cast<int>(tc_[c]) >= opt_.min_split_valence)
+                        near.push_back({dot(pos(c) - pa, pos(c) - pa), c});
+                const size_t keep = std::min<size_t>(near.size(), 8);
+                std::partial_sort(near.begin(), near.begin() + keep, near.end());
+                // Collapsed once (into the first crease neighbour that passes), then re-inserted into
+                // the first of the nearest hubs whose split passes (split() changes nothing when it
+                // fails); undone if none does.
+                journal_.clear();
+                uint32_t b = kInvalid;
+                bool collapsed = false;
+                for (const uint32_t nb : {e0, e1}) {
+                    if (boundary_[nb] || in_use_[nb] == epoch_) continue;
+                    only_b_ = nb;
+                    collapsed = collapse(a, b);
+                    only_b_ = kInvalid;
+                    if (!collapsed) continue;
+                    uint32_t f0, f1;
+                    int t0, t1;
+                    if (crease_sides(b, &f0, &f1, &t0, &t1) && std::max(t0, t1) <= 4) break;
+                    undo();
+                    collapsed = false;
+                }
+                if (!collapsed) continue;
+                uint32_t c = kInvalid;
+                for (size_t i = 0; i < keep && c == kInvalid; ++i) {
+                    const uint32_t h = near[i].second;
+                    if (h == b || tc_[h] < 4 || held(h) || ring_held(h)) continue;
+                    if (split(h, a)) c = h;
+                    else ++st.refused;
+                }
+                if (c == kInvalid) {
+                    undo();
+                    continue;
+                }
+                for (const Entry& en : journal_) {
+                    if (en.kind != kT) continue;
+                    for (uint32_t j = 0; j < 3; ++j) {
+                        const uint32_t v = m_.triangles[3 * (en.index / 3) + j];
+                        if (v == kInvalid) continue;
+                        in_use_[v] = epoch_;
+                        held_cache_[v] = 0;
+                    }
+                }
+                in_use_[a] = in_use_[b] = in_use_[c] = epoch_;
+                journal_.clear();
+                if (log) log->push_back({a, b, c});
+                ++done;
+            }
+            st.relocations += done;
+            ++st.rounds;
+            if (done == 0) break;
+        }
+        return st;
+    }
+
 private:
+    // v's fan crossed by exactly two coarse crease edges (dihedral over the feature angle, between
+    // reliable triangles): their far vertices e0, e1 and the triangle counts of the two sides.
+    bool crease_sides(uint32_t v, uint32_t* e0, uint32_t* e1, int* s0, int* s1) {
+        ring_corners(v, scratch_cc_);
+        const size_t k = scratch_cc_.size();
+        int idx[3], n = 0;
+        for (size_t i = 0; i < k; ++i) {
+            const uint32_t t0 = scratch_cc_[(i + k - 1) % k] / 3, t1 = scratch_cc_[i] / 3;
+            bool bends;
+            if (tn_valid_) {
+                const V3 n0 = tn_[t0], n1 = tn_[t1];
+                bends = dot(n0, n0) > 0 && dot(n1, n1) > 0 && dot(n0, n1) < cos_feature_;
+            } else {
+                bends = tri_sine(t0) >= kReliableSine && tri_sine(t1) >= kReliableSine &&
+                        dot(unit(tri_cross(t0)), unit(tri_cross(t1))) < cos_feature_;
+            }
+            if (bends) {
+                if (n == 2) return false;
+                idx[n++] = static_cast<int>(i);
+            }
+        }
+        if (n != 2) return false;
+        *e0 = m_.triangles[nxt(scratch_cc_[idx[0]])];
+        *e1 = m_.triangles[nxt(scratch_cc_[idx[1]])];
+        *s0 = idx[1] - idx[0];
+        *s1 = static_cast<int>(k) - *s0;
+        return true;
+    }
+
     // --- state and journal ---------------------------------------------------------------------
     enum Kind : uint8_t { kT, kOpp, kVc, kTc, kPos };
     struct Entry {
@@ -351,6 +488,7 @@ private:
         for (uint32_t i = 0; i < k; ++i) {
             const uint32_t b = w[i], x = w[(i + 1) % k], y = w[(i + k - 1) % k];
             if (boundary_[b]) continue;
+            if (only_b_ != kInvalid && b != only_b_) continue;  // run_creases(): along the crease
             const int vb = static_cast<int>(tc_[b]) + static_cast<int>(k) - 4;
             if (vb < 3) continue;
             if (static_cast<int>(tc_[x]) + boundary_[x] - 1 < 3 || static_cast<int>(tc_[y]) + boundary_[y] - 1 < 3)
@@ -376,12 +514,19 @@ private:
             for (uint32_t j = 1; j + 1 < k && ok; ++j) {
                 const V3 q = pos(w[(i + j) % k]), r = pos(w[(i + j + 1) % k]);
                 const V3 n = cross(q - pb, r - pb);
-                if (norm(n) == 0 || dot(unit(n), fan) < thr) ok = false;
+                if (only_b_ != kInvalid) {
+                    // Along a crease (run_creases()) a's fan has two sides facing apart, so no one
+                    // fan normal bounds them: each triangle may turn by at most max_normal_change
+                    // from what it was.
+                    if (norm(n) == 0 || dot(unit(n), unit(tri_cross(cc[(i + j) % k] / 3))) < cos_change_) ok = false;
+                } else if (norm(n) == 0 || dot(unit(n), fan) < thr) {
+                    ok = false;
+                }
                 const double qd[3] = {q.x, q.y, q.z}, rd[3] = {r.x, r.y, r.z};
                 double out[3];
                 dist2 = std::min(dist2, closest_point_on_triangle(pad, pbd, qd, rd, out));
             }
-            const double tol = opt_.max_removed_distance * edge_sum / k;
+            const double tol = (only_b_ != kInvalid ? opt_.max_removed_distance_crease : opt_.max_removed_distance) * edge_sum / k;
             if (!ok || dist2 > tol * tol) continue;
             const int delta = energy_at(vb, 6) - energy_at(static_cast<int>(tc_[b]), 6) +
                               energy(x, tc_[x] - 1) - energy(x, tc_[x]) + energy(y, tc_[y] - 1) - energy(y, tc_[y]);
@@ -574,6 +719,9 @@ private:
     std::vector<uint32_t> split_failed_;
     uint32_t epoch_ = 0;
     uint32_t free_[2] = {kInvalid, kInvalid};
+    uint32_t only_b_ = kInvalid;
+    std::vector<V3> tn_;     // run_creases(): unit triangle normals of the round's scan (zero: unreliable)
+    bool tn_valid_ = false;  // crease_sides() reads tn_ (during the scan only)  // collapse(): the one neighbour allowed (kInvalid: any)
     std::vector<Entry> journal_;
     Relocation last_{kInvalid, kInvalid, kInvalid};
     std::vector<uint32_t> ring_cc_, col_cc_, col_w_, spl_cc_, spl_w_, scratch_cc_, scratch_tris_, touched_;
@@ -634,6 +782,115 @@ RelocateStats relocate_vertices(Mesh& coarse, const ClosestPointIndex* input_ind
         st.relocations = 0;
     }
     return st;
+}
+
+RelocateStats relocate_crease_vertices(Mesh& coarse, const ClosestPointIndex* input_index,
+                                      const RelocateOptions& opt, std::vector<Relocation>* log) {
+    RelocateStats st;
+    Relocator r(coarse, input_index, opt);
+    const Topology before = check_topology(coarse);
+    if (!r.init(before)) return st;
+    r.prepare_epochs();
+    const Mesh backup = coarse;
+    const size_t log_size = log ? log->size() : 0;
+    st = r.run_creases(log);
+    if (st.relocations == 0) return st;
+    if (!same_topology(before, check_topology(coarse))) {
+        coarse = backup;
+        if (log) log->resize(log_size);
+        st.rolled_back = true;
+        st.relocations = 0;
+    }
+    return st;
+}
+
+RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& input_index,
+                                         const ImproveOptions& clean, int threads,
+                                         std::vector<Relocation>* log) {
+    const uint32_t nv = static_cast<uint32_t>(coarse.num_vertices());
+    const uint32_t nf = static_cast<uint32_t>(coarse.num_triangles());
+    auto smallest = [&](const Mesh& m) {
+        double s = 2.0;
+        for (uint32_t t = 0; t < nf; ++t) s = std::min(s, tri_min_sine(m, t));
+        return s;
+    };
+    const Mesh before = coarse;
+    const double floor = smallest(before);
+    std::vector<uint8_t> keep(nv, 0), held;
+    std::vector<uint32_t> owner(nv), local(nv), sub_v, sub_t;
+    RelocateOptions ropt;
+    ropt.keep = &keep;
+    std::vector<Relocation> done;
+    for (int attempt = 0; attempt < 3; ++attempt) {
+        if (attempt > 0) coarse = before;
+        done.clear();
+        RelocateStats st = relocate_crease_vertices(coarse, &input_index, ropt, &done);
+        if (st.relocations == 0) break;
+        // The neighbourhoods: each relocation's vertices, then two rings, each vertex owned by the
+        // first relocation that reaches it (sweeps over the triangles: deterministic).
+        std::fill(owner.begin(), owner.end(), kInvalid);
+        for (uint32_t i = 0; i < done.size(); ++i)
+            for (uint32_t v : {done[i].vertex, done[i].collapsed_into, done[i].split_from})
+                owner[v] = std::min(owner[v], i);
+        for (int ring = 0; ring < 2; ++ring) {
+            std::vector<uint32_t> next = owner;
+            for (uint32_t t = 0; t < nf; ++t) {
+                const uint32_t* tv = &coarse.triangles[3 * std::size_t(t)];
+                const uint32_t o = std::min(owner[tv[0]], std::min(owner[tv[1]], owner[tv[2]]));
+                if (o == kInvalid) continue;
+                for (int k = 0; k < 3; ++k) next[tv[k]] = std::min(next[tv[k]], o);
+            }
+            owner.swap(next);
+        }
+        // The clean-up runs on the sub-mesh of the triangles at a freed vertex (their other vertices
+        // held), so it costs what the neighbourhoods hold, not the whole mesh (on the whole Dragon ->
+        // 20000 it cost 0.25 s, improve's set-up over all vertices, for 32 relocations). The same
+        // moves and flips: a freed vertex's fan is all in it, and a flip needs four free vertices
+        // (whose edges are all in it too).
+        std::fill(local.begin(), local.end(), kInvalid);
+        sub_v.clear(), sub_t.clear();
+        for (uint32_t t = 0; t < nf; ++t) {
+            const uint32_t* tv = &coarse.triangles[3 * std::size_t(t)];
+            if (owner[tv[0]] == kInvalid && owner[tv[1]] == kInvalid && owner[tv[2]] == kInvalid) continue;
+            sub_t.push_back(t);
+            for (int k = 0; k < 3; ++k)
+                if (local[tv[k]] == kInvalid) local[tv[k]] = static_cast<uint32_t>(sub_v.size()), sub_v.push_back(tv[k]);
+        }
+        Mesh sub;
+        sub.positions.resize(3 * sub_v.size());
+        held.assign(sub_v.size(), 0);
+        for (std::size_t i = 0; i < sub_v.size(); ++i) {
+            for (int k = 0; k < 3; ++k) sub.positions[3 * i + k] = coarse.positions[3 * std::size_t(sub_v[i]) + k];
+            held[i] = owner[sub_v[i]] == kInvalid ? 1 : 0;
+        }
+        sub.triangles.resize(3 * sub_t.size());
+        for (std::size_t i = 0; i < sub_t.size(); ++i)
+            for (int k = 0; k < 3; ++k) sub.triangles[3 * i + k] = local[coarse.triangles[3 * std::size_t(sub_t[i]) + k]];
+        ImproveOptions io = clean;
+        io.held = &held;
+        improve_mesh(sub, input_index, io, threads);
+        for (std::size_t i = 0; i < sub_v.size(); ++i)
+            for (int k = 0; k < 3; ++k) coarse.positions[3 * std::size_t(sub_v[i]) + k] = sub.positions[3 * i + k];
+        for (std::size_t i = 0; i < sub_t.size(); ++i)
+            for (int k = 0; k < 3; ++k) coarse.triangles[3 * std::size_t(sub_t[i]) + k] = sub_v[sub.triangles[3 * i + k]];
+        // Triangles now under the smallest angle of before: their relocations are left out.
+        bool worse = false, excluded = false;
+        for (uint32_t t = 0; t < nf; ++t) {
+            if (!(tri_min_sine(coarse, t) < floor)) continue;
+            worse = true;
+            for (int k = 0; k < 3; ++k) {
+                const uint32_t o = owner[coarse.triangles[3 * std::size_t(t) + k]];
+                if (o != kInvalid && !keep[done[o].vertex]) keep[done[o].vertex] = 1, excluded = true;
+            }
+        }
+        if (!worse) {
+            if (log) log->insert(log->end(), done.begin(), done.end());
+            return st;
+        }
+        if (!excluded) break;
+    }
+    coarse = before;
+    return RelocateStats();
 }
 
 void reassign_relocated_items(const Mesh& items_mesh, ItemKind items, const Mesh& coarse,

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "closest_point.hpp"
+#include "improve.hpp"
 #include "meshcvd/cluster.hpp"
 #include "meshcvd/mesh.hpp"
 
@@ -19,6 +20,9 @@ namespace meshcvd {
 struct RelocateOptions {
     /// Rounds of relocations (each round picks disjoint neighbourhoods; later rounds see the result).
     uint32_t max_rounds = 8;
+    /// The same for relocate_crease_vertices(): fandisk -> 2000 relocates 61 + 11 + 0, Dragon ->
+    /// 20000 21 + 2 + 1 + 0 (each round's scan of every fan costs about 5 ms there).
+    uint32_t max_crease_rounds = 2;
     /// Interior vertices of at most this valence may be removed.
     int max_remove_valence = 4;
     /// Interior vertices of at least this valence may be split.
@@ -32,6 +36,11 @@ struct RelocateOptions {
     /// A vertex is removed only if it is within this share of its mean edge length of the fan that
     /// replaces it (what the collapse takes off the surface: a needle's tip stays).
     double max_removed_distance = 0.2;
+    /// The same for a crease vertex collapsed along its crease (relocate_crease_vertices()), where the
+    /// collapse cuts the crease's chord: elephant_pmp -> 2000 at seed 1 (its thin parts' rims count as
+    /// creases) with 0.2: Hausdorff 0.673% -> 0.884%; 0.15: 0.685%; 0.1: 0.679% but fandisk -> 2000
+    /// min angle 33.84 -> 33.83 (seed 0), 35.06 -> 31.78 (seed 2).
+    double max_removed_distance_crease = 0.15;
     /// A fan is split only if each of its triangles' normals is within acos(this) of the fan's mean
     /// normal: the hubs where the dual closed a small handle are not surface discs.
     double min_split_flatness = 0.5;
@@ -41,6 +50,8 @@ struct RelocateOptions {
     bool hold_ring = true;
     /// Use the input's normals in the crease test (else only the coarse mesh's dihedral angles).
     bool input_creases = true;
+    /// relocate_crease_vertices(): vertices never removed (per vertex, non-zero; null: none).
+    const std::vector<uint8_t>* keep = nullptr;
 };
 
 /// One relocation: `vertex` was collapsed into `collapsed_into`, then re-inserted by splitting the fan
@@ -63,6 +74,23 @@ struct RelocateStats {
 /// Appends the relocations done, in order, to `log` if given.
 RelocateStats relocate_vertices(Mesh& coarse, const ClosestPointIndex* input_index, const RelocateOptions& opt,
                                 std::vector<Relocation>* log = nullptr);
+
+/// Crease relocations: a crease vertex (two coarse crease edges, held() by the crease tests) whose
+/// fan has a side of two triangles is collapsed along the crease into a crease neighbour and re-inserted
+/// by splitting the nearest interior non-crease fan of valence >= opt.min_split_valence. N and topology
+/// kept (checked, rolled back otherwise). Serial, deterministic. Appends to `log` as relocate_vertices().
+RelocateStats relocate_crease_vertices(Mesh& coarse, const ClosestPointIndex* input_index,
+                                      const RelocateOptions& opt, std::vector<Relocation>* log = nullptr);
+
+/// relocate_crease_vertices() and a clean-up (improve_mesh() with `clean`) of the relocations'
+/// neighbourhoods only (the vertices within two rings of each relocation's three vertices; the rest is
+/// held), so that what the first clean-up made of the rest stays. No triangle may end with a smaller
+/// angle than the mesh's smallest before: the relocations whose neighbourhoods hold such a triangle are
+/// left out and the rest done again from the start (at most three times; then nothing is changed).
+/// Returns the relocations kept (appended to `log`).
+RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& input_index,
+                                         const ImproveOptions& clean, int threads,
+                                         std::vector<Relocation>* log);
 
 /// Keeps cluster_of_item meaningful after relocations (`log` in order): for each relocation, the items
 /// of `vertex` go to `collapsed_into` (its collapse target took its triangles), then the items of
