@@ -7,6 +7,8 @@
 
 #include "relocate.hpp"
 
+#include "adjacency.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -784,11 +786,14 @@ RelocateStats relocate_vertices(Mesh& coarse, const ClosestPointIndex* input_ind
     return st;
 }
 
-RelocateStats relocate_crease_vertices(Mesh& coarse, const ClosestPointIndex* input_index,
-                                      const RelocateOptions& opt, std::vector<Relocation>* log) {
+namespace {
+
+// relocate_crease_vertices() given the topology of `coarse` (check_topology(): 43M instructions at
+// the Dragon's 20 000 vertices, asked once for all of relocate_creases_and_clean()'s attempts).
+RelocateStats relocate_creases(Mesh& coarse, const Topology& before, const ClosestPointIndex* input_index,
+                               const RelocateOptions& opt, std::vector<Relocation>* log) {
     RelocateStats st;
     Relocator r(coarse, input_index, opt);
-    const Topology before = check_topology(coarse);
     if (!r.init(before)) return st;
     r.prepare_epochs();
     const Mesh backup = coarse;
@@ -804,6 +809,74 @@ RelocateStats relocate_crease_vertices(Mesh& coarse, const ClosestPointIndex* in
     return st;
 }
 
+// run_creases()'s candidates counted before the corner table and the topology check are paid: a
+// vertex whose fan two coarse crease edges v-w1, v-w2 cross (as in crease_sides()) with a side of two
+// triangles, (v, w1, u) and (v, u, w2) for some u. Boundary vertices are left out.
+uint32_t count_two_sided_crease_fans(const Mesh& m, double cos_feature) {
+    const uint32_t nv = static_cast<uint32_t>(m.num_vertices());
+    const uint32_t nf = static_cast<uint32_t>(m.num_triangles());
+    std::vector<uint32_t> off, vt;
+    build_vertex_triangles(m, off, vt);
+    auto p = [&](uint32_t v) {
+        const float* q = &m.positions[3ull * v];
+        return V3{q[0], q[1], q[2]};
+    };
+    std::vector<V3> tn(nf);
+    for (uint32_t t = 0; t < nf; ++t) {
+        const uint32_t* T = &m.triangles[3ull * t];
+        const V3 a = p(T[0]), b = p(T[1]), c = p(T[2]);
+        tn[t] = min_angle_sine(a, b, c) < kReliableSine ? V3{} : unit(cross(b - a, c - a));
+    }
+    auto has = [&](uint32_t t, uint32_t w) {
+        const uint32_t* T = &m.triangles[3ull * t];
+        return T[0] == w || T[1] == w || T[2] == w;
+    };
+    uint32_t count = 0;
+    for (uint32_t v = 0; v < nv; ++v) {
+        uint32_t bend[2], nb = 0;
+        bool open = false;
+        for (uint32_t i = off[v]; i < off[v + 1] && !open && nb <= 2; ++i) {
+            const uint32_t t = vt[i];
+            for (int k = 0; k < 3; ++k) {
+                const uint32_t w = m.triangles[3ull * t + k];
+                if (w == v) continue;
+                uint32_t other = kInvalid, n = 0;
+                for (uint32_t j = off[v]; j < off[v + 1]; ++j)
+                    if (vt[j] != t && has(vt[j], w)) other = vt[j], ++n;
+                if (n != 1) {
+                    open = true;
+                    break;
+                }
+                if (other < t) continue;  // each edge once
+                const V3 n0 = tn[t], n1 = tn[other];
+                if (dot(n0, n0) > 0 && dot(n1, n1) > 0 && dot(n0, n1) < cos_feature) {
+                    if (nb < 2) bend[nb] = w;
+                    ++nb;
+                }
+            }
+        }
+        if (open || nb != 2) continue;
+        // u: the third vertex of a triangle (v, w1, u) that also sits in a triangle with w2.
+        bool two = false;
+        for (uint32_t i = off[v]; i < off[v + 1] && !two; ++i) {
+            const uint32_t t = vt[i];
+            if (!has(t, bend[0]) || has(t, bend[1])) continue;
+            const uint32_t* T = &m.triangles[3ull * t];
+            const uint32_t u = T[0] != v && T[0] != bend[0] ? T[0] : T[1] != v && T[1] != bend[0] ? T[1] : T[2];
+            for (uint32_t j = off[v]; j < off[v + 1] && !two; ++j) two = vt[j] != t && has(vt[j], u) && has(vt[j], bend[1]);
+        }
+        count += two ? 1 : 0;
+    }
+    return count;
+}
+
+}  // namespace
+
+RelocateStats relocate_crease_vertices(Mesh& coarse, const ClosestPointIndex* input_index,
+                                      const RelocateOptions& opt, std::vector<Relocation>* log) {
+    return relocate_creases(coarse, check_topology(coarse), input_index, opt, log);
+}
+
 RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& input_index,
                                          const ImproveOptions& clean, int threads,
                                          std::vector<Relocation>* log) {
@@ -814,17 +887,22 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
         for (uint32_t t = 0; t < nf; ++t) s = std::min(s, tri_min_sine(m, t));
         return s;
     };
+    RelocateOptions ropt;
+    {
+        const uint32_t n = count_two_sided_crease_fans(coarse, std::cos(ropt.feature_angle_deg * kPi / 180.0));
+        if (n == 0 || n < ropt.min_crease_share * nv) return RelocateStats();
+    }
     const Mesh before = coarse;
     const double floor = smallest(before);
+    const Topology topology = check_topology(coarse);
     std::vector<uint8_t> keep(nv, 0), held;
     std::vector<uint32_t> owner(nv), local(nv), sub_v, sub_t;
-    RelocateOptions ropt;
     ropt.keep = &keep;
     std::vector<Relocation> done;
     for (int attempt = 0; attempt < 3; ++attempt) {
         if (attempt > 0) coarse = before;
         done.clear();
-        RelocateStats st = relocate_crease_vertices(coarse, &input_index, ropt, &done);
+        RelocateStats st = relocate_creases(coarse, topology, &input_index, ropt, &done);
         if (st.relocations == 0) break;
         // The neighbourhoods: each relocation's vertices, then two rings, each vertex owned by the
         // first relocation that reaches it (sweeps over the triangles: deterministic).

@@ -50,6 +50,11 @@ struct RelocateOptions {
     bool hold_ring = true;
     /// Use the input's normals in the crease test (else only the coarse mesh's dihedral angles).
     bool input_creases = true;
+    /// relocate_creases_and_clean() does nothing unless at least this share of the vertices are
+    /// candidates (crease fans with a two-triangle side): where they are few, the relocations move no
+    /// figure and the stage's fixed costs stay (Dragon -> 20000: 142 of 20 000, mean and smallest
+    /// angle unchanged, +240M instructions; fandisk -> 2000: 125 of 2000, elephant -> 2000: 68).
+    double min_crease_share = 0.01;
     /// relocate_crease_vertices(): vertices never removed (per vertex, non-zero; null: none).
     const std::vector<uint8_t>* keep = nullptr;
 };

@@ -11,6 +11,7 @@
 #include "meshcvd/coarsen.hpp"
 #include "meshcvd/generate.hpp"
 #include "meshcvd/quality.hpp"
+#include "improve.hpp"
 #include "relocate.hpp"
 
 using namespace meshcvd;
@@ -279,4 +280,143 @@ TEST(Relocate, CoarsenWithRelocationKeepsThePromise) {
         ++count[c];
     }
     EXPECT_EQ(std::count(count.begin(), count.end(), 0u), 0);
+}
+
+namespace {
+
+// A roof: two planes z = -|y| meeting at a 90-degree ridge (y = 0), rows y = -4 .. 4 of points on
+// x in [0, 8], 9 per row except row y = 1 with 8 (so the ridge has more vertices than the row beside
+// it, as at fandisk's creases: some ridge vertex has only two triangles on that side), rows zipped
+// together. `ridge` gets the ridge row's vertices.
+Mesh make_roof(std::vector<uint32_t>* ridge) {
+    Mesh m;
+    std::vector<std::vector<uint32_t>> rows;
+    std::vector<std::vector<double>> xs;
+    for (int y = -4; y <= 4; ++y) {
+        const int n = y == 1 ? 8 : 9;
+        rows.emplace_back();
+        xs.emplace_back();
+        for (int i = 0; i < n; ++i) {
+            const double x = 8.0 * i / (n - 1);
+            rows.back().push_back(static_cast<uint32_t>(m.num_vertices()));
+            xs.back().push_back(x);
+            for (double c : {x, double(y), -std::fabs(double(y))}) m.positions.push_back(float(c));
+        }
+    }
+    *ridge = rows[4];
+    for (size_t r = 0; r + 1 < rows.size(); ++r) {
+        const std::vector<uint32_t>&a = rows[r], &b = rows[r + 1];
+        size_t i = 0, j = 0;
+        while (i + 1 < a.size() || j + 1 < b.size()) {
+            const bool step_a = j + 1 == b.size() || (i + 1 < a.size() && xs[r][i + 1] <= xs[r + 1][j + 1]);
+            for (uint32_t v : step_a ? std::vector<uint32_t>{a[i], a[i + 1], b[j]}
+                                     : std::vector<uint32_t>{a[i], b[j + 1], b[j]})
+                m.triangles.push_back(v);
+            (step_a ? i : j)++;
+        }
+    }
+    // Every normal up (+z).
+    for (size_t t = 0; t < m.num_triangles(); ++t) {
+        double n[3], c[3];
+        cross_of(m, t, n, c);
+        if (n[2] < 0) std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
+    }
+    return m;
+}
+
+// Triangles of ridge vertex v on the side y > 0 (their centroid's y).
+int side_count(const Mesh& m, uint32_t v) {
+    int n = 0;
+    for (size_t t = 0; t < m.num_triangles(); ++t) {
+        double nn[3], c[3];
+        cross_of(m, t, nn, c);
+        for (int k = 0; k < 3; ++k) n += m.triangles[3 * t + k] == v && c[1] > 0 ? 1 : 0;
+    }
+    return n;
+}
+
+}  // namespace
+
+// A ridge vertex with two triangles on one side (two 90-degree corners) is collapsed along the ridge
+// and re-inserted at an interior fan of valence 7 away from the ridge: N and topology kept, every
+// remaining ridge vertex still on the ridge, fewer two-triangle sides.
+TEST(Relocate, CreaseVertexWithTwoTriangleSideMovesOffTheCrease) {
+    std::vector<uint32_t> ridge;
+    Mesh m = make_roof(&ridge);
+    // A fan of valence 7 two rows away from the ridge (y = -2), where a split may go.
+    insert_valence3(m, 2 * 8 * 1 + 6, [](double*) {});
+    const Topology before = check_topology(m);
+    ASSERT_TRUE(before.manifold && before.oriented);
+    auto two_sided = [&](const Mesh& mesh) {
+        int n = 0;
+        for (size_t i = 1; i + 1 < ridge.size(); ++i) n += side_count(mesh, ridge[i]) == 2 ? 1 : 0;
+        return n;
+    };
+    const int two_before = two_sided(m);
+    ASSERT_GE(two_before, 1);
+    std::vector<Relocation> log;
+    const RelocateStats st = relocate_crease_vertices(m, nullptr, RelocateOptions(), &log);
+    EXPECT_FALSE(st.rolled_back);
+    ASSERT_GE(st.relocations, 1u);
+    ASSERT_EQ(log.size(), st.relocations);
+    expect_same_topology(before, check_topology(m));
+    std::vector<uint32_t> moved;
+    for (const Relocation& r : log) moved.push_back(r.vertex);
+    for (uint32_t v : ridge) {
+        if (std::find(moved.begin(), moved.end(), v) != moved.end()) {
+            EXPECT_GT(std::fabs(m.positions[3 * v + 1]), 0.5f) << v;  // now off the ridge
+            continue;
+        }
+        EXPECT_EQ(m.positions[3 * v + 1], 0.f) << v;
+        EXPECT_EQ(m.positions[3 * v + 2], 0.f) << v;
+    }
+    std::vector<uint32_t> kept;
+    for (uint32_t v : ridge)
+        if (std::find(moved.begin(), moved.end(), v) == moved.end()) kept.push_back(v);
+    ridge = kept;
+    EXPECT_LT(two_sided(m), two_before);
+}
+
+// The clean-up after the crease relocations: the smallest angle never ends below the one before,
+// the vertices away from the relocations do not move, and the ridge's fans gain in smallest angles.
+TEST(Relocate, CreaseRelocationCleanUpIsLocalAndNoWorse) {
+    std::vector<uint32_t> ridge;
+    Mesh m = make_roof(&ridge);
+    insert_valence3(m, 2 * 8 * 1 + 6, [](double*) {});
+    const Mesh surface = m;  // the input: the roof itself
+    ClosestPointIndex index(surface);
+    // Row y = 3 (three rings from the ridge and from the fan) pushed along x: a clean-up of the whole
+    // mesh moves it back.
+    for (uint32_t v = 0; v < m.num_vertices(); ++v)
+        if (m.positions[3 * v + 1] == 3.f && m.positions[3 * v] > 0.5f && m.positions[3 * v] < 7.5f)
+            m.positions[3 * v] += 0.3f;
+    const Mesh start = m;
+    ImproveOptions io;
+    io.flip_passes = 4;
+    io.smoothing_steps = 4;
+    io.slide_boundaries = true;  // as coarsen() runs it: the sub-mesh's rim must still be held
+    {
+        Mesh whole = m;
+        improve_mesh(whole, index, io, 1);
+        EXPECT_NE(whole.positions, start.positions);
+        bool row_moved = false;
+        for (uint32_t v = 0; v < m.num_vertices(); ++v)
+            row_moved |= start.positions[3 * v + 1] == 3.f && whole.positions[3 * v] != start.positions[3 * v];
+        ASSERT_TRUE(row_moved);
+    }
+    const double min_before = measure_quality(m).min_angle_deg;
+    std::vector<Relocation> log;
+    const RelocateStats st = relocate_creases_and_clean(m, index, io, 1, &log);
+    ASSERT_GE(st.relocations, 1u);
+    EXPECT_GE(measure_quality(m).min_angle_deg, min_before - 1e-9);
+    // Rows y >= 3, more than two rings from every relocation, did not move.
+    for (uint32_t v = 0; v < m.num_vertices(); ++v) {
+        if (start.positions[3 * v + 1] < 2.5f) continue;
+        for (int k = 0; k < 3; ++k) EXPECT_EQ(m.positions[3 * v + k], start.positions[3 * v + k]) << v;
+    }
+    Mesh again = start;
+    std::vector<Relocation> log2;
+    relocate_creases_and_clean(again, index, io, 2, &log2);
+    EXPECT_EQ(again.positions, m.positions);
+    EXPECT_EQ(again.triangles, m.triangles);
 }
