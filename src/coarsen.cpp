@@ -649,6 +649,17 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // -> 28.07; bunny_zipper -> 300 mean min 50.36 -> 50.41; igea, elephant, max_planck unchanged (bytes).
     if (options.flip_passes > 0 || options.smoothing_steps > 0)
         st.untangle_moves = untangle_mesh(out, index, UntangleOptions()).moves;
+    // Crease relocations (issue #4): clusters straddling a crease put about 1.27 times as many vertices
+    // on it as a row of the same spacing beside it has (fandisk -> 2000: crease edges 0.162 long
+    // against 0.190), so some crease vertices keep a side of two triangles (two 90-degree corners) that
+    // no flip or smoothing can fix. Such a vertex is collapsed along the crease and re-inserted at the
+    // nearest fan of valence >= 7, then only those neighbourhoods are cleaned up again, never below
+    // the mesh's smallest angle (relocate.hpp). Measured (seed 0, min angle / mean min angle / Q avg /
+    // Hausdorff %): fandisk -> 2000 31.87 -> 33.84 / 51.39 -> 52.23 / .896 -> .909 / .965 -> .956
+    // (seed 1: 30.51 -> 30.85 / 51.40 -> 51.95 / .896 -> .906 / 1.027 =; seed 2: 31.78 -> 35.04 /
+    // 51.64 -> 52.28 / .900 -> .911 / 1.039 -> 1.019); elephant -> 2000 35.04 -> 35.13 / 52.40 ->
+    // 52.46 / .911 -> .912 / .766 -> .764 (seed 1 mean 52.41 -> 52.51, seed 2 52.27 =); the other five
+    // shared cases byte-identical (too few candidates: RelocateOptions::min_crease_share).
     std::vector<Relocation> crease_relocations;
     if (options.flip_passes > 0 || options.smoothing_steps > 0) {
         ImproveOptions again;
