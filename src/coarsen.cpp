@@ -649,9 +649,8 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // -> 28.07; bunny_zipper -> 300 mean min 50.36 -> 50.41; igea, elephant, max_planck unchanged (bytes).
     if (options.flip_passes > 0 || options.smoothing_steps > 0)
         st.untangle_moves = untangle_mesh(out, index, UntangleOptions()).moves;
-    // Crease relocations (issue #4): clusters straddling a crease put about 1.27 times as many vertices
-    // on it as a row of the same spacing beside it has (fandisk -> 2000: crease edges 0.162 long
-    // against 0.190), so some crease vertices keep a side of two triangles (two 90-degree corners) that
+    // Crease relocations (issue #4): the clusters straddling a crease put more vertices on it than a
+    // row beside it has (fandisk -> 2000: crease edges 0.162 long against 0.190 elsewhere), so some crease vertices keep a side of two triangles (two 90-degree corners) that
     // no flip or smoothing can fix. Such a vertex is collapsed along the crease and re-inserted at the
     // nearest fan of valence >= 7, then only those neighbourhoods are cleaned up again, never below
     // the mesh's smallest angle (relocate.hpp). Measured (seed 0, min angle / mean min angle / Q avg /
