@@ -654,7 +654,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // no flip or smoothing can fix. Such a vertex is collapsed along the crease and re-inserted at the
     // nearest fan of valence >= 7, then only those neighbourhoods are cleaned up again, never below
     // the mesh's smallest angle (relocate.hpp). Measured (seed 0, min angle / mean min angle / Q avg /
-    // Hausdorff %): fandisk -> 2000 31.87 -> 33.84 / 51.39 -> 52.23 / .896 -> .909 / .965 -> .956
+    // Hausdorff %): fandisk -> 2000 31.87 -> 35.30 / 51.39 -> 52.22 / .896 -> .909 / .965 -> .956
     // (seed 1: 30.51 -> 30.85 / 51.40 -> 51.95 / .896 -> .906 / 1.027 =; seed 2: 31.78 -> 35.04 /
     // 51.64 -> 52.28 / .900 -> .911 / 1.039 -> 1.019); elephant -> 2000 35.04 -> 35.13 / 52.40 ->
     // 52.46 / .911 -> .912 / .766 -> .764 (seed 1 mean 52.41 -> 52.51, seed 2 52.27 =); the other five

@@ -895,6 +895,17 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
     const Mesh before = coarse;
     const double floor = smallest(before);
     const Topology topology = check_topology(coarse);
+    double mean_edge = 0;
+    for (uint32_t t = 0; t < nf; ++t)
+        for (int k = 0; k < 3; ++k) {
+            const float* p = &coarse.positions[3 * std::size_t(coarse.triangles[3 * std::size_t(t) + k])];
+            const float* q = &coarse.positions[3 * std::size_t(coarse.triangles[3 * std::size_t(t) + (k + 1) % 3])];
+            mean_edge += std::sqrt(double(p[0] - q[0]) * (p[0] - q[0]) + double(p[1] - q[1]) * (p[1] - q[1]) +
+                                   double(p[2] - q[2]) * (p[2] - q[2]));
+        }
+    mean_edge /= 3.0 * std::max(nf, 1u);
+    std::vector<uint32_t> soff, svt;  // the sub-mesh's vertex -> triangle lists
+    const double opt_cover = ropt.max_removed_distance_crease;
     std::vector<uint8_t> keep(nv, 0), held;
     std::vector<uint32_t> owner(nv), local(nv), sub_v, sub_t;
     ropt.keep = &keep;
@@ -916,7 +927,8 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
                 const uint32_t* tv = &coarse.triangles[3 * std::size_t(t)];
                 const uint32_t o = std::min(owner[tv[0]], std::min(owner[tv[1]], owner[tv[2]]));
                 if (o == kInvalid) continue;
-                for (int k = 0; k < 3; ++k) next[tv[k]] = std::min(next[tv[k]], o);
+                for (int k = 0; k < 3; ++k)
+                    if (owner[tv[k]] == kInvalid) next[tv[k]] = std::min(next[tv[k]], o);
             }
             owner.swap(next);
         }
@@ -961,6 +973,46 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
                 if (o != kInvalid && !keep[done[o].vertex]) keep[done[o].vertex] = 1, excluded = true;
             }
         }
+        // The input where a removed vertex was stays covered: within max_removed_distance_crease
+        // mean edges of the triangles at its collapse target or that target's ring, after the
+        // clean-up (the collapse's own test sees the mesh before the clean-up slides the crease
+        // along). Measured: fandisk -> 2000 min angle 33.84 -> 35.30 (mean min 52.23 -> 52.22, one
+        // relocation left out), seeds 1 and 2 and elephant unchanged. Not what raises the Hausdorff
+        // distance of bunny_pmp_closed -> 2000 (0.757% -> 0.997%) or horse -> 2000 (1.304% -> 1.486%):
+        // the same with this test, and testing every freed vertex's old place too left fandisk's
+        // relocations all out.
+        const double cover = opt_cover * mean_edge;
+        build_vertex_triangles(sub, soff, svt);
+        // Whether the input point nearest to where v was (the first clean-up's untangle can leave a
+        // vertex a quarter of an edge off the input) is within `cover` of the triangles at local
+        // vertex `at` or at its ring.
+        auto covered = [&](uint32_t v, uint32_t at) {
+            const double p[3] = {before.positions[3 * std::size_t(v)], before.positions[3 * std::size_t(v) + 1],
+                                 before.positions[3 * std::size_t(v) + 2]};
+            const ClosestPointIndex::HitD h = input_index.closest_within(p, mean_edge);
+            if (h.triangle == kInvalid) return true;  // not on or near the input: nothing to cover
+            auto near_fan = [&](uint32_t u) {
+                for (uint32_t j = soff[u]; j < soff[u + 1]; ++j) {
+                    const uint32_t* tv = &sub.triangles[3 * std::size_t(svt[j])];
+                    double c[3][3], out[3];
+                    for (int k = 0; k < 3; ++k)
+                        for (int d = 0; d < 3; ++d) c[k][d] = sub.positions[3 * std::size_t(tv[k]) + d];
+                    if (closest_point_on_triangle(h.point, c[0], c[1], c[2], out) <= cover * cover) return true;
+                }
+                return false;
+            };
+            if (near_fan(at)) return true;
+            for (uint32_t j = soff[at]; j < soff[at + 1]; ++j)
+                for (int k = 0; k < 3; ++k)
+                    if (near_fan(sub.triangles[3 * std::size_t(svt[j]) + k])) return true;
+            return false;
+        };
+        auto exclude = [&](uint32_t o) {
+            worse = true;
+            if (!keep[done[o].vertex]) keep[done[o].vertex] = 1, excluded = true;
+        };
+        for (uint32_t o = 0; o < done.size(); ++o)
+            if (!covered(done[o].vertex, local[done[o].collapsed_into])) exclude(o);
         if (!worse) {
             if (log) log->insert(log->end(), done.begin(), done.end());
             return st;

@@ -91,7 +91,9 @@ RelocateStats relocate_crease_vertices(Mesh& coarse, const ClosestPointIndex* in
 /// neighbourhoods only (the vertices within two rings of each relocation's three vertices; the rest is
 /// held), so that what the first clean-up made of the rest stays. No triangle may end with a smaller
 /// angle than the mesh's smallest before: the relocations whose neighbourhoods hold such a triangle are
-/// left out and the rest done again from the start (at most three times; then nothing is changed).
+/// left out and the rest done again from the start (at most three times; then nothing is changed); so
+/// are those whose removed vertex's place on the input ends farther than max_removed_distance_crease
+/// mean edges from the triangles around its collapse target.
 /// Returns the relocations kept (appended to `log`).
 RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& input_index,
                                          const ImproveOptions& clean, int threads,
