@@ -656,9 +656,12 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // the mesh's smallest angle (relocate.hpp). Measured (seed 0, min angle / mean min angle / Q avg /
     // Hausdorff %): fandisk -> 2000 31.87 -> 35.30 / 51.39 -> 52.22 / .896 -> .909 / .965 -> .956
     // (seed 1: 30.51 -> 30.85 / 51.40 -> 51.95 / .896 -> .906 / 1.027 =; seed 2: 31.78 -> 35.04 /
-    // 51.64 -> 52.28 / .900 -> .911 / 1.039 -> 1.019); elephant -> 2000 35.04 -> 35.13 / 52.40 ->
-    // 52.46 / .911 -> .912 / .766 -> .764 (seed 1 mean 52.41 -> 52.51, seed 2 52.27 =); the other five
-    // shared cases byte-identical (too few candidates: RelocateOptions::min_crease_share).
+    // 51.64 -> 52.28 / .900 -> .911 / 1.039 -> 1.019). Only along sharp edges of the input
+    // (relocate.cpp on_sharp_input_edge()): on organic shapes a coarse bend is no crease, and
+    // relocating there raised the Hausdorff distance (seed 0, -> 2000: bunny_pmp_closed .757 -> .997,
+    // horse 1.304 -> 1.486, bunny_zipper .945 -> .972, rocker_arm .819 -> .846; now the figures of no
+    // relocation, bunny_pmp_closed and horse byte-identical), as on elephant -> 2000 (35.13 -> 35.04
+    // / 52.46 -> 52.40: its small gain was at such bends) and the other five shared cases.
     std::vector<Relocation> crease_relocations;
     if (options.flip_passes > 0 || options.smoothing_steps > 0) {
         ImproveOptions again;

@@ -64,6 +64,69 @@ double tri_min_sine(const Mesh& m, uint32_t t) {
     return min_angle_sine(p(T[0]), p(T[1]), p(T[2]));
 }
 
+// Scratch of input_normal_gap() (reused: no allocation per call).
+struct GapScratch {
+    std::vector<uint32_t> tris;
+    std::vector<double> normals, angles;  // unit normal and area per triangle (4 each); angles in degrees
+};
+
+// The widest gap (degrees) between the input's triangle normals within `radius` of p, seen as angles
+// in the plane of their two main directions (the two largest eigenvectors of their area-weighted
+// covariance); triangles under 1% of the area are left out (a stray triangle of noise). A sharp edge
+// of the input has two flat sides and no normal between them: the gap is its dihedral angle (80-90
+// degrees at fandisk's creases). A rounded part bent as much has normals all along the way: the gap
+// stays small (at most 53 degrees at the coarse bends of the organic shared meshes -> 2000). Of the
+// circular gaps the widest is the outside of the normals' span: the next widest is the one inside.
+double input_normal_gap(const ClosestPointIndex& index, V3 p, double radius, GapScratch& s) {
+    const double pd[3] = {p.x, p.y, p.z};
+    s.tris.clear();
+    s.normals.clear();
+    s.angles.clear();
+    index.triangles_within(pd, radius, s.tris);
+    Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+    double sa = 0;
+    for (uint32_t t : s.tris) {
+        double a[3], b[3], c[3];
+        index.triangle(t, a, b, c);
+        const V3 n = cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
+        const double l = norm(n);
+        if (!(l > 0)) continue;
+        const Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
+        C += 0.5 * l * e * e.transpose();
+        sa += 0.5 * l;
+        s.normals.insert(s.normals.end(), {e.x(), e.y(), e.z(), 0.5 * l});
+    }
+    if (!(sa > 0)) return 0;
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+    es.computeDirect(C / sa, Eigen::ComputeEigenvectors);
+    const Eigen::Vector3d u = es.eigenvectors().col(2), w = es.eigenvectors().col(1);
+    for (size_t i = 0; i < s.normals.size(); i += 4) {
+        if (s.normals[i + 3] < 0.01 * sa) continue;
+        const Eigen::Vector3d e(s.normals[i], s.normals[i + 1], s.normals[i + 2]);
+        s.angles.push_back(std::atan2(e.dot(w), e.dot(u)) * (180.0 / kPi));
+    }
+    if (s.angles.size() < 2) return 0;
+    std::sort(s.angles.begin(), s.angles.end());
+    double g1 = s.angles.front() + 360.0 - s.angles.back(), g2 = 0;
+    for (size_t i = 1; i < s.angles.size(); ++i) {
+        const double g = s.angles[i] - s.angles[i - 1];
+        if (g > g1) g2 = g1, g1 = g;
+        else g2 = std::max(g2, g);
+    }
+    return g2;
+}
+
+// A coarse crease v-w0, v-w1 runs along a sharp edge of the input: the input's normals within `radius`
+// leave a gap wider than the feature angle at v, or else at both crease edges' midpoints (a vertex
+// just beside a crease corner of fandisk sees one side only: gap 0 at v, 90 at the midpoints; with
+// the midpoints required too, fandisk -> 2000 seed 2 min angle 35.04 -> 32.90).
+bool on_sharp_input_edge(const ClosestPointIndex& index, V3 v, V3 w0, V3 w1, double radius, double feature_deg,
+                         GapScratch& s) {
+    if (input_normal_gap(index, v, radius, s) > feature_deg) return true;
+    return input_normal_gap(index, 0.5 * (v + w0), radius, s) > feature_deg &&
+           input_normal_gap(index, 0.5 * (v + w1), radius, s) > feature_deg;
+}
+
 class Relocator {
 public:
     Relocator(Mesh& m, const ClosestPointIndex* index, const RelocateOptions& opt)
@@ -201,7 +264,8 @@ public:
                 uint32_t e0, e1;
                 int s0, s1;
                 if (crease_sides(v, &e0, &e1, &s0, &s1)) {
-                    if (std::min(s0, s1) == 2 && (!opt_.keep || !(*opt_.keep)[v]) && held(v)) remove.push_back(v);
+                    if (std::min(s0, s1) == 2 && (!opt_.keep || !(*opt_.keep)[v]) && on_input_crease(v, e0, e1))
+                        remove.push_back(v);
                 } else if (static_cast<int>(tc_[v]) >= opt_.min_split_valence) {
                     hubs.push_back(v);
                 }
@@ -404,34 +468,51 @@ private:
             if (tri_sine(t0) < kReliableSine || tri_sine(t1) < kReliableSine) continue;
             if (dot(unit(tri_cross(t0)), unit(tri_cross(t1))) < cos_feature_) crease = true;
         }
-        if (!crease && index_ != nullptr && k > 0 && opt_.input_creases) {
-            // As improve.cpp's input_creases(): the area-weighted covariance of the input's unit
-            // normals within a third of the mean edge; its middle eigenvalue is large where the normals
-            // gather around two directions (a crease) or more (a corner), not for scan noise.
-            const V3 p = pos(v);
-            const double pd[3] = {p.x, p.y, p.z};
-            scratch_tris_.clear();
-            index_->triangles_within(pd, edge_sum / k / 3.0, scratch_tris_);
-            Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-            double sa = 0;
-            for (uint32_t t : scratch_tris_) {
-                double a[3], b[3], c[3];
-                index_->triangle(t, a, b, c);
-                const V3 n = cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
-                const double l = norm(n);
-                if (!(l > 0)) continue;
-                const Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
-                C += 0.5 * l * e * e.transpose();
-                sa += 0.5 * l;
-            }
-            if (sa > 0) {
-                Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
-                es.computeDirect(C / sa, Eigen::EigenvaluesOnly);
-                crease = es.eigenvalues()[1] > crease_lambda_;
-            }
-        }
+        if (!crease && index_ != nullptr && k > 0 && opt_.input_creases) crease = input_crease(pos(v), edge_sum / k / 3.0);
         held_cache_[v] = crease ? 2 : 1;
         return crease;
+    }
+
+    // The crease v-e0, v-e1 found on the coarse mesh is a sharp edge of the input too
+    // (on_sharp_input_edge(), within a third of the mean edge at v). held()'s covariance test cannot tell: a
+    // coarse bend over the feature angle on an organic shape is a rounded part whose normals spread
+    // as widely, and relocating along it moved the mesh off the input (bunny_pmp_closed -> 2000:
+    // Hausdorff 0.757% -> 0.997%, horse 1.304% -> 1.486%). Without an input index: accepted.
+    bool on_input_crease(uint32_t v, uint32_t e0, uint32_t e1) {
+        if (index_ == nullptr || !opt_.input_creases) return true;
+        ring_corners(v, scratch_cc_);
+        const size_t k = scratch_cc_.size();
+        if (k == 0) return false;
+        double edge_sum = 0;
+        for (size_t i = 0; i < k; ++i) edge_sum += norm(pos(m_.triangles[nxt(scratch_cc_[i])]) - pos(v));
+        const double r = edge_sum / k / 3.0;
+        const V3 p = pos(v);
+        return on_sharp_input_edge(*index_, p, pos(e0), pos(e1), r, opt_.feature_angle_deg, gap_);
+    }
+
+    // As improve.cpp's input_creases(): the area-weighted covariance of the input's unit normals
+    // within `radius` of p; its middle eigenvalue is large where the normals gather around two
+    // directions (a crease) or more (a corner), not for scan noise or a smooth bend.
+    bool input_crease(V3 p, double radius) {
+        const double pd[3] = {p.x, p.y, p.z};
+        scratch_tris_.clear();
+        index_->triangles_within(pd, radius, scratch_tris_);
+        Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+        double sa = 0;
+        for (uint32_t t : scratch_tris_) {
+            double a[3], b[3], c[3];
+            index_->triangle(t, a, b, c);
+            const V3 n = cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
+            const double l = norm(n);
+            if (!(l > 0)) continue;
+            const Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
+            C += 0.5 * l * e * e.transpose();
+            sa += 0.5 * l;
+        }
+        if (!(sa > 0)) return false;
+        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+        es.computeDirect(C / sa, Eigen::EigenvaluesOnly);
+        return es.eigenvalues()[1] > crease_lambda_;
     }
 
     // Some vertex of a's ring is held: a sits at a crease or a thin part's edge, where removing it
@@ -726,6 +807,7 @@ private:
     bool tn_valid_ = false;  // crease_sides() reads tn_ (during the scan only)  // collapse(): the one neighbour allowed (kInvalid: any)
     std::vector<Entry> journal_;
     Relocation last_{kInvalid, kInvalid, kInvalid};
+    GapScratch gap_;
     std::vector<uint32_t> ring_cc_, col_cc_, col_w_, spl_cc_, spl_w_, scratch_cc_, scratch_tris_, touched_;
 
 public:
@@ -811,8 +893,10 @@ RelocateStats relocate_creases(Mesh& coarse, const Topology& before, const Close
 
 // run_creases()'s candidates counted before the corner table and the topology check are paid: a
 // vertex whose fan two coarse crease edges v-w1, v-w2 cross (as in crease_sides()) with a side of two
-// triangles, (v, w1, u) and (v, u, w2) for some u. Boundary vertices are left out.
-uint32_t count_two_sided_crease_fans(const Mesh& m, double cos_feature) {
+// triangles, (v, w1, u) and (v, u, w2) for some u, and (with an input index) on a sharp edge of the
+// input as on_input_crease() tests it. Boundary vertices are left out.
+uint32_t count_two_sided_crease_fans(const Mesh& m, double cos_feature, const ClosestPointIndex* index,
+                                     double feature_deg) {
     const uint32_t nv = static_cast<uint32_t>(m.num_vertices());
     const uint32_t nf = static_cast<uint32_t>(m.num_triangles());
     std::vector<uint32_t> off, vt;
@@ -832,6 +916,7 @@ uint32_t count_two_sided_crease_fans(const Mesh& m, double cos_feature) {
         return T[0] == w || T[1] == w || T[2] == w;
     };
     uint32_t count = 0;
+    GapScratch gap;
     for (uint32_t v = 0; v < nv; ++v) {
         uint32_t bend[2], nb = 0;
         bool open = false;
@@ -865,6 +950,18 @@ uint32_t count_two_sided_crease_fans(const Mesh& m, double cos_feature) {
             const uint32_t u = T[0] != v && T[0] != bend[0] ? T[0] : T[1] != v && T[1] != bend[0] ? T[1] : T[2];
             for (uint32_t j = off[v]; j < off[v + 1] && !two; ++j) two = vt[j] != t && has(vt[j], u) && has(vt[j], bend[1]);
         }
+        if (two && index != nullptr) {
+            // on_input_crease()'s radius: a third of the mean edge at v (each ring edge is in two
+            // of v's triangles).
+            double edge_sum = 0;
+            for (uint32_t i = off[v]; i < off[v + 1]; ++i)
+                for (int k = 0; k < 3; ++k) {
+                    const uint32_t w = m.triangles[3ull * vt[i] + k];
+                    if (w != v) edge_sum += norm(p(w) - p(v));
+                }
+            const double r = edge_sum / (2.0 * (off[v + 1] - off[v])) / 3.0;
+            two = on_sharp_input_edge(*index, p(v), p(bend[0]), p(bend[1]), r, feature_deg, gap);
+        }
         count += two ? 1 : 0;
     }
     return count;
@@ -889,7 +986,9 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
     };
     RelocateOptions ropt;
     {
-        const uint32_t n = count_two_sided_crease_fans(coarse, std::cos(ropt.feature_angle_deg * kPi / 180.0));
+        const uint32_t n = count_two_sided_crease_fans(coarse, std::cos(ropt.feature_angle_deg * kPi / 180.0),
+                                                         ropt.input_creases ? &input_index : nullptr,
+                                                         ropt.feature_angle_deg);
         if (n == 0 || n < ropt.min_crease_share * nv) return RelocateStats();
     }
     const Mesh before = coarse;
@@ -977,10 +1076,10 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
         // mean edges of the triangles at its collapse target or that target's ring, after the
         // clean-up (the collapse's own test sees the mesh before the clean-up slides the crease
         // along). Measured: fandisk -> 2000 min angle 33.84 -> 35.30 (mean min 52.23 -> 52.22, one
-        // relocation left out), seeds 1 and 2 and elephant unchanged. Not what raises the Hausdorff
+        // relocation left out), seeds 1 and 2 and elephant unchanged. Not what raised the Hausdorff
         // distance of bunny_pmp_closed -> 2000 (0.757% -> 0.997%) or horse -> 2000 (1.304% -> 1.486%):
         // the same with this test, and testing every freed vertex's old place too left fandisk's
-        // relocations all out.
+        // relocations all out (on_sharp_input_edge() keeps them off those organic bends).
         const double cover = opt_cover * mean_edge;
         build_vertex_triangles(sub, soff, svt);
         // Whether the input point nearest to where v was (the first clean-up's untangle can leave a

@@ -420,3 +420,41 @@ TEST(Relocate, CreaseRelocationCleanUpIsLocalAndNoWorse) {
     EXPECT_EQ(again.positions, m.positions);
     EXPECT_EQ(again.triangles, m.triangles);
 }
+
+// Crease relocations only along a sharp edge of the input: the same coarse roof over an input whose
+// ridge is rounded (a fillet of radius 0.3, a fine grid: its normals turn all along the bend) is left
+// as it is, while the sharp roof as input lets the relocation through (as on the organic shared
+// meshes, where a coarse bend is no crease of the input: bunny_pmp_closed -> 2000).
+TEST(Relocate, CreaseRelocationNeedsASharpInputEdge) {
+    std::vector<uint32_t> ridge;
+    Mesh m = make_roof(&ridge);
+    insert_valence3(m, 2 * 8 * 1 + 6, [](double*) {});
+    Mesh rounded;
+    const int nx = 81, ny = 181;
+    const double R = 0.3, t = R / std::sqrt(2.0);  // the fillet meets the planes at |y| = t
+    for (int j = 0; j < ny; ++j)
+        for (int i = 0; i < nx; ++i) {
+            const double x = -0.5 + 9.0 * i / (nx - 1), y = -4.5 + 9.0 * j / (ny - 1);
+            const double z = std::fabs(y) >= t ? -std::fabs(y) : -R * std::sqrt(2.0) + std::sqrt(R * R - y * y);
+            for (double c : {x, y, z}) rounded.positions.push_back(float(c));
+        }
+    for (int j = 0; j + 1 < ny; ++j)
+        for (int i = 0; i + 1 < nx; ++i) {
+            const uint32_t a = j * nx + i, b = a + 1, c = a + nx, d = c + 1;
+            for (uint32_t v : {a, b, d, a, d, c}) rounded.triangles.push_back(v);
+        }
+    {
+        Mesh coarse = m;
+        ClosestPointIndex index(rounded);
+        const RelocateStats st = relocate_crease_vertices(coarse, &index, RelocateOptions(), nullptr);
+        EXPECT_EQ(st.relocations, 0u);
+        EXPECT_EQ(coarse.positions, m.positions);
+        EXPECT_EQ(coarse.triangles, m.triangles);
+    }
+    {
+        Mesh coarse = m;
+        const Mesh surface = m;
+        ClosestPointIndex index(surface);
+        EXPECT_GE(relocate_crease_vertices(coarse, &index, RelocateOptions(), nullptr).relocations, 1u);
+    }
+}
