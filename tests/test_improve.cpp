@@ -556,9 +556,11 @@ TEST(Improve, RidgeVerticesSlideAlongTheRidge) {
     opt.slide_ridges = false;
     Mesh held = coarse;
     improve_mesh(held, index, opt, 2);
-    for (uint32_t v : ridge)
-        if (coarse.positions[3 * std::size_t(v)] != 0.f && coarse.positions[3 * std::size_t(v)] != 1.f)
+    for (uint32_t v : ridge) {
+        if (coarse.positions[3 * std::size_t(v)] != 0.f && coarse.positions[3 * std::size_t(v)] != 1.f) {
             EXPECT_EQ(held.positions[3 * std::size_t(v)], coarse.positions[3 * std::size_t(v)]) << v;
+        }
+    }
 }
 
 TEST(Improve, EverySmoothingTargetImprovesAndKeepsTopology) {
