@@ -78,7 +78,9 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
         sum_len += norm(pos(a) - pos(b));
     }
     const double h = sum_len / double(num_edges);
-    const double cap = opt.max_offset * h;
+    const double cap_flat = opt.max_offset * h;
+    // Set per searched vertex (below): max_offset, or wrapped_offset where its ring wraps round a tube.
+    double cap = cap_flat;
     const double cover = opt.max_uncover * h;
     const std::vector<float> orig = m.positions;
     // The distance tests below ask only whether some input point lies within a radius: a walk over the
@@ -138,21 +140,27 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
     // A folded ring: one of its triangles turned more than fold_angle_deg away from the ring's
     // area-weighted normal (where improve's fold test refuses every move).
     const double fold_cos = std::cos(opt.fold_angle_deg * kPi / 180.0);
-    auto folded = [&](uint32_t v) {
+    // The cosine of the largest angle between a triangle of v's ring and the ring's area-weighted
+    // normal (-1: no normal).
+    auto fold_cos_of = [&](uint32_t v) {
         P3 n{0, 0, 0};
         for (uint32_t i = off[v]; i < off[v + 1]; ++i) {
             const uint32_t* tv = &T[3 * vt[i]];
             n = n + cross(pos(tv[1]) - pos(tv[0]), pos(tv[2]) - pos(tv[0]));
         }
         const double ln = norm(n);
-        if (!(ln > 0)) return true;
+        if (!(ln > 0)) return -1.0;
+        double worst = 1.0;
         for (uint32_t i = off[v]; i < off[v + 1]; ++i) {
             const uint32_t* tv = &T[3 * vt[i]];
             const P3 nn = cross(pos(tv[1]) - pos(tv[0]), pos(tv[2]) - pos(tv[0]));
-            if (!(dot(nn, n) > fold_cos * norm(nn) * ln)) return true;
+            const double d = norm(nn) * ln;
+            worst = std::min(worst, d > 0 ? dot(nn, n) / d : -1.0);
         }
-        return false;
+        return worst;
     };
+    auto folded = [&](uint32_t v) { return !(fold_cos_of(v) > fold_cos); };
+    const double wrap_cos = std::cos(opt.wrapped_fold_deg * kPi / 180.0);
     std::vector<uint8_t> touched(nv, 0);
     std::vector<uint32_t> moved_at(nv, 0), failed_at(nv, 0);  // event counts (0: never)
     uint32_t clock = 0;
@@ -212,6 +220,7 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
             const P3 p0 = pos(v);
             const std::pair<double, double> f0 = score(p0);
             start = kInvalid;  // set by the first hit near p0
+            cap = fold_cos_of(v) < wrap_cos ? opt.wrapped_offset * h : cap_flat;
             const double cap_v = cap_at(p0, vert_hint[v]);
             tri_cap.clear();
             double edge = 0;

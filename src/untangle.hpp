@@ -30,6 +30,20 @@ struct UntangleOptions {
     /// Dragon -> 20000 (with max_uncover 0.15, angle 20): 0.25: min angle 17.2, Hausdorff 0.770%;
     /// 0.4: the same angle, 0.770%; 0.1 (max_uncover 0.25): 10.4.
     double max_offset = 0.25;
+    /// max_offset for a vertex whose ring wraps round a tube: a triangle of the ring turned more than
+    /// wrapped_fold_deg from the ring's normal, as around the Dragon's surviving tiny handles, where
+    /// the input is a thin handle the tube's vertices must stand off to give its triangles room.
+    /// Crease and ridge folds of the other cases stay under 90 degrees at their bad triangles
+    /// (fandisk, max_planck, elephant, igea, horse: none over 100), so they keep max_offset: giving
+    /// every folded vertex 0.6 (with angle 40) lifted fandisk's Hausdorff 0.965% -> 1.477% and
+    /// max_planck's 0.862% -> 1.075%, both over ACVD's. Dragon -> 20000, min angle, seeds 0 / 1 / 2 /
+    /// 3 / 4 (Hausdorff %): 0.25 (as max_offset): 20.49 / 15.65 / 13.42 / 13.48 / 22.69 (0.771 / 0.807
+    /// / 0.636 / 1.616 / 0.885); 0.6 at 90 degrees: 29.89 / 23.40 / 28.92 / 30.00 / 28.77 (0.771 /
+    /// 0.807 / 0.767 / 1.660 / 0.796; seed 3's is the input-to-output half, as before); at 110 degrees
+    /// 29.96 / 23.40 / 27.92; 0.7 at 90: 30.00 / 26.47 / 22.82; 0.6 at 75: 29.92 / 23.36 / 28.92.
+    /// The six other shared cases: bytes unchanged but bunny_zipper (mean min 51.32 -> 51.33).
+    double wrapped_offset = 0.6;
+    double wrapped_fold_deg = 90.0;
     /// How far (in mean edge lengths) a moved vertex's first position (on or near the input, where
     /// placement and improve put it) may end from its new triangles: the input there stays covered
     /// (the input-to-output half of the Hausdorff distance). Without this test, Dragon -> 20000 at
