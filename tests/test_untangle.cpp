@@ -110,7 +110,7 @@ TEST(Untangle, UncoveringTheInputIsRefused) {
 }
 
 // The Dragon -> 20000: its worst triangles sat at folded rings inside the tangles the manifold repair
-// leaves (1.2 degrees before the stage). Now over 15 degrees, the topology of the dual kept, the
+// leaves (1.2 degrees before the stage). Now over geogram's 26.7 degrees, the topology of the dual kept, the
 // Hausdorff distance under 1% of the diagonal (ACVD: 1.80%), the same output at 1 and 2 threads.
 TEST(Untangle, DragonTanglesLoseTheirSlivers) {
     const std::string f = std::string(MESHCVD_SHARED_DIR) + "/meshes/dragon_vrip.ply";
@@ -127,7 +127,8 @@ TEST(Untangle, DragonTanglesLoseTheirSlivers) {
     EXPECT_TRUE(t.oriented);
     EXPECT_EQ(t.genus, r.stats.dual.genus_out);
     EXPECT_EQ(t.components, r.stats.dual.components_out);
-    EXPECT_GT(smallest_angle_deg(r.mesh), 15.0);
+    // geogram's exact CVT: 26.7 (issue #4); 20.49 before wrapped rings got wrapped_offset, 29.89 since.
+    EXPECT_GT(smallest_angle_deg(r.mesh), 26.7);
     EXPECT_GT(r.stats.untangle_moves, 0u);  // the report says what was done
     const Distance d = measure_distance(in, r.mesh);
     EXPECT_LT(d.hausdorff_pct_diag, 1.0);
@@ -136,4 +137,28 @@ TEST(Untangle, DragonTanglesLoseTheirSlivers) {
     EXPECT_EQ(r1.mesh.positions, r.mesh.positions);
     EXPECT_EQ(r1.mesh.triangles, r.mesh.triangles);
     EXPECT_EQ(r1.stats.untangle_moves, r.stats.untangle_moves);
+}
+
+// The tubes round the Dragon's surviving tiny handles: their rings wrap (a triangle turned more than
+// 90 degrees from the ring's normal) and their vertices need more room off the input than the 0.25
+// edge of max_offset to open their triangles (UntangleOptions::wrapped_offset). Smallest angle at
+// seeds 1 and 2: 15.65 and 13.42 with 0.25, 23.40 and 28.92 with 0.6; the Hausdorff distance stays
+// under 1% (0.807%, 0.767%).
+TEST(Untangle, DragonTubesGetRoomAtOtherSeeds) {
+    const std::string f = std::string(MESHCVD_SHARED_DIR) + "/meshes/dragon_vrip.ply";
+    struct stat sb;
+    if (stat(f.c_str(), &sb) != 0) GTEST_SKIP() << f << " not found (../shared absent)";
+    const Mesh in = read_mesh(f);
+    for (uint64_t seed : {1u, 2u}) {
+        Options opt;
+        opt.num_vertices = 20000;
+        opt.seed = seed;
+        const Result r = coarsen(in, opt);
+        ASSERT_EQ(r.mesh.num_vertices(), 20000u);
+        const Topology t = check_topology(r.mesh);
+        EXPECT_TRUE(t.manifold) << "seed " << seed;
+        EXPECT_EQ(t.genus, r.stats.dual.genus_out) << "seed " << seed;
+        EXPECT_GT(smallest_angle_deg(r.mesh), 20.0) << "seed " << seed;
+        EXPECT_LT(measure_distance(in, r.mesh).hausdorff_pct_diag, 1.0) << "seed " << seed;
+    }
 }
