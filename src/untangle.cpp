@@ -79,8 +79,19 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
     }
     const double h = sum_len / double(num_edges);
     const double cap_flat = opt.max_offset * h;
-    // Set per searched vertex (below): max_offset, or wrapped_offset where its ring wraps round a tube.
+    // Set per searched vertex (below): max_offset, or wrapped_offset where its ring wraps round a tube,
+    // the latter no more than wrapped_max_diag of the bounding box's diagonal (coarse meshes: long edges).
     double cap = cap_flat;
+    double cap_wrapped = cap_flat;
+    {
+        P3 lo = pos(0), hi = lo;
+        for (uint32_t v = 1; v < nv; ++v) {
+            const P3 p = pos(v);
+            lo = {std::min(lo.x, p.x), std::min(lo.y, p.y), std::min(lo.z, p.z)};
+            hi = {std::max(hi.x, p.x), std::max(hi.y, p.y), std::max(hi.z, p.z)};
+        }
+        cap_wrapped = std::max(cap_flat, std::min(opt.wrapped_offset * h, opt.wrapped_max_diag * norm(hi - lo)));
+    }
     const double cover = opt.max_uncover * h;
     const std::vector<float> orig = m.positions;
     // The distance tests below ask only whether some input point lies within a radius: a walk over the
@@ -220,7 +231,7 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
             const P3 p0 = pos(v);
             const std::pair<double, double> f0 = score(p0);
             start = kInvalid;  // set by the first hit near p0
-            cap = fold_cos_of(v) < wrap_cos ? opt.wrapped_offset * h : cap_flat;
+            cap = fold_cos_of(v) < wrap_cos ? cap_wrapped : cap_flat;
             const double cap_v = cap_at(p0, vert_hint[v]);
             tri_cap.clear();
             double edge = 0;

@@ -41,13 +41,19 @@ struct UntangleOptions {
     /// / 0.636 / 1.616 / 0.885); 0.6 at 90 degrees: 29.89 / 23.40 / 28.92 / 30.00 / 28.77 (0.771 /
     /// 0.807 / 0.767 / 1.660 / 0.796; seed 3's is the input-to-output half, as before); at 110 degrees
     /// 29.96 / 23.40 / 27.92; 0.7 at 90: 30.00 / 26.47 / 22.82; 0.6 at 75: 29.92 / 23.36 / 28.92.
-    /// The six other shared cases: bytes unchanged but bunny_zipper (mean min 51.32 -> 51.33).
+    /// The six other shared cases: bytes unchanged (with wrapped_max_diag; bunny_zipper -> 300 without
+    /// it: mean min 51.32 -> 51.33).
     /// Tried and left out: angle_deg 40 for wrapped rings only (candidates and the second phase's
     /// cap): Dragon 30.29 / 26.50 / 28.89, but horse -> 5000 min angle 30.58 -> 30.03 (35: 30.08);
     /// angle_deg 40 for every vertex: mean min +0.05 Dragon, +0.8 fandisk, but Hausdorff max_planck
     /// 0.862 -> 0.978% (seed 2 0.772 -> 0.958%), fandisk seed 2 1.039 -> 1.084%, over ACVD's 1.05%.
     double wrapped_offset = 0.6;
     double wrapped_fold_deg = 90.0;
+    /// ... but no more than this share of the coarse mesh's bounding-box diagonal: at N = 1000 the
+    /// edges are long, and 0.6 of one put vertices 2.0% (dragon_vrip, _res4) and 4.8% (truck) of the
+    /// diagonal off the input (test_shared_meshes allows 2%). Dragon -> 20000: 0.6 edge is 0.46%, so
+    /// unchanged.
+    double wrapped_max_diag = 0.005;
     /// How far (in mean edge lengths) a moved vertex's first position (on or near the input, where
     /// placement and improve put it) may end from its new triangles: the input there stays covered
     /// (the input-to-output half of the Hausdorff distance). Without this test, Dragon -> 20000 at
