@@ -655,7 +655,10 @@ uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boun
         }
         std::sort(order.begin(), order.end());
         uint32_t moved_now = 0;
-        for (const auto& [worst0, v] : order) {
+        for (const auto& entry : order) {
+            // Plain locals, not a structured binding: C++17 lambdas below cannot capture one (clang).
+            const double worst0 = entry.first;
+            const uint32_t v = entry.second;
             double xv[3], xp[3], xn[3];
             corner(v, xv), corner(prev[v], xp), corner(next[v], xn);
             double lp2 = 0, ln2 = 0;
