@@ -1453,6 +1453,16 @@ Clustering cluster(const Mesh& mesh, const Adjacency& adj, const ClusterOptions&
     // on the Dragon (genus 55) the start from coarse clusters left more small handles inside clusters'
     // reach but not swallowed (genus out 20 against 12 at seeds 1 and 2), and the Hausdorff distance
     // went from 0.68-0.83 % to 1.05-1.91 % of the diagonal (seeds 0 to 2, N = 20000).
+    // Holes lower chi too (chi = 2c - 2g - b), so scans of genus 0 or 1 with holes get no levels. A gate
+    // on the genus instead (levels at g <= 1, b counted from the boundary edges) was measured and not
+    // kept: same bytes on face_scan, camelhead, lion, ogre, truck, dragon_vrip_res2 (their gate did not
+    // change), but bunny_zipper -> 300 went from 22.13 / 51.46 / .895 / H 3.394 % to 20.80 / 51.15 /
+    // .891 / 3.778 % (seeds 0-5: mean H 3.46 -> 3.66 %, one seed 5.17 %) and -> 1000 from H 1.406 to
+    // 1.665 %, with the same F (within 0.06 %): the boundary placement and repair downstream, not the
+    // clustering, are what moved. On the 1M torus with 208 holes, genus 1: -> 1k minimize 2.43 -> 1.43
+    // G instructions (callgrind, 1 thread) but H 1.51 -> 5.04 % at seed 0 (both runs through the dual's
+    // fallback; seeds 1-3 better, 2.08 / 2.13 / 1.51 -> 1.63 / 1.94 / 1.68 %), -> 10k minimize 2.29 ->
+    // 2.01 G with H within +0.7 / -6 / -5 % (seeds 0-2).
     int64_t referenced = 0;
     for (uint32_t v = 0; v < adj.num_vertices; ++v) referenced += adj.vt_offsets[v + 1] > adj.vt_offsets[v];
     const int64_t euler = referenced - int64_t(adj.num_edges) + int64_t(adj.num_triangles);
