@@ -63,7 +63,9 @@ struct Stats {
     uint64_t flips = 0;
     uint64_t degenerate_fixes = 0;  ///< vertices moved off zero-area output triangles
     uint32_t boundary_vertices_placed = 0;  ///< coarse boundary vertices put onto the input's boundary
-    uint64_t relocations = 0;       ///< vertices removed at a low valence and re-inserted at a high one
+    /// Vertices removed and re-inserted elsewhere (N kept): low-valence ones at a high-valence fan
+    /// (--relocate), and crease vertices with a two-triangle side, along sharp input edges (on by default)
+    uint64_t relocations = 0;
     /// Vertex moves of the untangling after improve (vertices of folded rings, left where the manifold
     /// repair merged clusters back, moved in space near the input to lift their smallest angle).
     uint64_t untangle_moves = 0;
