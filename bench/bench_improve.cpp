@@ -249,7 +249,8 @@ int replay(int argc, char** argv) {
         else if (k == "slide_boundaries") io.slide_boundaries = x != 0;
         else if (k == "valence") io.valence_flips = x != 0;
         else if (k == "cache") io.flip_rejection_cache = x != 0;
-        else if (k == "sort") io.sort_triangles = x != 0;
+        else if (k == "sort")
+            io.sort_triangles = x != 0;
         else if (k == "smoothing") io.smoothing = v == "odt" ? Smoothing::odt : v == "centroid" ? Smoothing::centroid
                                                 : v == "cvt" ? Smoothing::cvt : v == "mr" ? Smoothing::mean_ratio : Smoothing::laplacian;
         else if (k == "out") out_path = v;
@@ -268,19 +269,19 @@ int replay(int argc, char** argv) {
     }
     Quality q = measure_quality(out);
     Distance d = measure_distance(input, out);
-    std::printf("min %6.2f mean %6.2f <30 %5.2f%% Qmin %.3f Qavg %.4f Haus %.3f | improve %.3f s (cpu %.3f) "
-                "flips %llu polished %llu judged %llu | creases %.3f flips %.3f smooth %.3f polish %.3f"
-                " | hash %016llx\n",
-                q.min_angle_deg, q.avg_min_angle_deg, q.pct_min_angle_below_30, q.q_min, q.q_avg,
-                d.hausdorff_pct_diag, best, best_cpu, (unsigned long long)ist.flips,
-                (unsigned long long)ist.polished, (unsigned long long)ist.judged_edges,
-                ist.seconds_creases, ist.seconds_flips, ist.seconds_smooth,
-                ist.seconds_polish,
-                (unsigned long long)(fnv(out.positions) ^
-                                     (fnv(std::vector<float>(reinterpret_cast<const float*>(out.triangles.data()),
-                                                             reinterpret_cast<const float*>(out.triangles.data()) +
-                                                                 out.triangles.size())) *
-                                      31)));
+    std::printf(
+        "min %6.2f mean %6.2f <30 %5.2f%% Qmin %.3f Qavg %.4f Haus %.3f | improve %.3f s (cpu %.3f) "
+        "flips %llu polished %llu judged %llu | creases %.3f flips %.3f smooth %.3f polish %.3f"
+        " | hash %016llx\n",
+        q.min_angle_deg, q.avg_min_angle_deg, q.pct_min_angle_below_30, q.q_min, q.q_avg,
+        d.hausdorff_pct_diag, best, best_cpu, (unsigned long long)ist.flips, (unsigned long long)ist.polished,
+        (unsigned long long)ist.judged_edges, ist.seconds_creases, ist.seconds_flips, ist.seconds_smooth,
+        ist.seconds_polish,
+        (unsigned long long)(fnv(out.positions) ^
+                             (fnv(std::vector<float>(reinterpret_cast<const float*>(out.triangles.data()),
+                                                     reinterpret_cast<const float*>(out.triangles.data()) +
+                                                         out.triangles.size())) *
+                              31)));
     if (!out_path.empty()) write_mesh(out_path, out);
     return 0;
 }

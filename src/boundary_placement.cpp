@@ -559,7 +559,8 @@ InputLoops input_loops(const Mesh& input, const std::vector<uint32_t>& boundary)
         push(from(boundary[s]));
         bool closed = false;
         for (uint32_t h = boundary[s];;) {
-            const size_t q = static_cast<size_t>(std::lower_bound(boundary.begin(), boundary.end(), h) - boundary.begin());
+            const size_t q =
+                static_cast<size_t>(std::lower_bound(boundary.begin(), boundary.end(), h) - boundary.begin());
             if (q >= boundary.size() || boundary[q] != h || used[q]) break;
             used[q] = 1;
             out.segment_of.emplace_back(h / 3, static_cast<uint32_t>(out.cum.size() - 1));
@@ -624,7 +625,8 @@ uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boun
         }
         double u[3], w[3];
         for (int d = 0; d < 3; ++d) u[d] = p[1][d] - p[0][d], w[d] = p[2][d] - p[0][d];
-        nn[0] = u[1] * w[2] - u[2] * w[1], nn[1] = u[2] * w[0] - u[0] * w[2], nn[2] = u[0] * w[1] - u[1] * w[0];
+        nn[0] = u[1] * w[2] - u[2] * w[1], nn[1] = u[2] * w[0] - u[0] * w[2],
+        nn[2] = u[0] * w[1] - u[1] * w[0];
         const double a2 = std::sqrt(nn[0] * nn[0] + nn[1] * nn[1] + nn[2] * nn[2]);
         double s = 1;
         for (int k = 0; k < 3; ++k) {
@@ -639,8 +641,8 @@ uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boun
     };
     const double thr = std::sin(opt.angle_deg * 3.14159265358979323846 / 180.0);
     const double reliable = std::sin(10.0 * 3.14159265358979323846 / 180.0);
-    std::vector<double> n0;   // the ring's normals before a move
-    std::vector<double> s0;   // and their smallest-angle sines
+    std::vector<double> n0;  // the ring's normals before a move
+    std::vector<double> s0;  // and their smallest-angle sines
     std::vector<std::pair<double, uint32_t>> order;
     uint32_t moved = 0;
     for (uint32_t round = 0; round < opt.rounds; ++round) {
@@ -650,7 +652,8 @@ uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boun
             if (outs[v] != 1 || ins[v] != 1 || prev[v] == next[v]) continue;
             double worst = 1, x[3], nn[3];
             corner(v, x);
-            for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) worst = std::min(worst, tri_sine(vt[i], v, x, nn));
+            for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
+                worst = std::min(worst, tri_sine(vt[i], v, x, nn));
             if (worst < thr) order.emplace_back(worst, v);
         }
         std::sort(order.begin(), order.end());
@@ -662,7 +665,8 @@ uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boun
             double xv[3], xp[3], xn[3];
             corner(v, xv), corner(prev[v], xp), corner(next[v], xn);
             double lp2 = 0, ln2 = 0;
-            for (int k = 0; k < 3; ++k) lp2 += (xv[k] - xp[k]) * (xv[k] - xp[k]), ln2 += (xn[k] - xv[k]) * (xn[k] - xv[k]);
+            for (int k = 0; k < 3; ++k)
+                lp2 += (xv[k] - xp[k]) * (xv[k] - xp[k]), ln2 += (xn[k] - xv[k]) * (xn[k] - xv[k]);
             const double edge = 0.5 * (std::sqrt(lp2) + std::sqrt(ln2));
             if (!(edge > 0)) continue;
             uint32_t lv = 0, lp = 0, ln = 0;
@@ -691,7 +695,8 @@ uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boun
                 if (!(dot > kCornerCos * std::sqrt(l0 * l1))) continue;
             }
             // The window: short of each neighbour, and at most a fraction of the local edge length.
-            const double lo = -std::min(opt.reach * edge, 0.45 * gp), hi = std::min(opt.reach * edge, 0.45 * gn);
+            const double lo = -std::min(opt.reach * edge, 0.45 * gp),
+                         hi = std::min(opt.reach * edge, 0.45 * gn);
             n0.clear(), s0.clear();
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) {
                 double nn[3];
@@ -699,8 +704,8 @@ uint32_t slide_rim_vertices(const Mesh& input, const std::vector<uint32_t>& boun
                 n0.insert(n0.end(), nn, nn + 3);
             }
             // The cut the two rim edges make into the input's boundary may grow only up to this.
-            const double dev_before = std::max(loops.deviation(lv, av - gp, av, xp, xv),
-                                               loops.deviation(lv, av, av + gn, xv, xn));
+            const double dev_before =
+                std::max(loops.deviation(lv, av - gp, av, xp, xv), loops.deviation(lv, av, av + gn, xv, xn));
             const double dev_cap = std::max(dev_before, opt.max_cut * edge);
             auto score = [&](double d, double x[3]) {
                 loops.point(lv, av + d, x);
@@ -769,7 +774,8 @@ uint32_t flip_rim_edges(const ClosestPointIndex& input_index, Mesh& coarse, cons
             const auto pa = p(a), pb = p(b), pc = p(c);
             const double u[3] = {pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]};
             const double w[3] = {pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]};
-            return std::array<double, 3>{u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]};
+            return std::array<double, 3>{u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2],
+                                         u[0] * w[1] - u[1] * w[0]};
         };
         auto sine = [&](uint32_t a, uint32_t b, uint32_t c) {  // of the smallest angle
             const auto n = normal(a, b, c);
@@ -779,13 +785,15 @@ uint32_t flip_rim_edges(const ClosestPointIndex& input_index, Mesh& coarse, cons
             for (int k = 0; k < 3; ++k) {
                 const auto x = p(v[k]), y = p(v[(k + 1) % 3]), z = p(v[(k + 2) % 3]);
                 double l1 = 0, l2 = 0;
-                for (int d = 0; d < 3; ++d) l1 += (y[d] - x[d]) * (y[d] - x[d]), l2 += (z[d] - x[d]) * (z[d] - x[d]);
+                for (int d = 0; d < 3; ++d)
+                    l1 += (y[d] - x[d]) * (y[d] - x[d]), l2 += (z[d] - x[d]) * (z[d] - x[d]);
                 s = std::min(s, l1 > 0 && l2 > 0 ? a2 / std::sqrt(l1 * l2) : 0.0);
             }
             return s;
         };
         auto cosang = [](const std::array<double, 3>& m, const std::array<double, 3>& n) {
-            const double l = std::sqrt((m[0] * m[0] + m[1] * m[1] + m[2] * m[2]) * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]));
+            const double l = std::sqrt((m[0] * m[0] + m[1] * m[1] + m[2] * m[2]) *
+                                       (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]));
             return l > 0 ? (m[0] * n[0] + m[1] * n[1] + m[2] * n[2]) / l : -1.0;
         };
         auto off_input = [&](uint32_t a, uint32_t b) {
@@ -796,7 +804,8 @@ uint32_t flip_rim_edges(const ClosestPointIndex& input_index, Mesh& coarse, cons
         };
         // Valences (edges at each vertex) and the candidates, best gain first.
         std::vector<uint32_t> valence(nv, 0);
-        for (uint32_t e = 0; e < adj.num_edges; ++e) ++valence[adj.edge_verts[2 * e]], ++valence[adj.edge_verts[2 * e + 1]];
+        for (uint32_t e = 0; e < adj.num_edges; ++e)
+            ++valence[adj.edge_verts[2 * e]], ++valence[adj.edge_verts[2 * e + 1]];
         struct Candidate {
             double gain;
             uint32_t e;
@@ -809,7 +818,8 @@ uint32_t flip_rim_edges(const ClosestPointIndex& input_index, Mesh& coarse, cons
             int k0 = 0;
             while (k0 < 3 && adj.tri_edges[3 * size_t(t0) + k0] != e) ++k0;
             if (k0 == 3) return 0;
-            const uint32_t a = T[3 * size_t(t0) + k0], b = T[3 * size_t(t0) + (k0 + 1) % 3], c = T[3 * size_t(t0) + (k0 + 2) % 3];
+            const uint32_t a = T[3 * size_t(t0) + k0], b = T[3 * size_t(t0) + (k0 + 1) % 3],
+                           c = T[3 * size_t(t0) + (k0 + 2) % 3];
             uint32_t d = kInvalid;
             bool opposite = false;
             for (int k = 0; k < 3; ++k) {
@@ -832,7 +842,9 @@ uint32_t flip_rim_edges(const ClosestPointIndex& input_index, Mesh& coarse, cons
             const auto o0 = normal(c, a, b), o1 = normal(d, b, a), n0 = normal(c, a, d), n1 = normal(d, b, c);
             const double bend_old = cosang(o0, o1), bend_new = cosang(n0, n1);
             if (!(bend_new >= std::min(bend_old, cos_bend))) return 0;
-            if (!(std::max(cosang(n0, o0), cosang(n0, o1)) > 0.5) || !(std::max(cosang(n1, o0), cosang(n1, o1)) > 0.5)) return 0;
+            if (!(std::max(cosang(n0, o0), cosang(n0, o1)) > 0.5) ||
+                !(std::max(cosang(n1, o0), cosang(n1, o1)) > 0.5))
+                return 0;
             // The new edge no farther from the input than the old one (a crease of the input is not cut).
             double lcd = 0;
             {
@@ -859,12 +871,14 @@ uint32_t flip_rim_edges(const ClosestPointIndex& input_index, Mesh& coarse, cons
         for (const Candidate& cd : cand) {
             const uint32_t t0 = adj.et_tris[adj.et_offsets[cd.e]], t1 = adj.et_tris[adj.et_offsets[cd.e] + 1];
             bool busy = false;
-            for (int k = 0; k < 3; ++k) busy = busy || touched[T[3 * size_t(t0) + k]] || touched[T[3 * size_t(t1) + k]];
+            for (int k = 0; k < 3; ++k)
+                busy = busy || touched[T[3 * size_t(t0) + k]] || touched[T[3 * size_t(t1) + k]];
             if (busy) continue;
             uint32_t info[3];
             if (!(judge(cd.e, info) > 0)) continue;
             const uint32_t k0 = info[1], d = info[2];
-            const uint32_t a = T[3 * size_t(t0) + k0], b = T[3 * size_t(t0) + (k0 + 1) % 3], c = T[3 * size_t(t0) + (k0 + 2) % 3];
+            const uint32_t a = T[3 * size_t(t0) + k0], b = T[3 * size_t(t0) + (k0 + 1) % 3],
+                           c = T[3 * size_t(t0) + (k0 + 2) % 3];
             for (int k = 0; k < 3; ++k) touched[T[3 * size_t(t0) + k]] = touched[T[3 * size_t(t1) + k]] = 1;
             // (c, a, d) and (d, b, c): the orientation of (c, a, b) and (d, b, a).
             T[3 * size_t(t0)] = c, T[3 * size_t(t0) + 1] = a, T[3 * size_t(t0) + 2] = d;

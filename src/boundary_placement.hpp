@@ -48,10 +48,10 @@ uint32_t cover_boundary_clusters(const Mesh& input, ItemKind kind, const std::ve
                                  const ClosestPointIndex& input_index, Mesh& coarse);
 
 struct RimSlideOptions {
-    uint32_t rounds = 4;       ///< passes over the rim vertices (0: off)
-    double angle_deg = 35.0;   ///< a rim vertex with a triangle under this smallest angle slides
-    double reach = 0.5;        ///< at most this many of its two rim edges' mean length along the loop
-    double max_cut = 0.1;      ///< its rim edges may cut the input's boundary by this much of that length
+    uint32_t rounds = 4;      ///< passes over the rim vertices (0: off)
+    double angle_deg = 35.0;  ///< a rim vertex with a triangle under this smallest angle slides
+    double reach = 0.5;       ///< at most this many of its two rim edges' mean length along the loop
+    double max_cut = 0.1;     ///< its rim edges may cut the input's boundary by this much of that length
 };
 
 /// After improve: a coarse boundary vertex (one boundary edge in, one out) with a triangle under

@@ -650,15 +650,15 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     if (options.flip_passes > 0 || options.smoothing_steps > 0)
         st.untangle_moves = untangle_mesh(out, index, UntangleOptions()).moves;
     // Crease relocations (issue #4): the clusters straddling a crease put more vertices on it than a
-    // row beside it has (fandisk -> 2000: crease edges 0.162 long against 0.190 elsewhere), so some crease vertices keep a side of two triangles (two 90-degree corners) that
-    // no flip or smoothing can fix. Such a vertex is collapsed along the crease and re-inserted at the
-    // nearest fan of valence >= 7, then only those neighbourhoods are cleaned up again, never below
-    // the mesh's smallest angle (relocate.hpp). Measured (seed 0, min angle / mean min angle / Q avg /
-    // Hausdorff %): fandisk -> 2000 31.87 -> 35.30 / 51.39 -> 52.22 / .896 -> .909 / .965 -> .956
-    // (seed 1: 30.51 -> 30.85 / 51.40 -> 51.95 / .896 -> .906 / 1.027 =; seed 2: 31.78 -> 35.04 /
-    // 51.64 -> 52.28 / .900 -> .911 / 1.039 -> 1.019). Only along sharp edges of the input
-    // (relocate.cpp on_sharp_input_edge()): on organic shapes a coarse bend is no crease, and
-    // relocating there raised the Hausdorff distance (seed 0, -> 2000: bunny_pmp_closed .757 -> .997,
+    // row beside it has (fandisk -> 2000: crease edges 0.162 long against 0.190 elsewhere), so some crease
+    // vertices keep a side of two triangles (two 90-degree corners) that no flip or smoothing can fix. Such a
+    // vertex is collapsed along the crease and re-inserted at the nearest fan of valence >= 7, then only
+    // those neighbourhoods are cleaned up again, never below the mesh's smallest angle (relocate.hpp).
+    // Measured (seed 0, min angle / mean min angle / Q avg / Hausdorff %): fandisk -> 2000 31.87 -> 35.30
+    // / 51.39 -> 52.22 / .896 -> .909 / .965 -> .956 (seed 1: 30.51 -> 30.85 / 51.40 -> 51.95 / .896 -> .906
+    // / 1.027 =; seed 2: 31.78 -> 35.04 / 51.64 -> 52.28 / .900 -> .911 / 1.039 -> 1.019). Only along sharp
+    // edges of the input (relocate.cpp on_sharp_input_edge()): on organic shapes a coarse bend is no crease,
+    // and relocating there raised the Hausdorff distance (seed 0, -> 2000: bunny_pmp_closed .757 -> .997,
     // horse 1.304 -> 1.486, bunny_zipper .945 -> .972, rocker_arm .819 -> .846; now the figures of no
     // relocation, bunny_pmp_closed and horse byte-identical), as on elephant -> 2000 (35.13 -> 35.04
     // / 52.46 -> 52.40: its small gain was at such bends) and the other five shared cases.
@@ -668,7 +668,8 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
         again.flip_passes = std::min(options.flip_passes, 4u);
         again.smoothing_steps = std::min(options.smoothing_steps, 4u);
         again.slide_boundaries = true;
-        st.relocations += relocate_creases_and_clean(out, index, again, options.threads, &crease_relocations).relocations;
+        st.relocations +=
+            relocate_creases_and_clean(out, index, again, options.threads, &crease_relocations).relocations;
     }
     const double seconds_improve = since(t);
 

@@ -7,12 +7,11 @@
 
 #include "relocate.hpp"
 
-#include "adjacency.hpp"
-
 #include <algorithm>
 #include <cmath>
 #include <cstring>
 
+#include "adjacency.hpp"
 #include "meshcvd/quality.hpp"
 
 // Eigen3 headers include each other relatively (as in improve.cpp).
@@ -88,7 +87,8 @@ double input_normal_gap(const ClosestPointIndex& index, V3 p, double radius, Gap
     for (uint32_t t : s.tris) {
         double a[3], b[3], c[3];
         index.triangle(t, a, b, c);
-        const V3 n = cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
+        const V3 n =
+            cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
         const double l = norm(n);
         if (!(l > 0)) continue;
         const Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
@@ -110,8 +110,10 @@ double input_normal_gap(const ClosestPointIndex& index, V3 p, double radius, Gap
     double g1 = s.angles.front() + 360.0 - s.angles.back(), g2 = 0;
     for (size_t i = 1; i < s.angles.size(); ++i) {
         const double g = s.angles[i] - s.angles[i - 1];
-        if (g > g1) g2 = g1, g1 = g;
-        else g2 = std::max(g2, g);
+        if (g > g1)
+            g2 = g1, g1 = g;
+        else
+            g2 = std::max(g2, g);
     }
     return g2;
 }
@@ -120,8 +122,8 @@ double input_normal_gap(const ClosestPointIndex& index, V3 p, double radius, Gap
 // leave a gap wider than the feature angle at v, or else at both crease edges' midpoints (a vertex
 // just beside a crease corner of fandisk sees one side only: gap 0 at v, 90 at the midpoints; with
 // the midpoints required too, fandisk -> 2000 seed 2 min angle 35.04 -> 32.90).
-bool on_sharp_input_edge(const ClosestPointIndex& index, V3 v, V3 w0, V3 w1, double radius, double feature_deg,
-                         GapScratch& s) {
+bool on_sharp_input_edge(const ClosestPointIndex& index, V3 v, V3 w0, V3 w1, double radius,
+                         double feature_deg, GapScratch& s) {
     if (input_normal_gap(index, v, radius, s) > feature_deg) return true;
     return input_normal_gap(index, 0.5 * (v + w0), radius, s) > feature_deg &&
            input_normal_gap(index, 0.5 * (v + w1), radius, s) > feature_deg;
@@ -257,14 +259,16 @@ public:
             const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
             tn_.resize(nf);
             for (uint32_t t = 0; t < nf; ++t)
-                tn_[t] = m_.triangles[3 * t] == kInvalid || tri_sine(t) < kReliableSine ? V3{} : unit(tri_cross(t));
+                tn_[t] = m_.triangles[3 * t] == kInvalid || tri_sine(t) < kReliableSine ? V3{}
+                                                                                        : unit(tri_cross(t));
             tn_valid_ = true;
             for (uint32_t v = 0; v < nv; ++v) {
                 if (boundary_[v] || tc_[v] == 0) continue;
                 uint32_t e0, e1;
                 int s0, s1;
                 if (crease_sides(v, &e0, &e1, &s0, &s1)) {
-                    if (std::min(s0, s1) == 2 && (!opt_.keep || !(*opt_.keep)[v]) && on_input_crease(v, e0, e1))
+                    if (std::min(s0, s1) == 2 && (!opt_.keep || !(*opt_.keep)[v]) &&
+                        on_input_crease(v, e0, e1))
                         remove.push_back(v);
                 } else if (static_cast<int>(tc_[v]) >= opt_.min_split_valence) {
                     hubs.push_back(v);
@@ -312,8 +316,10 @@ public:
                 for (size_t i = 0; i < keep && c == kInvalid; ++i) {
                     const uint32_t h = near[i].second;
                     if (h == b || tc_[h] < 4 || held(h) || ring_held(h)) continue;
-                    if (split(h, a)) c = h;
-                    else ++st.refused;
+                    if (split(h, a))
+                        c = h;
+                    else
+                        ++st.refused;
                 }
                 if (c == kInvalid) {
                     undo();
@@ -468,7 +474,8 @@ private:
             if (tri_sine(t0) < kReliableSine || tri_sine(t1) < kReliableSine) continue;
             if (dot(unit(tri_cross(t0)), unit(tri_cross(t1))) < cos_feature_) crease = true;
         }
-        if (!crease && index_ != nullptr && k > 0 && opt_.input_creases) crease = input_crease(pos(v), edge_sum / k / 3.0);
+        if (!crease && index_ != nullptr && k > 0 && opt_.input_creases)
+            crease = input_crease(pos(v), edge_sum / k / 3.0);
         held_cache_[v] = crease ? 2 : 1;
         return crease;
     }
@@ -502,7 +509,8 @@ private:
         for (uint32_t t : scratch_tris_) {
             double a[3], b[3], c[3];
             index_->triangle(t, a, b, c);
-            const V3 n = cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
+            const V3 n =
+                cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
             const double l = norm(n);
             if (!(l > 0)) continue;
             const Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
@@ -601,7 +609,8 @@ private:
                     // Along a crease (run_creases()) a's fan has two sides facing apart, so no one
                     // fan normal bounds them: each triangle may turn by at most max_normal_change
                     // from what it was.
-                    if (norm(n) == 0 || dot(unit(n), unit(tri_cross(cc[(i + j) % k] / 3))) < cos_change_) ok = false;
+                    if (norm(n) == 0 || dot(unit(n), unit(tri_cross(cc[(i + j) % k] / 3))) < cos_change_)
+                        ok = false;
                 } else if (norm(n) == 0 || dot(unit(n), fan) < thr) {
                     ok = false;
                 }
@@ -609,7 +618,9 @@ private:
                 double out[3];
                 dist2 = std::min(dist2, closest_point_on_triangle(pad, pbd, qd, rd, out));
             }
-            const double tol = (only_b_ != kInvalid ? opt_.max_removed_distance_crease : opt_.max_removed_distance) * edge_sum / k;
+            const double tol =
+                (only_b_ != kInvalid ? opt_.max_removed_distance_crease : opt_.max_removed_distance) *
+                edge_sum / k;
             if (!ok || dist2 > tol * tol) continue;
             const int delta = energy_at(vb, 6) - energy_at(static_cast<int>(tc_[b]), 6) +
                               energy(x, tc_[x] - 1) - energy(x, tc_[x]) + energy(y, tc_[y] - 1) - energy(y, tc_[y]);
@@ -804,7 +815,8 @@ private:
     uint32_t free_[2] = {kInvalid, kInvalid};
     uint32_t only_b_ = kInvalid;
     std::vector<V3> tn_;     // run_creases(): unit triangle normals of the round's scan (zero: unreliable)
-    bool tn_valid_ = false;  // crease_sides() reads tn_ (during the scan only)  // collapse(): the one neighbour allowed (kInvalid: any)
+    bool tn_valid_ = false;  // crease_sides() reads tn_ (during the scan only)  // collapse(): the one
+                             // neighbour allowed (kInvalid: any)
     std::vector<Entry> journal_;
     Relocation last_{kInvalid, kInvalid, kInvalid};
     GapScratch gap_;
@@ -947,8 +959,11 @@ uint32_t count_two_sided_crease_fans(const Mesh& m, double cos_feature, const Cl
             const uint32_t t = vt[i];
             if (!has(t, bend[0]) || has(t, bend[1])) continue;
             const uint32_t* T = &m.triangles[3ull * t];
-            const uint32_t u = T[0] != v && T[0] != bend[0] ? T[0] : T[1] != v && T[1] != bend[0] ? T[1] : T[2];
-            for (uint32_t j = off[v]; j < off[v + 1] && !two; ++j) two = vt[j] != t && has(vt[j], u) && has(vt[j], bend[1]);
+            const uint32_t u = T[0] != v && T[0] != bend[0]   ? T[0]
+                               : T[1] != v && T[1] != bend[0] ? T[1]
+                                                              : T[2];
+            for (uint32_t j = off[v]; j < off[v + 1] && !two; ++j)
+                two = vt[j] != t && has(vt[j], u) && has(vt[j], bend[1]);
         }
         if (two && index != nullptr) {
             // on_input_crease()'s radius: a third of the mean edge at v (each ring edge is in two
@@ -970,7 +985,7 @@ uint32_t count_two_sided_crease_fans(const Mesh& m, double cos_feature, const Cl
 }  // namespace
 
 RelocateStats relocate_crease_vertices(Mesh& coarse, const ClosestPointIndex* input_index,
-                                      const RelocateOptions& opt, std::vector<Relocation>* log) {
+                                       const RelocateOptions& opt, std::vector<Relocation>* log) {
     return relocate_creases(coarse, check_topology(coarse), input_index, opt, log);
 }
 
@@ -986,9 +1001,9 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
     };
     RelocateOptions ropt;
     {
-        const uint32_t n = count_two_sided_crease_fans(coarse, std::cos(ropt.feature_angle_deg * kPi / 180.0),
-                                                         ropt.input_creases ? &input_index : nullptr,
-                                                         ropt.feature_angle_deg);
+        const uint32_t n =
+            count_two_sided_crease_fans(coarse, std::cos(ropt.feature_angle_deg * kPi / 180.0),
+                                        ropt.input_creases ? &input_index : nullptr, ropt.feature_angle_deg);
         if (n == 0 || n < ropt.min_crease_share * nv) return RelocateStats();
     }
     const Mesh before = coarse;
@@ -998,7 +1013,8 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
     for (uint32_t t = 0; t < nf; ++t)
         for (int k = 0; k < 3; ++k) {
             const float* p = &coarse.positions[3 * std::size_t(coarse.triangles[3 * std::size_t(t) + k])];
-            const float* q = &coarse.positions[3 * std::size_t(coarse.triangles[3 * std::size_t(t) + (k + 1) % 3])];
+            const float* q =
+                &coarse.positions[3 * std::size_t(coarse.triangles[3 * std::size_t(t) + (k + 1) % 3])];
             mean_edge += std::sqrt(double(p[0] - q[0]) * (p[0] - q[0]) + double(p[1] - q[1]) * (p[1] - q[1]) +
                                    double(p[2] - q[2]) * (p[2] - q[2]));
         }
@@ -1043,25 +1059,30 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
             if (owner[tv[0]] == kInvalid && owner[tv[1]] == kInvalid && owner[tv[2]] == kInvalid) continue;
             sub_t.push_back(t);
             for (int k = 0; k < 3; ++k)
-                if (local[tv[k]] == kInvalid) local[tv[k]] = static_cast<uint32_t>(sub_v.size()), sub_v.push_back(tv[k]);
+                if (local[tv[k]] == kInvalid)
+                    local[tv[k]] = static_cast<uint32_t>(sub_v.size()), sub_v.push_back(tv[k]);
         }
         Mesh sub;
         sub.positions.resize(3 * sub_v.size());
         held.assign(sub_v.size(), 0);
         for (std::size_t i = 0; i < sub_v.size(); ++i) {
-            for (int k = 0; k < 3; ++k) sub.positions[3 * i + k] = coarse.positions[3 * std::size_t(sub_v[i]) + k];
+            for (int k = 0; k < 3; ++k)
+                sub.positions[3 * i + k] = coarse.positions[3 * std::size_t(sub_v[i]) + k];
             held[i] = owner[sub_v[i]] == kInvalid ? 1 : 0;
         }
         sub.triangles.resize(3 * sub_t.size());
         for (std::size_t i = 0; i < sub_t.size(); ++i)
-            for (int k = 0; k < 3; ++k) sub.triangles[3 * i + k] = local[coarse.triangles[3 * std::size_t(sub_t[i]) + k]];
+            for (int k = 0; k < 3; ++k)
+                sub.triangles[3 * i + k] = local[coarse.triangles[3 * std::size_t(sub_t[i]) + k]];
         ImproveOptions io = clean;
         io.held = &held;
         improve_mesh(sub, input_index, io, threads);
         for (std::size_t i = 0; i < sub_v.size(); ++i)
-            for (int k = 0; k < 3; ++k) coarse.positions[3 * std::size_t(sub_v[i]) + k] = sub.positions[3 * i + k];
+            for (int k = 0; k < 3; ++k)
+                coarse.positions[3 * std::size_t(sub_v[i]) + k] = sub.positions[3 * i + k];
         for (std::size_t i = 0; i < sub_t.size(); ++i)
-            for (int k = 0; k < 3; ++k) coarse.triangles[3 * std::size_t(sub_t[i]) + k] = sub_v[sub.triangles[3 * i + k]];
+            for (int k = 0; k < 3; ++k)
+                coarse.triangles[3 * std::size_t(sub_t[i]) + k] = sub_v[sub.triangles[3 * i + k]];
         // Triangles now under the smallest angle of before: their relocations are left out.
         bool worse = false, excluded = false;
         for (uint32_t t = 0; t < nf; ++t) {
@@ -1086,7 +1107,8 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
         // vertex a quarter of an edge off the input) is within `cover` of the triangles at local
         // vertex `at` or at its ring.
         auto covered = [&](uint32_t v, uint32_t at) {
-            const double p[3] = {before.positions[3 * std::size_t(v)], before.positions[3 * std::size_t(v) + 1],
+            const double p[3] = {before.positions[3 * std::size_t(v)],
+                                 before.positions[3 * std::size_t(v) + 1],
                                  before.positions[3 * std::size_t(v) + 2]};
             const ClosestPointIndex::HitD h = input_index.closest_within(p, mean_edge);
             if (h.triangle == kInvalid) return true;  // not on or near the input: nothing to cover
@@ -1096,7 +1118,8 @@ RelocateStats relocate_creases_and_clean(Mesh& coarse, const ClosestPointIndex& 
                     double c[3][3], out[3];
                     for (int k = 0; k < 3; ++k)
                         for (int d = 0; d < 3; ++d) c[k][d] = sub.positions[3 * std::size_t(tv[k]) + d];
-                    if (closest_point_on_triangle(h.point, c[0], c[1], c[2], out) <= cover * cover) return true;
+                    if (closest_point_on_triangle(h.point, c[0], c[1], c[2], out) <= cover * cover)
+                        return true;
                 }
                 return false;
             };

@@ -85,7 +85,7 @@ RelocateStats relocate_vertices(Mesh& coarse, const ClosestPointIndex* input_ind
 /// by splitting the nearest interior non-crease fan of valence >= opt.min_split_valence. N and topology
 /// kept (checked, rolled back otherwise). Serial, deterministic. Appends to `log` as relocate_vertices().
 RelocateStats relocate_crease_vertices(Mesh& coarse, const ClosestPointIndex* input_index,
-                                      const RelocateOptions& opt, std::vector<Relocation>* log = nullptr);
+                                       const RelocateOptions& opt, std::vector<Relocation>* log = nullptr);
 
 /// relocate_crease_vertices() and a clean-up (improve_mesh() with `clean`) of the relocations'
 /// neighbourhoods only (the vertices within two rings of each relocation's three vertices; the rest is

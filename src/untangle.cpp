@@ -90,7 +90,8 @@ UntangleStats untangle_mesh(Mesh& m, const ClosestPointIndex& input, const Untan
             lo = {std::min(lo.x, p.x), std::min(lo.y, p.y), std::min(lo.z, p.z)};
             hi = {std::max(hi.x, p.x), std::max(hi.y, p.y), std::max(hi.z, p.z)};
         }
-        cap_wrapped = std::max(cap_flat, std::min(opt.wrapped_offset * h, opt.wrapped_max_diag * norm(hi - lo)));
+        cap_wrapped =
+            std::max(cap_flat, std::min(opt.wrapped_offset * h, opt.wrapped_max_diag * norm(hi - lo)));
     }
     const double cover = opt.max_uncover * h;
     const std::vector<float> orig = m.positions;

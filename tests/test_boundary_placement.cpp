@@ -180,7 +180,8 @@ double smallest_angle(const Mesh& m) {
             double u[3], w[3], uw = 0, uu = 0, ww = 0;
             for (int d = 0; d < 3; ++d) u[d] = double(a[d]) - p[d], w[d] = double(b[d]) - p[d];
             for (int d = 0; d < 3; ++d) uw += u[d] * w[d], uu += u[d] * u[d], ww += w[d] * w[d];
-            worst = std::min(worst, std::acos(std::clamp(uw / std::sqrt(uu * ww), -1.0, 1.0)) * 180 / 3.14159265358979323846);
+            worst = std::min(worst, std::acos(std::clamp(uw / std::sqrt(uu * ww), -1.0, 1.0)) * 180 /
+                                        3.14159265358979323846);
         }
     return worst;
 }

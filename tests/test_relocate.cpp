@@ -8,10 +8,10 @@
 #include <vector>
 
 #include "closest_point.hpp"
+#include "improve.hpp"
 #include "meshcvd/coarsen.hpp"
 #include "meshcvd/generate.hpp"
 #include "meshcvd/quality.hpp"
-#include "improve.hpp"
 #include "relocate.hpp"
 
 using namespace meshcvd;
@@ -401,7 +401,8 @@ TEST(Relocate, CreaseRelocationCleanUpIsLocalAndNoWorse) {
         EXPECT_NE(whole.positions, start.positions);
         bool row_moved = false;
         for (uint32_t v = 0; v < m.num_vertices(); ++v)
-            row_moved |= start.positions[3 * v + 1] == 3.f && whole.positions[3 * v] != start.positions[3 * v];
+            row_moved |=
+                start.positions[3 * v + 1] == 3.f && whole.positions[3 * v] != start.positions[3 * v];
         ASSERT_TRUE(row_moved);
     }
     const double min_before = measure_quality(m).min_angle_deg;
@@ -435,7 +436,8 @@ TEST(Relocate, CreaseRelocationNeedsASharpInputEdge) {
     for (int j = 0; j < ny; ++j)
         for (int i = 0; i < nx; ++i) {
             const double x = -0.5 + 9.0 * i / (nx - 1), y = -4.5 + 9.0 * j / (ny - 1);
-            const double z = std::fabs(y) >= t ? -std::fabs(y) : -R * std::sqrt(2.0) + std::sqrt(R * R - y * y);
+            const double z =
+                std::fabs(y) >= t ? -std::fabs(y) : -R * std::sqrt(2.0) + std::sqrt(R * R - y * y);
             for (double c : {x, y, z}) rounded.positions.push_back(float(c));
         }
     for (int j = 0; j + 1 < ny; ++j)
