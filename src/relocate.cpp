@@ -63,6 +63,32 @@ double tri_min_sine(const Mesh& m, uint32_t t) {
     return min_angle_sine(p(T[0]), p(T[1]), p(T[2]));
 }
 
+// The input's unit triangle normals within `radius` of p: the sum of area * n n^T (returned), the
+// area in *area, and each normal with its area (4 doubles) appended to `normals` when given. `tris` is
+// scratch.
+Eigen::Matrix3d normal_covariance(const ClosestPointIndex& index, V3 p, double radius, std::vector<uint32_t>& tris,
+                                  double* area, std::vector<double>* normals) {
+    const double pd[3] = {p.x, p.y, p.z};
+    tris.clear();
+    index.triangles_within(pd, radius, tris);
+    Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+    double sa = 0;
+    for (uint32_t t : tris) {
+        double a[3], b[3], c[3];
+        index.triangle(t, a, b, c);
+        const V3 n =
+            cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
+        const double l = norm(n);
+        if (!(l > 0)) continue;
+        const Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
+        C += 0.5 * l * e * e.transpose();
+        sa += 0.5 * l;
+        if (normals) normals->insert(normals->end(), {e.x(), e.y(), e.z(), 0.5 * l});
+    }
+    *area = sa;
+    return C;
+}
+
 // Scratch of input_normal_gap() (reused: no allocation per call).
 struct GapScratch {
     std::vector<uint32_t> tris;
@@ -77,25 +103,10 @@ struct GapScratch {
 // stays small (at most 53 degrees at the coarse bends of the organic shared meshes -> 2000). Of the
 // circular gaps the widest is the outside of the normals' span: the next widest is the one inside.
 double input_normal_gap(const ClosestPointIndex& index, V3 p, double radius, GapScratch& s) {
-    const double pd[3] = {p.x, p.y, p.z};
-    s.tris.clear();
     s.normals.clear();
     s.angles.clear();
-    index.triangles_within(pd, radius, s.tris);
-    Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
     double sa = 0;
-    for (uint32_t t : s.tris) {
-        double a[3], b[3], c[3];
-        index.triangle(t, a, b, c);
-        const V3 n =
-            cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
-        const double l = norm(n);
-        if (!(l > 0)) continue;
-        const Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
-        C += 0.5 * l * e * e.transpose();
-        sa += 0.5 * l;
-        s.normals.insert(s.normals.end(), {e.x(), e.y(), e.z(), 0.5 * l});
-    }
+    const Eigen::Matrix3d C = normal_covariance(index, p, radius, s.tris, &sa, &s.normals);
     if (!(sa > 0)) return 0;
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
     es.computeDirect(C / sa, Eigen::ComputeEigenvectors);
@@ -501,22 +512,8 @@ private:
     // within `radius` of p; its middle eigenvalue is large where the normals gather around two
     // directions (a crease) or more (a corner), not for scan noise or a smooth bend.
     bool input_crease(V3 p, double radius) {
-        const double pd[3] = {p.x, p.y, p.z};
-        scratch_tris_.clear();
-        index_->triangles_within(pd, radius, scratch_tris_);
-        Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
         double sa = 0;
-        for (uint32_t t : scratch_tris_) {
-            double a[3], b[3], c[3];
-            index_->triangle(t, a, b, c);
-            const V3 n =
-                cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
-            const double l = norm(n);
-            if (!(l > 0)) continue;
-            const Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
-            C += 0.5 * l * e * e.transpose();
-            sa += 0.5 * l;
-        }
+        const Eigen::Matrix3d C = normal_covariance(*index_, p, radius, scratch_tris_, &sa, nullptr);
         if (!(sa > 0)) return false;
         Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
         es.computeDirect(C / sa, Eigen::EigenvaluesOnly);
@@ -834,6 +831,28 @@ bool same_topology(const Topology& a, const Topology& b) {
            b.degenerate_triangles == 0 && b.duplicate_triangles == 0 && b.unreferenced_vertices == 0;
 }
 
+// One run of relocations (creases: run_creases(), else run()) on a mesh whose topology is `before`.
+// The promise is checked, not assumed: the same counts, manifold, oriented, no duplicate; else the
+// mesh, the log and the count are rolled back.
+RelocateStats run_checked(Mesh& coarse, const Topology& before, const ClosestPointIndex* input_index,
+                          const RelocateOptions& opt, std::vector<Relocation>* log, bool creases) {
+    RelocateStats st;
+    Relocator r(coarse, input_index, opt);
+    if (!r.init(before)) return st;
+    r.prepare_epochs();
+    const Mesh backup = coarse;
+    const size_t log_size = log ? log->size() : 0;
+    st = creases ? r.run_creases(log) : r.run(log);
+    if (st.relocations == 0) return st;
+    if (!same_topology(before, check_topology(coarse))) {
+        coarse = backup;
+        if (log) log->resize(log_size);
+        st.rolled_back = true;
+        st.relocations = 0;
+    }
+    return st;
+}
+
 }  // namespace
 
 RelocateStats relocate_vertices(Mesh& coarse, const ClosestPointIndex* input_index, const RelocateOptions& opt,
@@ -862,22 +881,7 @@ RelocateStats relocate_vertices(Mesh& coarse, const ClosestPointIndex* input_ind
         }
         if (!any) return st;
     }
-    Relocator r(coarse, input_index, opt);
-    const Topology before = check_topology(coarse);
-    if (!r.init(before)) return st;
-    r.prepare_epochs();
-    const Mesh backup = coarse;
-    const size_t log_size = log ? log->size() : 0;
-    st = r.run(log);
-    if (st.relocations == 0) return st;
-    // The promise is checked, not assumed: the same counts, manifold, oriented, no duplicate.
-    if (!same_topology(before, check_topology(coarse))) {
-        coarse = backup;
-        if (log) log->resize(log_size);
-        st.rolled_back = true;
-        st.relocations = 0;
-    }
-    return st;
+    return run_checked(coarse, check_topology(coarse), input_index, opt, log, false);
 }
 
 namespace {
@@ -886,21 +890,7 @@ namespace {
 // the Dragon's 20 000 vertices, asked once for all of relocate_creases_and_clean()'s attempts).
 RelocateStats relocate_creases(Mesh& coarse, const Topology& before, const ClosestPointIndex* input_index,
                                const RelocateOptions& opt, std::vector<Relocation>* log) {
-    RelocateStats st;
-    Relocator r(coarse, input_index, opt);
-    if (!r.init(before)) return st;
-    r.prepare_epochs();
-    const Mesh backup = coarse;
-    const size_t log_size = log ? log->size() : 0;
-    st = r.run_creases(log);
-    if (st.relocations == 0) return st;
-    if (!same_topology(before, check_topology(coarse))) {
-        coarse = backup;
-        if (log) log->resize(log_size);
-        st.rolled_back = true;
-        st.relocations = 0;
-    }
-    return st;
+    return run_checked(coarse, before, input_index, opt, log, true);
 }
 
 // run_creases()'s candidates counted before the corner table and the topology check are paid: a
