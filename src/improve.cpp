@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "adjacency.hpp"
+#include "input_normals.hpp"
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -1831,22 +1832,9 @@ public:
             ne = ne * 2 / 3;  // each triangle has two edges at v (and v itself, at distance 0)
             double radius = sl / std::max(ne, 1u) / 3.0;
             thread_local std::vector<uint32_t> near;
-            near.clear();
-            double pd[3] = {p.x, p.y, p.z};
-            index_.triangles_within(pd, radius, near);
-            Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+            const double pd[3] = {p.x, p.y, p.z};
             double sa = 0;
-            for (uint32_t t : near) {
-                double a[3], b[3], c[3];
-                index_.triangle(t, a, b, c);
-                V3 n = cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]},
-                             V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
-                double l = norm(n);
-                if (!(l > 0)) continue;
-                Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
-                C += 0.5 * l * e * e.transpose();
-                sa += 0.5 * l;
-            }
+            const Eigen::Matrix3d C = input_normal_covariance(index_, pd, radius, near, &sa);
             if (!(sa > 0)) return;
             Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
             es.computeDirect(C / sa, Eigen::EigenvaluesOnly);

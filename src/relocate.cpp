@@ -12,6 +12,7 @@
 #include <cstring>
 
 #include "adjacency.hpp"
+#include "input_normals.hpp"
 #include "meshcvd/quality.hpp"
 
 // Eigen3 headers include each other relatively (as in improve.cpp).
@@ -63,32 +64,6 @@ double tri_min_sine(const Mesh& m, uint32_t t) {
     return min_angle_sine(p(T[0]), p(T[1]), p(T[2]));
 }
 
-// The input's unit triangle normals within `radius` of p: the sum of area * n n^T (returned), the
-// area in *area, and each normal with its area (4 doubles) appended to `normals` when given. `tris` is
-// scratch.
-Eigen::Matrix3d normal_covariance(const ClosestPointIndex& index, V3 p, double radius, std::vector<uint32_t>& tris,
-                                  double* area, std::vector<double>* normals) {
-    const double pd[3] = {p.x, p.y, p.z};
-    tris.clear();
-    index.triangles_within(pd, radius, tris);
-    Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-    double sa = 0;
-    for (uint32_t t : tris) {
-        double a[3], b[3], c[3];
-        index.triangle(t, a, b, c);
-        const V3 n =
-            cross(V3{b[0] - a[0], b[1] - a[1], b[2] - a[2]}, V3{c[0] - a[0], c[1] - a[1], c[2] - a[2]});
-        const double l = norm(n);
-        if (!(l > 0)) continue;
-        const Eigen::Vector3d e(n.x / l, n.y / l, n.z / l);
-        C += 0.5 * l * e * e.transpose();
-        sa += 0.5 * l;
-        if (normals) normals->insert(normals->end(), {e.x(), e.y(), e.z(), 0.5 * l});
-    }
-    *area = sa;
-    return C;
-}
-
 // Scratch of input_normal_gap() (reused: no allocation per call).
 struct GapScratch {
     std::vector<uint32_t> tris;
@@ -106,7 +81,8 @@ double input_normal_gap(const ClosestPointIndex& index, V3 p, double radius, Gap
     s.normals.clear();
     s.angles.clear();
     double sa = 0;
-    const Eigen::Matrix3d C = normal_covariance(index, p, radius, s.tris, &sa, &s.normals);
+    const double pd[3] = {p.x, p.y, p.z};
+    const Eigen::Matrix3d C = input_normal_covariance(index, pd, radius, s.tris, &sa, &s.normals);
     if (!(sa > 0)) return 0;
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
     es.computeDirect(C / sa, Eigen::ComputeEigenvectors);
@@ -513,7 +489,8 @@ private:
     // directions (a crease) or more (a corner), not for scan noise or a smooth bend.
     bool input_crease(V3 p, double radius) {
         double sa = 0;
-        const Eigen::Matrix3d C = normal_covariance(*index_, p, radius, scratch_tris_, &sa, nullptr);
+        const double pd[3] = {p.x, p.y, p.z};
+        const Eigen::Matrix3d C = input_normal_covariance(*index_, pd, radius, scratch_tris_, &sa);
         if (!(sa > 0)) return false;
         Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
         es.computeDirect(C / sa, Eigen::EigenvaluesOnly);

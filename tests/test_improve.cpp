@@ -460,6 +460,15 @@ std::vector<uint32_t> bunch_ridge(Mesh& coarse) {
     return ridge;
 }
 
+// Every ridge vertex of `m` still on the ridge line y = 0.5, z = z.
+void expect_on_ridge(const Mesh& m, const std::vector<uint32_t>& ridge, float z) {
+    for (uint32_t v : ridge) {
+        const float* p = m.positions.data() + 3 * std::size_t(v);
+        EXPECT_NEAR(p[1], 0.5f, 1e-5) << v;
+        EXPECT_NEAR(p[2], z, 1e-5) << v;
+    }
+}
+
 }  // namespace
 
 TEST(Improve, CreaseVerticesSlideAlongTheCrease) {
@@ -474,13 +483,9 @@ TEST(Improve, CreaseVerticesSlideAlongTheCrease) {
 
     Mesh out = coarse;
     improve_mesh(out, index, ImproveOptions{}, 2);
+    expect_on_ridge(out, ridge, 0.5f);
     bool moved = false;
-    for (uint32_t v : ridge) {
-        const float* p = out.positions.data() + 3 * std::size_t(v);
-        EXPECT_NEAR(p[1], 0.5f, 1e-5) << v;
-        EXPECT_NEAR(p[2], 0.5f, 1e-5) << v;
-        moved = moved || p[0] != coarse.positions[3 * std::size_t(v)];
-    }
+    for (uint32_t v : ridge) moved = moved || out.positions[3 * std::size_t(v)] != coarse.positions[3 * std::size_t(v)];
     EXPECT_TRUE(moved);
     EXPECT_LT(crease_spread(out, ridge), 0.8 * before) << before;
 
@@ -546,11 +551,7 @@ TEST(Improve, RidgeVerticesSlideAlongTheRidge) {
     opt.polish_rounds = 0;      // (the polish moves ridge vertices a little either way)
     Mesh out = coarse;
     improve_mesh(out, index, opt, 2);
-    for (uint32_t v : ridge) {
-        const float* p = out.positions.data() + 3 * std::size_t(v);
-        EXPECT_NEAR(p[1], 0.5f, 1e-5) << v;
-        EXPECT_NEAR(p[2], 0.5f * slope, 1e-5) << v;
-    }
+    expect_on_ridge(out, ridge, 0.5f * slope);
     EXPECT_LT(crease_spread(out, ridge), 0.8 * before) << before;
 
     opt.slide_ridges = false;
