@@ -591,9 +591,10 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     }
     st.seconds_placement = since(t);
 
-    // improve (flips, smoothing)
+    // improve (flips, smoothing); the stages after it that move vertices run only when it does.
     t = Clock::now();
-    if (options.flip_passes > 0 || options.smoothing_steps > 0) {
+    const bool clean_up = options.flip_passes > 0 || options.smoothing_steps > 0;
+    if (clean_up) {
         report(options, "improve", 0);
         ImproveOptions iopt;
         iopt.flip_passes = options.flip_passes;
@@ -612,7 +613,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // bunny_zipper -> 300 Hausdorff 3.99% -> 3.68% (one vertex moved; mean min angle 50.35 -> 50.36;
     // seed 1 4.05% -> 3.33%); face_scan, camelhead, lion, truck, dragon_vrip(_res2, _res4), beast at
     // 300 and 2000 and bunny_zipper -> 2000 unchanged, ogre -> 300 3.359% -> 3.365%.
-    if (!input_boundary.empty() && (options.flip_passes > 0 || options.smoothing_steps > 0))
+    if (!input_boundary.empty() && clean_up)
         cover_boundary_clusters(work, options.items, dual.cluster_of_item, index, out);
     // Open inputs: a rim vertex at a poor triangle slides along the input's boundary loop to where its
     // ring's smallest angle is largest (boundary_placement.hpp). improve's own boundary moves go along
@@ -629,7 +630,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // same bytes). Tried: freeing improve's held rim vertices (its chord-and-project slide) lifts the
     // Hausdorff distance over ACVD's (seed 2: 4.37%); evening the rim by arc length at placement,
     // mixed (seed 0 min 19.9, seed 5 4.24%); this slide inside improve before its polish: seed 2 4.32%.
-    if (!input_boundary.empty() && (options.flip_passes > 0 || options.smoothing_steps > 0)) {
+    if (!input_boundary.empty() && clean_up) {
         slide_rim_vertices(work, input_boundary, index, out);
         // Then flips at the rim that improve's normal test refused (the rim's pairs bend by 90 degrees
         // and more where a scan's lips curl into its holes), on flip_rim_edges()' terms, and the slide
@@ -647,7 +648,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // Measured (seed 0, bench/quality_table.sh): Dragon -> 20000 min angle 1.20 -> 21.18, mean min
     // 53.45 -> 53.49, Hausdorff 0.770% unchanged; fandisk -> 2000 28.06 -> 30.10; horse -> 5000 26.80
     // -> 28.07; bunny_zipper -> 300 mean min 50.36 -> 50.41; igea, elephant, max_planck unchanged (bytes).
-    if (options.flip_passes > 0 || options.smoothing_steps > 0)
+    if (clean_up)
         st.untangle_moves = untangle_mesh(out, index, UntangleOptions()).moves;
     // Crease relocations (issue #4): the clusters straddling a crease put more vertices on it than a
     // row beside it has (fandisk -> 2000: crease edges 0.162 long against 0.190 elsewhere), so some crease
@@ -663,7 +664,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // relocation, bunny_pmp_closed and horse byte-identical), as on elephant -> 2000 (35.13 -> 35.04
     // / 52.46 -> 52.40: its small gain was at such bends) and the other five shared cases.
     std::vector<Relocation> crease_relocations;
-    if (options.flip_passes > 0 || options.smoothing_steps > 0) {
+    if (clean_up) {
         ImproveOptions again;
         again.flip_passes = std::min(options.flip_passes, 4u);
         again.smoothing_steps = std::min(options.smoothing_steps, 4u);
@@ -686,7 +687,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     // angle -0.12 to +0.10 degree per case, elephant's min angle 34.6 -> 28.9, torus 53.42 -> 53.37.
     t = Clock::now();
     std::vector<Relocation> relocations;
-    if (options.relocate_angle_deg > 0 && (options.flip_passes > 0 || options.smoothing_steps > 0)) {
+    if (options.relocate_angle_deg > 0 && clean_up) {
         report(options, "relocate", 0);
         RelocateOptions ropt;
         ropt.target_angle_deg = options.relocate_angle_deg;
