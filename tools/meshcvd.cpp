@@ -6,9 +6,14 @@
 #if defined(__GLIBC__)
 #include <malloc.h>
 #endif
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #include <CLI/CLI.hpp>
 #include <chrono>
+#include <climits>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -65,44 +70,54 @@ void cluster_colour(uint32_t id, uint8_t* rgb) {
     rgb[2] = static_cast<uint8_t>(64 + ((h >> 16) & 0xbf));
 }
 
-// Large arrays on transparent huge pages. Faulting in fresh 4 KiB pages is slow on virtual machines
-// (about 6 us each on the target VM), and a run touches a few hundred MB of new arrays. glibc's malloc
-// backs large blocks with huge pages under the glibc.malloc.hugetlb=1 tunable (glibc >= 2.35; older
-// versions ignore it), but tunables are read only at process start, so the command re-executes itself
-// once with it set. Measured on the 1M-triangle torus -> 10 000: 22 500 -> 7 200 page faults,
-// 0.93 -> 0.80 s, same peak memory. MESHCVD_HUGE_PAGES=0 turns this off (and configure_malloc).
-void reexec_with_huge_pages(char** argv) {
-    const char* off = std::getenv("MESHCVD_HUGE_PAGES");
-    if (off && std::string(off) == "0") return;
-    std::string tunables = std::getenv("GLIBC_TUNABLES") ? std::getenv("GLIBC_TUNABLES") : "";
-    if (tunables.find("glibc.malloc.hugetlb") != std::string::npos) return;  // set (maybe by us): go on
-    FILE* f = std::fopen("/sys/kernel/mm/transparent_hugepage/enabled", "r");
-    if (!f) return;
-    char mode[128] = {0};
-    const bool read = std::fgets(mode, sizeof mode, f) != nullptr;
-    std::fclose(f);
-    if (!read || std::strstr(mode, "[never]")) return;
-    tunables = tunables.empty() ? "glibc.malloc.hugetlb=1" : tunables + ":glibc.malloc.hugetlb=1";
-    if (setenv("GLIBC_TUNABLES", tunables.c_str(), 1) != 0) return;
-    execv("/proc/self/exe", argv);  // returns only on failure: then run as we are
-}
-
-// malloc for a few large arrays per stage. One arena for all threads: blocks freed in a worker thread's
-// arena are never reused by the main thread's (and vice versa), so with one arena per thread the freed
-// arrays of one stage sit resident beside the next stage's (torus 1M -> 100 000: about 13 MB in the
-// second arena at the peak, 187-191 MB peak against 193-201). And large blocks from the heap, not from
-// mmap: glibc maps every block above 32 MB afresh and unmaps it on free, so each stage's arrays are
-// fresh pages the kernel must zero (slow on the target VM, see reexec_with_huge_pages), while heap
-// blocks are reused as they are (torus 16M -> 100 000: 22 000 -> 6 000 page faults, 5.3 -> 3.9 s of
-// system time, peak 2.46 -> 2.52 GB). Large blocks come from few threads, rarely: no contention.
-// MESHCVD_HUGE_PAGES=0 turns this off too: under valgrind (bench/callgrind.sh) a heap that never
-// maps large blocks overflows valgrind's brk segment.
+// malloc for a few large arrays per stage, on transparent huge pages. Faulting in fresh 4 KiB pages is
+// slow on virtual machines (about 6 us each on the target VM), and a run touches a few hundred MB of
+// new arrays; the library advises huge pages for its own large arrays (huge_assign), but not for the
+// others: the reader's, and Embree's build arrays (32 B per input triangle of primitive references,
+// from malloc). So:
+// - One arena for all threads: blocks freed in a worker thread's arena are never reused by the main
+//   thread's (and vice versa), so with one arena per thread the freed arrays of one stage sit resident
+//   beside the next stage's (torus 1M -> 100 000: about 13 MB in the second arena at the peak, 187-191
+//   MB peak against 193-201).
+// - Large blocks from the heap, not from mmap: glibc maps every block above 32 MB afresh and unmaps it
+//   on free, so each stage's arrays are fresh pages the kernel must zero, while heap blocks are reused
+//   as they are (torus 16M -> 100 000: 22 000 -> 6 000 page faults, 5.3 -> 3.9 s of system time, peak
+//   2.46 -> 2.52 GB). Large blocks come from few threads, rarely: no contention.
+// - The heap's first kReserve bytes advised for huge pages before any large block is taken: one block
+//   that size is allocated (address space only: nothing is touched, so nothing is resident), advised,
+//   and freed into the heap's top, which the trim threshold then keeps; later blocks are carved from
+//   it. This replaces re-executing the command with glibc's glibc.malloc.hugetlb=1 tunable (read only
+//   at process start), which advised each heap extension the same way but cost a second start of the
+//   process (~20 ms here: loading libstdc++, oneTBB and Embree again). Page faults of a run, torus 1M
+//   -> 10 000: 2 500-3 900 with the re-exec, 2 700-4 600 with this; 7 500-11 000 with neither. Blocks
+//   past kReserve (inputs of about 12M triangles and more) come on 4 KiB pages.
+// MESHCVD_HUGE_PAGES=0 turns all this off: under valgrind (bench/callgrind.sh) a heap that never maps
+// large blocks overflows valgrind's brk segment. Sanitizer builds have their own allocator: off there.
+#if defined(__SANITIZE_ADDRESS__)
+#define MESHCVD_SANITIZED 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define MESHCVD_SANITIZED 1
+#endif
+#endif
 void configure_malloc() {
     const char* off = std::getenv("MESHCVD_HUGE_PAGES");
     if (off && std::string(off) == "0") return;
-#if defined(__GLIBC__) && defined(M_ARENA_MAX) && defined(M_MMAP_MAX)
+#if defined(__GLIBC__) && defined(M_ARENA_MAX) && defined(M_MMAP_MAX) && !defined(MESHCVD_SANITIZED)
     mallopt(M_ARENA_MAX, 1);
     mallopt(M_MMAP_MAX, 0);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    // The top of the heap is handed back only above this (or by malloc_trim): the reserve stays.
+    mallopt(M_TRIM_THRESHOLD, INT_MAX);
+    constexpr std::size_t kReserve = std::size_t(1536) << 20;
+    if (void* block = std::malloc(kReserve)) {
+        constexpr std::uintptr_t kHuge = std::uintptr_t(2) << 20;
+        const auto b = reinterpret_cast<std::uintptr_t>(block);
+        const auto ab = (b + kHuge - 1) & ~(kHuge - 1), ae = (b + kReserve) & ~(kHuge - 1);
+        if (ae > ab) madvise(reinterpret_cast<void*>(ab), ae - ab, MADV_HUGEPAGE);
+        std::free(block);
+    }
+#endif
 #endif
 }
 
@@ -114,7 +129,6 @@ int fail(const std::string& message) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    reexec_with_huge_pages(argv);
     configure_malloc();
     CLI::App app{"meshcvd " MESHCVD_VERSION
                  ": uniform coarsening and remeshing of triangle meshes with Approximated Centroidal Voronoi "
