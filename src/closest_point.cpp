@@ -142,27 +142,36 @@ struct ClosestPointIndex::Impl {
     RTCScene boundary_scene = nullptr;
 
     void gather_boundary() {
-        // Undirected edge keys with their triangle; an edge that occurs once is a boundary edge.
-        std::vector<std::pair<uint64_t, uint32_t>> keys(3 * nf);
-        tbb::parallel_for(std::size_t(0), nf, [&](std::size_t t) {
-            for (int i = 0; i < 3; ++i) {
-                uint64_t a = tris[3 * t + i], b = tris[3 * t + (i + 1) % 3];
-                keys[3 * t + i] = {std::min(a, b) << 32 | std::max(a, b), uint32_t(t)};
-            }
-        });
-        tbb::parallel_sort(keys.begin(), keys.end());
-        for (std::size_t i = 0; i < keys.size();) {
-            std::size_t j = i + 1;
-            while (j < keys.size() && keys[j].first == keys[i].first) ++j;
-            if (j == i + 1) {
-                uint32_t a = uint32_t(keys[i].first >> 32), b = uint32_t(keys[i].first);
-                if (a != b) {
-                    const float *pa = verts + 3 * std::size_t(a), *pb = verts + 3 * std::size_t(b);
-                    boundary.push_back({0.5 * (double(pa[0]) + pb[0]), a, b, keys[i].second});
+        // A half-edge lies on a boundary edge if its undirected edge occurs once in the mesh: counted in
+        // the triangle list of the edge's end with the shorter one (the vertex -> triangle lists the
+        // walks use, usually adopted from the adjacency). Before, all 3 x nf edge keys were sorted (43 MB
+        // of pairs at 1M triangles; ~4 % of the samples of a run on the 1M torus with 200 holes). Fixed
+        // chunks; the order they are joined in does not matter, the edges are sorted below.
+        std::call_once(vt_once, [&] { gather_vertex_triangles(); });
+        constexpr std::size_t kChunk = 16384;
+        const std::size_t chunks = (nf + kChunk - 1) / kChunk;
+        std::vector<std::vector<BoundaryEdge>> found(chunks);
+        tbb::parallel_for(std::size_t(0), chunks, [&](std::size_t c) {
+            for (std::size_t t = c * kChunk, te = std::min(nf, t + kChunk); t < te; ++t)
+                for (int i = 0; i < 3; ++i) {
+                    const uint32_t a = tris[3 * t + i], b = tris[3 * t + (i + 1) % 3];
+                    if (a == b) continue;
+                    const uint32_t v = vt_off[a + 1] - vt_off[a] <= vt_off[b + 1] - vt_off[b] ? a : b;
+                    uint32_t count = 0;
+                    for (uint32_t k = vt_off[v]; k < vt_off[v + 1] && count < 2; ++k) {
+                        const uint32_t* s = tris + 3 * std::size_t(vt[k]);
+                        for (int j = 0; j < 3; ++j) {
+                            const uint32_t x = s[j], y = s[(j + 1) % 3];
+                            count += (x == a && y == b) || (x == b && y == a);
+                        }
+                    }
+                    if (count != 1) continue;
+                    const uint32_t lo = std::min(a, b), hi = std::max(a, b);
+                    const float *pa = verts + 3 * std::size_t(lo), *pb = verts + 3 * std::size_t(hi);
+                    found[c].push_back({0.5 * (double(pa[0]) + pb[0]), lo, hi, uint32_t(t)});
                 }
-            }
-            i = j;
-        }
+        });
+        for (const auto& f : found) boundary.insert(boundary.end(), f.begin(), f.end());
         std::sort(boundary.begin(), boundary.end(), [](const BoundaryEdge& x, const BoundaryEdge& y) {
             return x.mid_x < y.mid_x || (x.mid_x == y.mid_x && (x.a < y.a || (x.a == y.a && x.b < y.b)));
         });
