@@ -647,6 +647,45 @@ bool manifold_without_duplicates(const Adjacency& a, const std::vector<uint32_t>
     return ok;
 }
 
+// With at most two triangles per edge: some later triangle has an earlier one's vertex set (it then
+// has that triangle across all three of its edges).
+bool has_duplicates(const Adjacency& a) {
+    const uint32_t* nb = a.tri_neighbors.data();
+    std::atomic<bool> dup{false};
+    for_chunks(a.num_triangles, [=, &dup](uint32_t, uint32_t begin, uint32_t end) {
+        bool d = false;
+        for (uint32_t t = begin; t < end; ++t)
+            d |= nb[3 * t] != kInvalid && nb[3 * t] == nb[3 * t + 1] && nb[3 * t] == nb[3 * t + 2];
+        if (d) dup = true;
+    });
+    return dup;
+}
+
+// The vertices with more than one fan (ascending) and their fan counts, through n's neighbours (no
+// triangle with a repeated index, no duplicate, at most two triangles per edge: single_fan_no_duplicates
+// screens, vertex_fans counts the few it rejects).
+void multi_fan_vertices(const std::vector<uint32_t>& tris, const Neighbours& n, std::vector<uint32_t>& split,
+                        std::vector<uint32_t>& fans) {
+    const uint32_t nv = static_cast<uint32_t>(n.off.size() - 1);
+    std::vector<std::vector<uint32_t>> found(num_chunks(nv));
+    for_chunks(nv, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
+        std::vector<uint32_t> parent;
+        const std::vector<uint32_t> no_iso;
+        for (uint32_t v = begin; v < end; ++v) {
+            if (single_fan_no_duplicates(v, tris.data(), n.off.data(), n.vt.data(), n.nb.data())) continue;
+            const uint32_t f = vertex_fans(v, tris.data(), n, no_iso, parent, nullptr);
+            if (f > 1) found[chunk].insert(found[chunk].end(), {v, f});
+        }
+    });
+    split.clear();
+    fans.clear();
+    for (const auto& f : found)
+        for (std::size_t i = 0; i < f.size(); i += 2) {
+            split.push_back(f[i]);
+            fans.push_back(f[i + 1]);
+        }
+}
+
 [[noreturn]] void input_error(const std::string& what, const std::string& where) {
     throw InputError("", what, where);
 }
@@ -915,6 +954,42 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             for (uint32_t t = begin; t < end; ++t) flip[t] &= 1;
         });
     };
+    // Gives each vertex of `split` (ascending; fans[s] fans each, through nbr's neighbours, corners
+    // grouped by iso) one copy per fan past the first: fan 0 keeps the vertex id, the other fans get
+    // new ids from ncur on, in order of (vertex, fan); src maps every copy to its input vertex.
+    auto cut_fans = [&](const std::vector<uint32_t>& split, const std::vector<uint32_t>& fans,
+                        const std::vector<uint32_t>& iso, const Neighbours& nbr) {
+        if (src.empty()) {
+            src.resize(nv);
+            for (uint32_t v = 0; v < nv; ++v) src[v] = v;
+        }
+        std::vector<uint32_t> fan_of_corner(3ull * nt, 0), base(split.size());
+        uint32_t next = ncur;
+        for (std::size_t s = 0; s < split.size(); ++s) {
+            base[s] = next;
+            next += fans[s] - 1;
+        }
+        src.resize(next);
+        const uint32_t ns = static_cast<uint32_t>(split.size());
+        for_chunks(ns, [&](uint32_t, uint32_t begin, uint32_t end) {
+            std::vector<uint32_t> parent;
+            for (uint32_t s = begin; s < end; ++s) {
+                const uint32_t v = split[s];
+                vertex_fans(v, T.data(), nbr, iso, parent, fan_of_corner.data());
+                for (uint32_t f = 1; f < fans[s]; ++f) src[base[s] + f - 1] = src[v];
+            }
+        });
+        // Rewrite corners of split vertices (reads of T above are finished).
+        for (uint32_t s = 0; s < ns; ++s) {
+            const uint32_t v = split[s];
+            for (uint32_t k = nbr.off[v]; k < nbr.off[v + 1]; ++k) {
+                const uint32_t t = nbr.vt[k], c = corner_of(T.data(), t, v), f = fan_of_corner[3 * t + c];
+                if (f > 0) T[3 * t + c] = base[s] + f - 1;
+            }
+        }
+        ncur = next;
+    };
+    Neighbours nbr;
     if (inert.empty() && fast_path) {
         AdjacencyChecks checks;
         adj = build_adjacency(nv, T, checks);
@@ -923,12 +998,38 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             tbb::parallel_invoke([&] { fast = manifold_without_duplicates(adj, T, o.drop_duplicates); },
                                  [&] { search(adj.tri_neighbors.data(), checks.consistent ? 1 : 0); });
         }
+        // Every edge manifold, no duplicate, but vertices where several fans meet (two sheets touching
+        // at a point; a scan's holes meeting at a corner: the 1M torus with 200 holes has 21): those
+        // are cut on the adjacency's own neighbours, and the cut mesh takes the fast path after all,
+        // its adjacency built again. The same cuts as the general path below (the same fans, from the
+        // same neighbour relation: with at most two triangles per edge it pairs them as the adjacency
+        // does), the same output; on that torus 0.95 G instructions less (-8 % of the run, callgrind).
+        if (!fast && checks.at_most_two_per_edge && o.split_nonmanifold &&
+            !(o.drop_duplicates && has_duplicates(adj))) {
+            std::vector<uint32_t> split, fans;
+            nbr.off = std::move(adj.vt_offsets);
+            nbr.vt = std::move(adj.vt_tris);
+            nbr.nb = std::move(adj.tri_neighbors);
+            adj = Adjacency();
+            multi_fan_vertices(T, nbr, split, fans);
+            uint64_t extra = 0;
+            for (uint32_t f : fans) extra += f - 1;
+            if (uint64_t(ncur) + extra >= kInvalid) throw JobError("", "too many vertices after cutting");
+            rep.nonmanifold_vertices_cut = split.size();
+            rep.vertex_copies += extra;
+            cut_fans(split, fans, {}, nbr);
+            nbr = Neighbours();
+            adj = build_adjacency(ncur, T, checks);
+            assert(checks.at_most_two_per_edge);
+            tbb::parallel_invoke([&] { fast = manifold_without_duplicates(adj, T, o.drop_duplicates); },
+                                 [&] { search(adj.tri_neighbors.data(), checks.consistent ? 1 : 0); });
+            assert(fast);
+        }
         searched = fast;
         if (!fast) adj = Adjacency();
     }
-    Neighbours nbr;
     if (!fast) {
-    detail::vertex_triangles(nv, T, inert, nbr.off, nbr.vt);
+    detail::vertex_triangles(ncur, T, inert, nbr.off, nbr.vt);
     if (o.drop_duplicates) {
         // The first of each vertex set stays, whatever the orientation of the later ones.
         const std::vector<uint32_t> dups = find_duplicates(T, inert, nbr);
@@ -949,7 +1050,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             T.resize(3 * w);
             origin.resize(w);
             if (!inert.empty()) inert.resize(w);
-            detail::vertex_triangles(nv, T, inert, nbr.off, nbr.vt);
+            detail::vertex_triangles(ncur, T, inert, nbr.off, nbr.vt);
         }
     }
     nt = static_cast<uint32_t>(T.size() / 3);
@@ -999,37 +1100,8 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
                 }
             if (extra == 0 && nm_edges == 0) break;
             if (uint64_t(ncur) + extra >= kInvalid) throw JobError("", "too many vertices after cutting");
-            if (src.empty()) {
-                src.resize(nv);
-                for (uint32_t v = 0; v < nv; ++v) src[v] = v;
-            }
-            // Fan 0 keeps the vertex id; the other fans get new ids in order of (vertex, fan).
-            std::vector<uint32_t> fan_of_corner(3ull * nt, 0), base(split.size());
-            uint32_t next = ncur;
-            for (std::size_t s = 0; s < split.size(); ++s) {
-                base[s] = next;
-                next += fans[s] - 1;
-            }
-            src.resize(next);
-            const uint32_t ns = static_cast<uint32_t>(split.size());
-            for_chunks(ns, [&](uint32_t, uint32_t begin, uint32_t end) {
-                std::vector<uint32_t> parent;
-                for (uint32_t s = begin; s < end; ++s) {
-                    const uint32_t v = split[s];
-                    vertex_fans(v, T.data(), nbr, iso, parent, fan_of_corner.data());
-                    for (uint32_t f = 1; f < fans[s]; ++f) src[base[s] + f - 1] = src[v];
-                }
-            });
-            // Rewrite corners of split vertices (reads of T above are finished).
-            for (uint32_t s = 0; s < ns; ++s) {
-                const uint32_t v = split[s];
-                for (uint32_t k = nbr.off[v]; k < nbr.off[v + 1]; ++k) {
-                    const uint32_t t = nbr.vt[k], c = corner_of(T.data(), t, v), f = fan_of_corner[3 * t + c];
-                    if (f > 0) T[3 * t + c] = base[s] + f - 1;
-                }
-            }
+            cut_fans(split, fans, iso, nbr);
             rep.vertex_copies += extra;
-            ncur = next;
             iso.clear();
         }
     }
@@ -1345,11 +1417,11 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
                         std::swap(adj.tri_neighbors[3 * t], adj.tri_neighbors[3 * t + 2]);
                     }
             });
-        if (nout != nv) {
+        if (nout != ncur) {
             // In place and in order: new_id[v] <= v, so no entry is overwritten before it is read.
-            for (uint32_t v = 0; v < nv; ++v)
+            for (uint32_t v = 0; v < ncur; ++v)
                 if (new_id[v] != kInvalid) adj.vt_offsets[new_id[v]] = adj.vt_offsets[v];
-            adj.vt_offsets[nout] = adj.vt_offsets[nv];
+            adj.vt_offsets[nout] = adj.vt_offsets[ncur];
             adj.vt_offsets.resize(size_t(nout) + 1);
             uint32_t* E = adj.edge_verts.data();
             const uint32_t* N = new_id.data();

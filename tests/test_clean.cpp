@@ -632,6 +632,58 @@ TEST(Clean, FastPathMatchesGeneralPath) {
         for (std::size_t t = 0; t < m.num_triangles(); ++t) std::swap(m.triangles[3 * t + 1], m.triangles[3 * t + 2]);
         cases.emplace_back("inside out", m);
     }
+    // Manifold edges but vertices where two sheets touch (welded together): cut on the fast path's own
+    // adjacency, which then serves the cut mesh. Two tori touching at a point, one of them inside out
+    // (flipped, so the components are not handed out), and a torus with holes cut out where two holes
+    // meet at a corner.
+    auto touching = [](bool inside_out) {
+        Mesh m = make_torus(3000, 0.35, 0.8, 5);
+        const Mesh b = make_torus(2000, 0.3, 0.8, 6);
+        const uint32_t base = static_cast<uint32_t>(m.num_vertices()), at = 17;
+        // b shifted so that its vertex 0 lands exactly on m's vertex `at` (welded by clean).
+        for (std::size_t v = 0; v < b.num_vertices(); ++v)
+            add_vertex(m, b.positions[3 * v] - b.positions[0] + m.positions[3 * at] + (v == 0 ? 0.f : 2.5f),
+                       b.positions[3 * v + 1] - b.positions[1] + m.positions[3 * at + 1],
+                       b.positions[3 * v + 2] - b.positions[2] + m.positions[3 * at + 2]);
+        for (std::size_t t = 0; t < b.num_triangles(); ++t) {
+            const uint32_t x = base + b.triangles[3 * t], y = base + b.triangles[3 * t + 1],
+                           z = base + b.triangles[3 * t + 2];
+            inside_out ? add_triangle(m, x, z, y) : add_triangle(m, x, y, z);
+        }
+        return m;
+    };
+    cases.emplace_back("touching", touching(false));
+    cases.emplace_back("touching, one inside out", touching(true));
+    {
+        // Two triangles of a fan removed on opposite sides of vertex v: its ring splits into two fans.
+        Mesh m = make_torus(3000, 0.35, 0.8, 7);
+        const Adjacency a = build_adjacency(m);
+        const uint32_t v = 100, d = a.vt_offsets[v + 1] - a.vt_offsets[v];
+        std::vector<uint8_t> drop(m.num_triangles(), 0);
+        drop[a.vt_tris[a.vt_offsets[v]]] = 1;
+        // The triangle of v's fan half way round from the first one.
+        std::vector<uint32_t> fan{a.vt_tris[a.vt_offsets[v]]};
+        while (fan.size() < d) {
+            const uint32_t t = fan.back();
+            for (int i = 0; i < 3; ++i) {
+                const uint32_t nb = a.tri_neighbors[3 * t + i];
+                bool at_v = false;
+                for (int k = 0; k < 3; ++k) at_v |= nb != kInvalid && m.triangles[3 * nb + k] == v;
+                if (at_v && std::find(fan.begin(), fan.end(), nb) == fan.end()) {
+                    fan.push_back(nb);
+                    break;
+                }
+            }
+            if (fan.back() == t) break;
+        }
+        ASSERT_EQ(fan.size(), d);
+        drop[fan[d / 2]] = 1;
+        Mesh h;
+        h.positions = m.positions;
+        for (std::size_t t = 0; t < m.num_triangles(); ++t)
+            if (!drop[t]) h.triangles.insert(h.triangles.end(), &m.triangles[3 * t], &m.triangles[3 * t + 3]);
+        cases.emplace_back("holes meeting at a vertex", h);
+    }
     for (auto& [name, m] : cases) {
         SCOPED_TRACE(name);
         for (int threads : {1, 2}) {
@@ -639,6 +691,11 @@ TEST(Clean, FastPathMatchesGeneralPath) {
             Adjacency adj;
             Components comps;
             const CleanResult fast = detail::clean(m, {}, &adj, &comps);
+            if (std::string(name).rfind("touching", 0) == 0 || std::string(name) == "holes meeting at a vertex") {
+                EXPECT_EQ(fast.report.nonmanifold_vertices_cut, 1u);
+                EXPECT_EQ(fast.report.vertex_copies, 1u);
+                EXPECT_EQ(fast.report.nonmanifold_edges_cut, 0u);
+            }
             const CleanResult general = detail::clean(m, {}, nullptr, nullptr, false);
             expect_same_clean(fast, general);
             expect_same_clean(fast, clean(m));
