@@ -154,18 +154,18 @@ struct ClosestPointIndex::Impl {
         tbb::parallel_for(std::size_t(0), chunks, [&](std::size_t c) {
             for (std::size_t t = c * kChunk, te = std::min(nf, t + kChunk); t < te; ++t)
                 for (int i = 0; i < 3; ++i) {
-                    const uint32_t a = tris[3 * t + i], b = tris[3 * t + (i + 1) % 3];
-                    if (a == b) continue;
-                    const uint32_t v = vt_off[a + 1] - vt_off[a] <= vt_off[b + 1] - vt_off[b] ? a : b;
-                    uint32_t count = 0;
-                    for (uint32_t k = vt_off[v]; k < vt_off[v + 1] && count < 2; ++k) {
+                    // Two distinct corners of a triangle always share an edge: {a, b} occurs again
+                    // exactly where another triangle holds both (or where t repeats a or b).
+                    const uint32_t a = tris[3 * t + i], b = tris[3 * t + (i + 1) % 3], o = tris[3 * t + (i + 2) % 3];
+                    if (a == b || o == a || o == b) continue;
+                    const bool a_shorter = vt_off[a + 1] - vt_off[a] <= vt_off[b + 1] - vt_off[b];
+                    const uint32_t v = a_shorter ? a : b, w = a_shorter ? b : a;
+                    bool again = false;
+                    for (uint32_t k = vt_off[v]; k < vt_off[v + 1] && !again; ++k) {
                         const uint32_t* s = tris + 3 * std::size_t(vt[k]);
-                        for (int j = 0; j < 3; ++j) {
-                            const uint32_t x = s[j], y = s[(j + 1) % 3];
-                            count += (x == a && y == b) || (x == b && y == a);
-                        }
+                        again = vt[k] != t && (s[0] == w || s[1] == w || s[2] == w);
                     }
-                    if (count != 1) continue;
+                    if (again) continue;
                     const uint32_t lo = std::min(a, b), hi = std::max(a, b);
                     const float *pa = verts + 3 * std::size_t(lo), *pb = verts + 3 * std::size_t(hi);
                     found[c].push_back({0.5 * (double(pa[0]) + pb[0]), lo, hi, uint32_t(t)});
