@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 command -v valgrind >/dev/null || { export DEBIAN_FRONTEND=noninteractive; apt-get install -y -q valgrind >/dev/null; }
 scripts/build.sh >/dev/null
 dir=$(mktemp -d)
-# No re-exec for huge pages (tools/meshcvd.cpp): the child would run outside valgrind.
+# No tuned heap (tools/meshcvd.cpp): valgrind cannot grow a heap that never maps large blocks.
 MESHCVD_HUGE_PAGES=0 valgrind --tool=callgrind --callgrind-out-file="$dir/cg.out" build/meshcvd --demo -n "${1:-2000}" --threads 1 \
   --quiet -o "$dir/out.ply" 2>"$dir/vg.log"
 grep -E "Collected" "$dir/vg.log" | sed 's/.*Collected : /instructions: /'
