@@ -108,6 +108,12 @@ void configure_malloc() {
     mallopt(M_MMAP_MAX, 0);
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
     // The top of the heap is handed back only above this (or by malloc_trim): the reserve stays.
+    // Not under strict overcommit (mode 2), where the reserve would count against the commit limit.
+    if (FILE* f = std::fopen("/proc/sys/vm/overcommit_memory", "r")) {
+        const int mode = std::fgetc(f);
+        std::fclose(f);
+        if (mode == '2') return;
+    }
     mallopt(M_TRIM_THRESHOLD, INT_MAX);
     constexpr std::size_t kReserve = std::size_t(1536) << 20;
     if (void* block = std::malloc(kReserve)) {
