@@ -199,11 +199,15 @@ struct LocalRepair {
 /// other and with the clusters around, to N clusters under the link condition, so the dual stays a
 /// manifold of the same topology. The paper (6.3) drops repeated triangles and flips edges instead; peers
 /// split clusters and end above N. Atoms are not always single triangles: a notch of a sound cluster
-/// joins it, a triangle with every corner on the input boundary (no interior vertex, no dual triangle)
-/// joins the atoms next to it, and so do atoms at a defect among atoms alone. On an open input the
+/// joins it, and atoms at a defect among atoms alone join the atoms next to them. On an open input the
 /// input's boundary loops are walked too (at the start and once the stars are sound): a loop met by
 /// fewer than three clusters, by one twice, or by two that also meet away from it closes in the dual with
-/// no defect a star shows; its clusters are dissolved. Measured on the Dragon at
+/// no defect a star shows; the clusters at fault are dissolved. A triangle with every corner on the
+/// input boundary (a strip one triangle wide) has dual triangles at its corners under the boundary fan
+/// rule (paper_rule_at_boundary), so it is an atom like any other; before that rule such triangles had
+/// none, were joined into strands of atoms that met the loops twice, and the repair gave up after its
+/// rounds on every input with such strips (dragon_vrip_res4 -> 300, truck -> 300, the holed torus ->
+/// 10 000: the whole-input fallback ran). Measured on the Dragon at
 /// N = 20000: 19 clusters at a defect, 6 rounds, 30 clusters dissolved of 20000; the earlier
 /// repair rounds diverged there and the whole input was contracted. Atoms rebuild the input's tiny
 /// handles (the cleaned Dragon has genus 55), which link-condition merges can never close: the tubes
@@ -243,20 +247,16 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
         for (uint32_t c = 0; c < n; ++c)
             if (!used[c]) add(c);
     }
-    std::vector<uint8_t> on_boundary;
-    if (!closed_input) {
-        on_boundary.assign(nv, 0);
-        for (uint32_t e = 0; e < adj.num_edges; ++e)
-            if (adj.edge_degree(e) == 1)
-                on_boundary[adj.edge_verts[2 * e]] = on_boundary[adj.edge_verts[2 * e + 1]] = 1;
-    }
     // The input's boundary loops, each as its vertices walked against the loop's direction (so that the
     // open fans of consecutive vertices, which ordered_fan gives from the outgoing boundary edge to the
     // incoming one, join end to start). The output has one boundary loop per input loop only where the
-    // clusters along it (the link of its cap) are at least three, each once; a loop met by one or two
-    // clusters closes in the dual without a defect the star check could see.
+    // clusters along it (the link of its cap: at each vertex, the clusters of its fan, or under the
+    // paper's rule (paper_rule_at_boundary) those of its two boundary edges) are at least three, each
+    // once; a loop met by one or two clusters closes in the dual without a defect the star check could see.
     uint32_t num_labels = n;  // labels in use: the clusters, then this round's atoms
     std::vector<uint32_t> loop_verts, loop_start;
+    std::vector<uint8_t> loop_paper;  // per loop vertex: the paper's rule there (the mesh's, fixed)
+    std::vector<uint32_t> loop_fan;
     if (!closed_input) {
         std::vector<uint32_t> prev_b(nv, kInvalid);
         bool simple = true;
@@ -274,12 +274,14 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
             for (uint32_t w = v; w != kInvalid && !seen[w]; w = prev_b[w]) {
                 seen[w] = 1;
                 loop_verts.push_back(w);
+                ordered_fan(input, adj, w, loop_fan);
+                loop_paper.push_back(paper_rule_at_boundary(input, adj, w, loop_fan) ? 1 : 0);
             }
         }
-        if (!simple) loop_verts.clear(), loop_start.clear();  // not a clean manifold: no loop check
+        if (!simple) loop_verts.clear(), loop_start.clear(), loop_paper.clear();  // not a clean manifold: no loop check
         loop_start.push_back(static_cast<uint32_t>(loop_verts.size()));
     }
-    std::vector<uint32_t> loop_fan, loop_seq, loop_sorted;
+    std::vector<uint32_t> loop_seq, loop_sorted;
     std::vector<uint64_t> loop_edges;  // the edges of loop_tris, a << 32 | b (a < b), one per triangle side
     const std::vector<uint32_t>* loop_tris = nullptr;  // the dual to check the loops against, if any
     // Appends the labels along every loop that would not give a boundary loop of the dual.
@@ -298,29 +300,41 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
             loop_seq.clear();
             for (uint32_t i = loop_start[l]; i < loop_start[l + 1]; ++i) {
                 ordered_fan(input, adj, loop_verts[i], loop_fan);
-                for (uint32_t t : loop_fan)
-                    if (loop_seq.empty() || loop_seq.back() != label[t]) loop_seq.push_back(label[t]);
+                for (std::size_t j = 0; j < loop_fan.size(); ++j) {
+                    if (loop_paper[i] && j != 0 && j + 1 != loop_fan.size()) continue;
+                    const uint32_t c = label[loop_fan[j]];
+                    if (loop_seq.empty() || loop_seq.back() != c) loop_seq.push_back(c);
+                }
             }
             while (loop_seq.size() > 1 && loop_seq.front() == loop_seq.back()) loop_seq.pop_back();
             loop_sorted = loop_seq;
             std::sort(loop_sorted.begin(), loop_sorted.end());
-            const bool repeated = std::adjacent_find(loop_sorted.begin(), loop_sorted.end()) != loop_sorted.end();
-            if (loop_seq.size() >= 3 && !repeated) {
-                // Each pair along the loop must be a boundary edge of the dual (one triangle): where two
-                // clusters along it meet in a second arc as well, the edge has two and the loop closes.
-                if (!loop_tris) continue;
-                bool ok = true;
-                for (std::size_t i = 0; i < loop_seq.size() && ok; ++i) {
-                    const uint32_t a = loop_seq[i], b = loop_seq[(i + 1) % loop_seq.size()];
-                    const uint64_t key = uint64_t(std::min(a, b)) << 32 | std::max(a, b);
-                    const auto r = std::equal_range(loop_edges.begin(), loop_edges.end(), key);
-                    ok = r.second - r.first == 1;
+            // Only the clusters at fault are handed back (dissolving every cluster along a long loop
+            // for one repeat took a fifth of dragon_vrip_res4's clusters at N = 300, and merged back
+            // they are the output's worst cells): all of a loop met by fewer than three, a cluster met
+            // twice, the two of a pair whose dual edge is not a boundary edge.
+            const std::size_t before = out.size();
+            if (loop_seq.size() < 3) {
+                out.insert(out.end(), loop_sorted.begin(), loop_sorted.end());
+            } else {
+                for (std::size_t i = 1; i < loop_sorted.size(); ++i)
+                    if (loop_sorted[i] == loop_sorted[i - 1]) out.push_back(loop_sorted[i]);
+                if (out.size() == before && loop_tris) {
+                    // Each pair along the loop must be a boundary edge of the dual (one triangle): where
+                    // two clusters along it meet in a second arc as well, the edge has two and the loop
+                    // closes; with none, the loop is cut there.
+                    for (std::size_t i = 0; i < loop_seq.size(); ++i) {
+                        const uint32_t a = loop_seq[i], b = loop_seq[(i + 1) % loop_seq.size()];
+                        const uint64_t key = uint64_t(std::min(a, b)) << 32 | std::max(a, b);
+                        const auto r = std::equal_range(loop_edges.begin(), loop_edges.end(), key);
+                        if (r.second - r.first != 1) out.insert(out.end(), {a, b});
+                    }
                 }
-                if (ok) continue;
             }
-            loop_sorted.erase(std::unique(loop_sorted.begin(), loop_sorted.end()), loop_sorted.end());
-            for (uint32_t c : loop_sorted)
-                if (c < num_labels) out.push_back(c);  // not an unlabelled triangle
+            std::size_t kept = before;
+            for (std::size_t i = before; i < out.size(); ++i)
+                if (out[i] < num_labels) out[kept++] = out[i];  // not an unlabelled triangle
+            out.resize(kept);
         }
     };
     {
@@ -397,8 +411,8 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
         atoms.clear();
         for (uint64_t x : region)
             if (is_atom(static_cast<uint32_t>(x >> 32))) atoms.push_back(static_cast<uint32_t>(x >> 32));
-        // Atoms numbered from n in triangle order; one with every corner on the boundary joins its atom
-        // neighbours (union-find, smallest index as root).
+        // Atoms numbered from n in triangle order; a sticky one joins its atom neighbours (union-find,
+        // smallest index as root).
         const uint32_t na = static_cast<uint32_t>(atoms.size());
         root.resize(na);
         std::iota(root.begin(), root.end(), 0u);
@@ -409,9 +423,7 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
         {
             for (uint32_t i = 0; i < na; ++i) {
                 const uint32_t t = atoms[i];
-                const bool ear = !closed_input && on_boundary[T[3 * t]] && on_boundary[T[3 * t + 1]] &&
-                                 on_boundary[T[3 * t + 2]];
-                if (!ear && !std::binary_search(sticky.begin(), sticky.end(), t)) continue;
+                if (!std::binary_search(sticky.begin(), sticky.end(), t)) continue;
                 for (uint32_t k = 0; k < 3; ++k) {
                     const uint32_t u = adj.tri_neighbors[3 * t + k];
                     if (u == kInvalid || !is_atom(u)) continue;
@@ -481,9 +493,8 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
             }
         }
         for (uint32_t c : found) add(c);
-        // A defect among atoms alone (no sound cluster left to dissolve there: a triangle at the boundary
-        // with no interior corner, a strip one triangle wide): its atoms join their atom neighbours next
-        // round (coarser atoms there).
+        // A defect among atoms alone (no sound cluster left to dissolve there): its atoms join their atom
+        // neighbours next round (coarser atoms there).
         if (pending.empty()) {
             std::vector<uint8_t> bad_atom(num_labels - n, 0);
             for (uint32_t c : found)

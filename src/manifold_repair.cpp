@@ -51,6 +51,31 @@ bool ordered_fan(const Mesh& mesh, const Adjacency& adj, uint32_t v, std::vector
 
 namespace {
 
+bool on_input_boundary(const Mesh& mesh, const Adjacency& adj, uint32_t x) {
+    const auto& T = mesh.triangles;
+    for (uint32_t i = adj.vt_offsets[x]; i < adj.vt_offsets[x + 1]; ++i) {
+        const uint32_t t = adj.vt_tris[i];
+        const uint32_t k = T[3 * t] == x ? 0u : (T[3 * t + 1] == x ? 1u : 2u);
+        if (adj.tri_neighbors[3 * t + k] == kInvalid || adj.tri_neighbors[3 * t + (k + 2) % 3] == kInvalid)
+            return true;
+    }
+    return false;
+}
+
+}  // namespace
+
+bool paper_rule_at_boundary(const Mesh& mesh, const Adjacency& adj, uint32_t v, const std::vector<uint32_t>& fan) {
+    const auto& T = mesh.triangles;
+    for (std::size_t i = 1; i + 1 < fan.size(); ++i)
+        for (uint32_t k = 0; k < 3; ++k) {
+            const uint32_t x = T[3 * fan[i] + k];
+            if (x != v && on_input_boundary(mesh, adj, x)) return true;
+        }
+    return false;
+}
+
+namespace {
+
 /// Cluster sequence around v with consecutive repeats removed (cyclically for a closed fan); `runs`
 /// receives, for each entry, the index in `fan` where its run starts.
 void cluster_sequence(const std::vector<uint32_t>& fan, bool closed, const std::vector<uint32_t>& label,
@@ -137,9 +162,28 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
             continue;
         }
         const bool closed = ordered_fan(mesh, adj, v, fan);
-        cluster_sequence(fan, closed, label, seq, runs);
-        if (!closed) seq.insert(seq.begin(), omega);  // the cap of the boundary loop, as one more cluster
+        // At a boundary vertex (boundary_fan_rule): with the cap as the apex of its fan, the sequence
+        // starts with the cap of the loop (omega, one more cluster) and the vertex gives no triangle; with
+        // the paper's rule, the open fan is read cyclically and the cap meets only the clusters of the two
+        // boundary edges at v: it sits between the fan's last and first cluster (the ear omega, last,
+        // first of the capped vertex's polygon), unless they are one cluster (v is then inside that
+        // cluster's arc along the loop, and the cap is not at v).
+        const bool paper = !closed && paper_rule_at_boundary(mesh, adj, v, fan);
+        bool capped = false;
+        if (closed || paper) {
+            cluster_sequence(fan, true, label, seq, runs);
+            capped = paper && label[fan.front()] != label[fan.back()];
+            if (capped) {
+                // Rotate so the sequence starts at the fan's first cluster and ends at its last.
+                const auto at = std::find(seq.begin(), seq.end(), label[fan.front()]);
+                std::rotate(seq.begin(), at, seq.end());
+            }
+        } else {
+            cluster_sequence(fan, false, label, seq, runs);
+            seq.insert(seq.begin(), omega);
+        }
         sorted = seq;
+        if (capped) sorted.push_back(omega);
         std::sort(sorted.begin(), sorted.end());
         for (std::size_t i = 0; i < sorted.size(); ++i) {
             if (i > 0 && sorted[i] == sorted[i - 1]) {
@@ -155,8 +199,20 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
             // A triangle left without a cluster: not a clustering this stage can dualize as it is.
             if (c > num_clusters) ++vc.unlabelled;
         }
+        if (capped) {
+            // The ear omega, last, first: its two sides on the cap end an arc of the cap with each here,
+            // and its third side is the diagonal last - first (one more end; the polygon below gives the
+            // other, or with two clusters it is their own arc's end).
+            const uint32_t first = seq.front(), last = seq.back();
+            pair_ends.push_back({(uint64_t(std::min(first, omega)) << 32) | std::max(first, omega), v});
+            pair_ends.push_back({(uint64_t(std::min(last, omega)) << 32) | std::max(last, omega), v});
+            pair_ends.push_back({(uint64_t(std::min(first, last)) << 32) | std::max(first, last), v});
+            std::array<uint32_t, 3> k{first, last, omega};
+            std::sort(k.begin(), k.end());
+            triples.push_back({k, v});
+        }
         if (n < 3) continue;
-        if (n >= 4) ++vc.wide_corners;
+        if (n + (capped ? 1 : 0) >= 4) ++vc.wide_corners;
         for (std::size_t i = 0; i < n; ++i) {
             uint32_t a = seq[i], b = seq[(i + 1) % n];
             pair_ends.push_back({(uint64_t(std::min(a, b)) << 32) | std::max(a, b), v});
@@ -167,7 +223,7 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
         for (std::size_t i = 1; i + 1 < n; ++i) {
             std::array<uint32_t, 3> k{seq[r], seq[(r + i) % n], seq[(r + i + 1) % n]};
             const bool labelled = k[0] < num_clusters && k[1] < num_clusters && k[2] < num_clusters;
-            if (dual_triangles && closed && labelled) {
+            if (dual_triangles && (closed || paper) && labelled) {
                 dual_triangles->insert(dual_triangles->end(), k.begin(), k.end());
                 if (dual_vertex) dual_vertex->push_back(v);
             }
@@ -312,9 +368,13 @@ DualScan scan_dual(const Mesh& mesh, const Adjacency& adj, const std::vector<uin
                 }
                 if (closed && seq.size() > 1 && seq.front() == seq.back()) seq.pop_back();
             }
+            bool paper = false;
             if (!closed) {
+                // A boundary vertex (boundary_fan_rule): with the paper's rule its open fan's sequence
+                // is read cyclically; else from the fan's first cluster to its last, and no triangle.
                 closed = ordered_fan(mesh, adj, v, fan);
-                cluster_sequence(fan, closed, label, seq, runs);
+                paper = !closed && paper_rule_at_boundary(mesh, adj, v, fan);
+                cluster_sequence(fan, closed || paper, label, seq, runs);
             }
             // Each cluster once more in the sequence is a pinch; each once, a vertex of its closed
             // cluster. A short sequence (3 or 4 clusters, nearly always) is compared pairwise: the copy
@@ -342,7 +402,7 @@ DualScan scan_dual(const Mesh& mesh, const Adjacency& adj, const std::vector<uin
                 }
             }
             const std::size_t n = seq.size();
-            if (!closed || n < 3) continue;  // boundary vertices give no triangle (see find_violations)
+            if (!(closed || paper) || n < 3) continue;
             if (n >= 4) ++part.wide;
             bool labelled = true;
             for (uint32_t c : seq) labelled &= c < num_clusters;
@@ -382,8 +442,9 @@ void dual_fans(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_
                std::vector<uint32_t>& triangle_vertex) {
     std::vector<uint32_t> fan, seq, runs;
     for (uint32_t v : vertices) {
-        // As find_violations: boundary vertices give no triangles, nor fans with a triangle unlabelled.
-        if (!ordered_fan(mesh, adj, v, fan)) continue;
+        // As find_violations: boundary vertices only under the paper's rule (their open fan read
+        // cyclically); no fan with a triangle unlabelled.
+        if (!ordered_fan(mesh, adj, v, fan) && !paper_rule_at_boundary(mesh, adj, v, fan)) continue;
         cluster_sequence(fan, true, label, seq, runs);
         const std::size_t n = seq.size();
         if (n < 3) continue;

@@ -26,6 +26,20 @@ namespace meshcvd {
 /// function returns false; a closed fan returns true.
 bool ordered_fan(const Mesh& mesh, const Adjacency& adj, uint32_t v, std::vector<uint32_t>& fan);
 
+/// The boundary fan rule: which fan a boundary vertex v of the input (its open fan `fan`, as ordered_fan
+/// gives it) contributes to the paper's dual. By default the cap of the loop is the apex of the fan: no
+/// triangle, every cluster of the fan on the output boundary there (the output boundary loop is the link
+/// of the cap). Where a triangle inside the fan (not the first or last) has another corner on the input
+/// boundary (v is on a strip of the input one triangle wide, between two holes, a hole and the rim, or two
+/// sides of one loop), the paper's rule instead (6.2: n - 2 triangles wherever n clusters meet, the open
+/// fan read cyclically; the cap then meets only the clusters of v's two boundary edges). Why: such a strip
+/// has no interior vertex, so with the cap as apex no clustering had a dual edge across it and every
+/// cluster on it met the loop twice; the local repair failed on every scan with such strips
+/// (dragon_vrip_res4, dragon_vrip_res2, truck, a torus with holes a cluster wide) and the whole-input
+/// fallback ran. Both rules triangulate the same capped polygon (cap, fan's clusters), so mixing them per
+/// vertex keeps the dual consistent. Depends on the input mesh only, not on the clustering.
+bool paper_rule_at_boundary(const Mesh& mesh, const Adjacency& adj, uint32_t v, const std::vector<uint32_t>& fan);
+
 struct ViolationCounts {
     uint64_t pinched_vertices = 0;   ///< a cluster appears twice in the cyclic cluster sequence of a vertex
     uint64_t non_disk_clusters = 0;  ///< Euler characteristic of the closed cluster != 1
@@ -46,10 +60,10 @@ struct ViolationCounts {
 /// arcs, repeated corners; sorted, unique). With allow_handles, a cluster of negative Euler characteristic is
 /// accepted (most often a disk with handles inside: its dual closes them, the paper's filtering; if it is
 /// not, the output check catches it). Boundary loops count as one more cluster (their cap). The same pass
-/// gives the paper's dual (6.2) in dual_triangles: at each interior vertex where n >= 3 clusters meet, the n
-/// - 2 triangles fanned from its smallest cluster id in the fan's counter-clockwise order (oriented like the
-/// input); boundary vertices give none (the cap of the loop would be the apex of their fan, and the output
-/// boundary is the link of that cap). One sequential pass over the triangles, then fan walks only at
+/// gives the paper's dual (6.2) in dual_triangles: at each vertex where n >= 3 clusters meet, the n - 2
+/// triangles fanned from its smallest cluster id in the fan's counter-clockwise order (oriented like the
+/// input); a boundary vertex as paper_rule_at_boundary says (none, the cap of the loop as the apex, or
+/// the paper's rule with its open fan read cyclically). One sequential pass over the triangles, then fan walks only at
 /// vertices on a cluster boundary. `unite` receives pairs of clusters that would have to be repaired
 /// together (a cluster against itself: not a disk; against num_clusters: to dissolve). dual_vertex
 /// receives, for each dual triangle, the input vertex whose fan gave it. Every output may be null.
@@ -79,8 +93,9 @@ DualScan scan_dual(const Mesh& mesh, const Adjacency& adj, const std::vector<uin
                    uint32_t num_clusters, bool with_euler);
 
 /// The paper's fans (6.2) at the given input vertices under `label` (as find_violations builds them: n - 2
-/// triangles from the smallest id where n >= 3 clusters meet; none at boundary vertices or next to an
-/// unlabelled triangle), appended to triangles, with the vertex of each appended to triangle_vertex.
+/// triangles from the smallest id where n >= 3 clusters meet, at a boundary vertex only under the paper's
+/// rule (paper_rule_at_boundary); none next to an unlabelled triangle), appended to triangles, with the
+/// vertex of each appended to triangle_vertex.
 void dual_fans(const Mesh& mesh, const Adjacency& adj, const std::vector<uint32_t>& vertices,
                const std::vector<uint32_t>& label, uint32_t num_clusters, std::vector<uint32_t>& triangles,
                std::vector<uint32_t>& triangle_vertex);

@@ -73,6 +73,19 @@ inline double signed_volume(const Mesh& m) {
     return vol;
 }
 
+/// The signed area of a flat mesh's projection onto the xy plane (counter-clockwise > 0).
+inline double signed_area_z(const Mesh& m) {
+    double area = 0;
+    const auto& P = m.positions;
+    for (std::size_t t = 0; t < m.num_triangles(); ++t) {
+        const float* a = &P[3 * m.triangles[3 * t]];
+        const float* b = &P[3 * m.triangles[3 * t + 1]];
+        const float* c = &P[3 * m.triangles[3 * t + 2]];
+        area += 0.5 * ((double(b[0]) - a[0]) * (double(c[1]) - a[1]) - (double(b[1]) - a[1]) * (double(c[0]) - a[0]));
+    }
+    return area;
+}
+
 /// Duplicate triangles by index (any order), counted here independently of check_topology.
 inline uint64_t duplicates_by_index(const Mesh& m) {
     std::vector<std::array<uint32_t, 3>> k(m.num_triangles());

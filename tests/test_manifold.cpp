@@ -657,6 +657,89 @@ TEST(LocalRepair, AHoleInsideOneClusterStaysAHole) {
     EXPECT_GT(repaired, 0u) << "no run needed the repair: the fixture does not test it";
 }
 
+namespace {
+
+/// A 60 x 60 grid with three rectangular holes and strips of the input one cell wide (every triangle on
+/// them has its three corners on the boundary): between holes A and B, and between hole C and the
+/// rim on two sides.
+Mesh grid_with_strips() {
+    const uint32_t res = 60;
+    Mesh g = make_grid(res, res);
+    auto removed = [](uint32_t i, uint32_t j) {
+        const bool a = i >= 15 && i < 24 && j >= 15 && j < 45;
+        const bool b = i >= 25 && i < 34 && j >= 15 && j < 45;
+        const bool c = i >= 38 && i < 59 && j >= 48 && j < 59;
+        return a || b || c;
+    };
+    Mesh m;
+    std::vector<uint32_t> id(g.num_vertices(), kInvalid);
+    for (std::size_t t = 0; t < g.num_triangles(); ++t) {
+        const uint32_t cell = static_cast<uint32_t>(t / 2);  // make_grid: two triangles per cell, row by row
+        if (removed(cell % res, cell / res)) continue;
+        for (int k = 0; k < 3; ++k) {
+            uint32_t& v = id[g.triangles[3 * t + k]];
+            if (v == kInvalid) {
+                v = static_cast<uint32_t>(m.positions.size() / 3);
+                m.positions.insert(m.positions.end(), &g.positions[3 * g.triangles[3 * t + k]],
+                                   &g.positions[3 * g.triangles[3 * t + k]] + 3);
+            }
+            m.triangles.push_back(v);
+        }
+    }
+    return m;
+}
+
+}  // namespace
+
+TEST(LocalRepair, StripsOneTriangleWideAreRepairedLocally) {
+    // With the cap of a loop as the apex of every boundary fan, a strip one triangle wide (no interior
+    // vertex) had no dual edge across it, and every cluster on it met the loops twice: the local repair
+    // gave up after its rounds and the whole-input contraction ran (fallback_fixes 1, at every N and
+    // seed here). Under the boundary fan rule (paper_rule_at_boundary) the paper's fans at the strip's
+    // vertices join its two sides, and the repair succeeds locally with the promise kept.
+    Mesh m = grid_with_strips();
+    Topology in = check_topology(m);
+    ASSERT_TRUE(in.manifold && in.oriented);
+    ASSERT_EQ(in.boundary_loops, 4u);
+    ASSERT_EQ(in.components, 1u);
+    uint32_t repaired = 0;
+    for (uint32_t n : {40u, 80u, 160u}) {
+        for (uint64_t seed : {0u, 1u}) {
+            const std::string what = "grid with strips N " + std::to_string(n) + " seed " + std::to_string(seed);
+            SCOPED_TRACE(what);
+            DualResult r = build_dual(m, library_clustering(m, n, seed));
+            Topology t = check_topology(r.mesh);
+            EXPECT_EQ(r.stats.fallback_fixes, 0u);
+            EXPECT_EQ(r.mesh.num_vertices(), n);
+            EXPECT_EQ(t.unreferenced_vertices, 0u);
+            EXPECT_TRUE(t.manifold);
+            EXPECT_TRUE(t.oriented);
+            EXPECT_EQ(t.nonmanifold_edges, 0u);
+            EXPECT_EQ(t.nonmanifold_vertices, 0u);
+            EXPECT_EQ(t.inconsistent_edges, 0u);
+            EXPECT_EQ(dualtest::duplicates_by_index(r.mesh), 0u);
+            EXPECT_EQ(t.boundary_loops, 4u);
+            EXPECT_EQ(t.components, 1u);
+            EXPECT_EQ(t.euler, in.euler);
+            for (std::size_t i = 0; i < r.mesh.num_triangles(); ++i) {
+                const uint32_t a = r.mesh.triangles[3 * i], b = r.mesh.triangles[3 * i + 1], c = r.mesh.triangles[3 * i + 2];
+                ASSERT_TRUE(a != b && b != c && a != c) << "triangle " << i << " repeats a vertex";
+            }
+            // Counter-clockwise seen from +z, like the input.
+            EXPECT_GT(dualtest::signed_area_z(r.mesh), 0.0);
+            // The clustering that goes with it: n non-empty clusters.
+            std::vector<uint32_t> count(n, 0);
+            for (uint32_t c : r.cluster_of_item) {
+                ASSERT_LT(c, n);
+                ++count[c];
+            }
+            for (uint32_t c = 0; c < n; ++c) EXPECT_GT(count[c], 0u) << "cluster " << c;
+            repaired += r.stats.local_fixes ? 1 : 0;
+        }
+    }
+    EXPECT_GT(repaired, 0u) << "no run needed the repair: the fixture does not test it";
+}
+
 TEST(Dual, WithoutPlacementTheMeshAndClusteringAreTheSame) {
     // place_vertices = false (the pipeline places the vertices itself) changes nothing but the positions,
     // here and where the local repair runs.
