@@ -32,24 +32,25 @@ double seconds_since(Clock::time_point t0) {
     return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
+inline double triangle_area(const Mesh& m, uint32_t t) {
+    const auto& P = m.positions;
+    const uint32_t a = m.triangles[3 * t], b = m.triangles[3 * t + 1], c = m.triangles[3 * t + 2];
+    double u[3], w[3];
+    for (int k = 0; k < 3; ++k) {
+        u[k] = double(P[3 * b + k]) - P[3 * a + k];
+        w[k] = double(P[3 * c + k]) - P[3 * a + k];
+    }
+    double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
+    return 0.5 * std::sqrt(x * x + y * y + z * z);
+}
+
 std::vector<double> triangle_areas(const Mesh& m) {
     const uint32_t nt = static_cast<uint32_t>(m.num_triangles());
     std::vector<double> area;
     huge_assign(area, nt, 0.0);
-    const auto& P = m.positions;
-    // Each area on its own (no sum): the same at any thread count. In parallel: on the Dragon it runs
-    // inside the serial local repair (66M instructions at 871k triangles).
+    // Each area on its own (no sum): the same at any thread count.
     tbb::parallel_for(tbb::blocked_range<uint32_t>(0, nt, 1u << 14), [&](const tbb::blocked_range<uint32_t>& r) {
-        for (uint32_t t = r.begin(); t != r.end(); ++t) {
-            const uint32_t a = m.triangles[3 * t], b = m.triangles[3 * t + 1], c = m.triangles[3 * t + 2];
-            double u[3], w[3];
-            for (int k = 0; k < 3; ++k) {
-                u[k] = double(P[3 * b + k]) - P[3 * a + k];
-                w[k] = double(P[3 * c + k]) - P[3 * a + k];
-            }
-            double x = u[1] * w[2] - u[2] * w[1], y = u[2] * w[0] - u[0] * w[2], z = u[0] * w[1] - u[1] * w[0];
-            area[t] = 0.5 * std::sqrt(x * x + y * y + z * z);
-        }
+        for (uint32_t t = r.begin(); t != r.end(); ++t) area[t] = triangle_area(m, t);
     });
     return area;
 }
@@ -216,7 +217,7 @@ struct LocalRepair {
 /// cut_small_handles, never with the topology kept) merge_dual cuts such handles (close_handles): Dragon
 /// at N = 20000, 9 cuts, genus out 11 -> 2, min angle 1.45 -> 3.60 degrees, triangles under 10 / 20
 /// degrees 13 / 49 -> 4 / 15; but the Hausdorff distance rises (see DualOptions), so it is off by default.
-LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::vector<double>& tri_area,
+LocalRepair repair_locally(const Mesh& input, const Adjacency& adj,
                            std::vector<uint32_t>& label, uint32_t n, const InputTopology& topo,
                            bool preserve, bool cut_handles, const std::vector<uint8_t>& bad_cluster,
                            const std::vector<uint32_t>& defects, const std::vector<uint32_t>& dual,
@@ -345,7 +346,7 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
     lr.violations = pending.size();
     const uint32_t kMaxRounds = 8;
     // The labels are changed in place: the region's triangles (t << 32 | original label, sorted) are
-    // reset at each round; the caller starts again from the clustering if the repair fails.
+    // reset at each round, and put back if the repair fails (the caller's fallback starts from them).
     std::vector<uint64_t> region;
     std::vector<uint32_t> atoms, verts, tris, tri_vertex, found, queue, root;
     std::vector<uint8_t> vmark(nv, 0), focus, used;
@@ -509,13 +510,21 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
             pending_rounds_only = sticky.size() > before;
         }
     }
-    if (!sound) return lr;
+    // A repair that fails puts the clustering back as it was (the fallback starts from it): only the
+    // region's triangles were relabelled. Cheaper than a copy of every label kept for the fallback.
+    auto restore = [&] {
+        for (uint64_t x : region) label[x >> 32] = static_cast<uint32_t>(x);
+    };
+    if (!sound) {
+        restore();
+        return lr;
+    }
     // Merge back to n: candidate pairs from the input edges of the atoms.
     std::vector<double> w(num_labels, 0.0);
     std::vector<uint64_t> pairs;
     for (uint32_t c = 0; c < n; ++c) w[c] = 0;
     for (uint32_t t = 0; t < nt; ++t)
-        if (tl[t] < num_labels) w[tl[t]] += tri_area[t];
+        if (tl[t] < num_labels) w[tl[t]] += triangle_area(input, t);  // as triangle_areas, not stored
     for (uint32_t t : atoms) {
         for (uint32_t k = 0; k < 3; ++k) {
             const uint32_t u = adj.tri_neighbors[3 * t + k];
@@ -544,7 +553,10 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj, const std::v
         lr.handles_cut = m.ok ? m.cuts : 0;
     }
     if (!m.ok) m = merge_dual(tris, num_labels, n, w, std::move(pairs));
-    if (!m.ok) return lr;
+    if (!m.ok) {
+        restore();
+        return lr;
+    }
     // Sound clusters keep their ids (merge_dual keeps the lower id of two sound ones, and a sound one
     // over an atom); only if one was renumbered is every triangle relabelled.
     bool identity = true;
@@ -610,9 +622,6 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, ItemKind items, u
     DualResult res;
     DualStats& st = res.stats;
     const auto t_repair = Clock::now();
-    // The clustering as given, for the fallback (step 3), kept only once the local repair is about to
-    // change `label`: the pipeline hands its labels over, and a copy is 4 B per item of fresh pages.
-    std::vector<uint32_t> given;
     // Step 1: one parallel scan builds the paper's dual (6.2) and finds the violations its check cannot
     // see (pinches; with preserve_topology, clusters that are not disks); the input's topology and the
     // triangle areas (sequential passes) alongside.
@@ -656,9 +665,7 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, ItemKind items, u
     if (tri_items && options.manifold && !meets_promise(chk, topo_in, n, options.preserve_topology)) {
         // Step 2: the local repair, where the violations and the dual's defects are.
         const auto t_local = Clock::now();
-        need_areas();
-        given = label;
-        LocalRepair lr = repair_locally(input, adj, tri_area, label, n, topo_in, options.preserve_topology,
+        LocalRepair lr = repair_locally(input, adj, label, n, topo_in, options.preserve_topology,
                                         options.cut_small_handles,
                                         bad_cluster, defects, out.triangles, dual_vertex);
         st.repair_rounds = lr.rounds;
@@ -688,8 +695,8 @@ DualResult build_dual(const Mesh& input, const Adjacency& adj, ItemKind items, u
                 "made manifold");
         const uint32_t nv = adj.num_vertices;
         need_areas();
-        // From the clustering as given: the local repair that failed only moved cells around.
-        if (!given.empty()) label = std::move(given);
+        // From the clustering as given: a local repair that failed has put its labels back (one whose
+        // merged dual missed the promise, rare, leaves its own clustering, as good a start).
         std::vector<uint8_t> first_bad;
         if (tri_items)
             find_violations(input, adj, label, n, !options.preserve_topology, &first_bad, nullptr);
