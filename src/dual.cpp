@@ -310,10 +310,16 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj,
             while (loop_seq.size() > 1 && loop_seq.front() == loop_seq.back()) loop_seq.pop_back();
             loop_sorted = loop_seq;
             std::sort(loop_sorted.begin(), loop_sorted.end());
-            // Only the clusters at fault are handed back (dissolving every cluster along a long loop
-            // for one repeat took a fifth of dragon_vrip_res4's clusters at N = 300, and merged back
-            // they are the output's worst cells): all of a loop met by fewer than three, a cluster met
-            // twice, the two of a pair whose dual edge is not a boundary edge.
+            // On a long loop only the clusters at fault are handed back (dissolving every cluster along
+            // it for one repeat took a fifth of dragon_vrip_res4's clusters at N = 300, and merged back
+            // they were the output's worst cells): a cluster met twice, the two of a pair whose dual
+            // edge is not a boundary edge. A loop met by fewer than three, or at fault and met by at most
+            // kShortLoop (a small hole), hands back all of them, so its whole ring is merged back
+            // evenly. Measured (min angle / mean min angle / Q avg; Hausdorff unchanged): bunny_zipper
+            // -> 300, culprits only 24.96 / 51.27 / .893, with short loops whole 26.28 / 51.67 / .898
+            // (every cluster of every bad loop: 22.13 / 51.46 / .895); truck -> 300 38.66 -> 38.97 mean
+            // (every cluster: 37.21); dragon_vrip_res4 -> 300 45.32 -> 45.73 (every cluster: 44.04).
+            constexpr std::size_t kShortLoop = 8;
             const std::size_t before = out.size();
             if (loop_seq.size() < 3) {
                 out.insert(out.end(), loop_sorted.begin(), loop_sorted.end());
@@ -330,6 +336,10 @@ LocalRepair repair_locally(const Mesh& input, const Adjacency& adj,
                         const auto r = std::equal_range(loop_edges.begin(), loop_edges.end(), key);
                         if (r.second - r.first != 1) out.insert(out.end(), {a, b});
                     }
+                }
+                if (out.size() > before && loop_seq.size() <= kShortLoop) {
+                    out.resize(before);
+                    out.insert(out.end(), loop_sorted.begin(), loop_sorted.end());
                 }
             }
             std::size_t kept = before;
