@@ -7,7 +7,7 @@
 // Where the worst triangles of a mesh are: bench_improve diag OUT [k=15].
 // The improve stage alone on saved coarse meshes (from `meshcvd IN -n N --flips 0 --smooth 0 -o PRE`):
 //   bench_improve replay IN PRE [key=value ...]   keys: threads reps steps weight every moves polish
-//   pangle fna between slide_boundaries valence cache sort smoothing=laplacian|centroid|odt|cvt|mr out=OUT;
+//   pangle apolish fna between slide_boundaries valence cache sort smoothing=laplacian|centroid|odt|cvt|mr out=OUT;
 //   prints quality, Hausdorff % of the diagonal and the improve time (min of reps) with a hash.
 
 #include <tbb/blocked_range.h>
@@ -243,6 +243,7 @@ int replay(int argc, char** argv) {
         else if (k == "every") io.project_every = uint32_t(x);
         else if (k == "polish") io.polish_rounds = uint32_t(x);
         else if (k == "pangle") io.polish_angle_deg = x;
+        else if (k == "apolish") io.angle_polish_rounds = uint32_t(x);
         else if (k == "fna") io.flip_max_normal_angle_deg = x;
         else if (k == "moves") io.moves_per_step = uint32_t(x);
         else if (k == "between") io.flip_passes_between = uint32_t(x);
@@ -271,10 +272,10 @@ int replay(int argc, char** argv) {
     Distance d = measure_distance(input, out);
     std::printf(
         "min %6.2f mean %6.2f <30 %5.2f%% Qmin %.3f Qavg %.4f Haus %.3f | improve %.3f s (cpu %.3f) "
-        "flips %llu polished %llu judged %llu | creases %.3f flips %.3f smooth %.3f polish %.3f"
+        "flips %llu polished %llu+%llu judged %llu | creases %.3f flips %.3f smooth %.3f polish %.3f"
         " | hash %016llx\n",
         q.min_angle_deg, q.avg_min_angle_deg, q.pct_min_angle_below_30, q.q_min, q.q_avg,
-        d.hausdorff_pct_diag, best, best_cpu, (unsigned long long)ist.flips, (unsigned long long)ist.polished,
+        d.hausdorff_pct_diag, best, best_cpu, (unsigned long long)ist.flips, (unsigned long long)ist.polished, (unsigned long long)ist.angle_polished,
         (unsigned long long)ist.judged_edges, ist.seconds_creases, ist.seconds_flips, ist.seconds_smooth,
         ist.seconds_polish,
         (unsigned long long)(fnv(out.positions) ^

@@ -108,6 +108,16 @@ constexpr double kRidgeSpread = 0.5;
 // keeps it at 35.04 and every other figure within 0.01 degree of 0.3.
 constexpr double kCreaseClamp = 0.4;
 
+// angle_polish(): the weight of Q against the smallest angle's sine in its objective, and the sine
+// under which a triangle may not get worse (nor another go below it). Measured below (ImproveOptions::
+// angle_polish_rounds).
+constexpr double kAnglePolishQ = 0.5;
+const double kAnglePolishFloor = std::sin(40.0 * kPi / 180.0);
+const double kAnglePolishNear = std::sin(40.0 * kPi / 180.0);
+constexpr double kSqrt3 = 1.7320508075688772;
+constexpr uint32_t kMaxRing = 24;
+constexpr double kAnglePolishStep = 0.05;  // the longest step, in mean edge lengths of the ring
+
 // A valence-driven flip may lower the sine of the pair's smallest angle to this fraction of what it was.
 constexpr double kValenceCost = 0.7;
 
@@ -1772,6 +1782,183 @@ public:
         return static_cast<uint64_t>(std::count(moved.begin(), moved.end(), uint8_t(1)));
     }
 
+    // Mean-angle polish (after the smallest-angle polish): each free vertex takes one gradient step,
+    // in its tangent plane, up the sum over its ring's triangles of the sine of the smallest angle
+    // plus kAnglePolishQ times Q (the table's mean min angle and Q avg, which the uniform Laplacian
+    // only approaches: it evens the neighbours out, not the angles), with a backtracking line search,
+    // then goes onto the input; the move is kept if the sum still grew there. No triangle under
+    // kAnglePolishFloor may get worse, no other go under it, and vertices of a triangle under
+    // polish_angle_deg or next to one stay (the stages after improve, untangle and the crease
+    // relocations, work from those spots: moving their neighbours changed what they made of them).
+    // The classes of a greedy colouring move one after another (no two vertices of a class share a
+    // triangle, so their moves do not interact): the result does not depend on the thread count.
+    // Returns the number of vertices moved.
+    uint64_t angle_polish(const CornerTable& ct) {
+        tn_kept_ = false;  // it moves vertices
+        const uint32_t nv = static_cast<uint32_t>(m_.num_vertices());
+        const std::vector<uint32_t>& T = m_.triangles;
+        if (kind_.size() != nv) return 0;
+        std::vector<uint32_t>& vt_off = sb_.vt_off;
+        std::vector<uint32_t>& vt = sb_.vt;
+        if (vt_epoch_ != flip_epoch_ || vt_off.size() != std::size_t(nv) + 1) {
+            refresh_vertex_triangles();
+            vt_epoch_ = flip_epoch_;
+        }
+        std::vector<uint8_t>& col = ap_col_;
+        if (ap_epoch_ != flip_epoch_ || col.size() != nv) {
+            // Greedy colouring in vertex order (serial, once per topology: no flip between rounds).
+            ap_epoch_ = flip_epoch_;
+            col.assign(nv, 0);
+            for (uint32_t v = 0; v < nv; ++v) {
+                uint64_t used = 0;
+                for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i)
+                    for (int k = 0; k < 3; ++k) {
+                        const uint32_t w = T[3 * vt[i] + k];
+                        if (w < v) used |= uint64_t(1) << col[w];
+                    }
+                uint32_t c = 0;
+                while (c < 63 && (used >> c & 1)) ++c;
+                col[v] = uint8_t(c);  // colour 63 (never reached at valence < 63) is shared, see below
+            }
+        }
+        // Per vertex, the sine of its ring's smallest angle; then whether it may move.
+        const double near = kAnglePolishNear;
+        const uint32_t nf = static_cast<uint32_t>(m_.num_triangles());
+        std::vector<double>& tmin = pb_.tmin;
+        std::vector<double>& worst = pb_.worst;
+        std::vector<uint8_t>& ok = pb_.bad;
+        tmin.resize(nf), worst.resize(nv), ok.resize(nv);
+        parallel(nf, [&](uint32_t t) { tmin[t] = tri_min(T, t); });
+        parallel(nv, [&](uint32_t v) {
+            worst[v] = 1.0;
+            for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) worst[v] = std::min(worst[v], tmin[vt[i]]);
+        });
+        parallel(nv, [&](uint32_t v) {
+            bool free = kind_[v] == 0 && !ct.locked[v] && vt_off[v + 1] - vt_off[v] >= 3 && col[v] < 63;
+            for (uint32_t i = vt_off[v]; i < vt_off[v + 1] && free; ++i)
+                for (int k = 0; k < 3; ++k) free = free && !(worst[T[3 * vt[i] + k]] < near);
+            ok[v] = free;
+        });
+        uint32_t ncol = 0;
+        for (uint32_t v = 0; v < nv; ++v)
+            if (ok[v]) ncol = std::max(ncol, uint32_t(col[v]) + 1);
+        std::vector<std::vector<uint32_t>> cls(ncol);
+        for (uint32_t v = 0; v < nv; ++v)
+            if (ok[v]) cls[col[v]].push_back(v);
+        std::atomic<uint64_t> nmoved{0};
+        for (uint32_t c = 0; c < ncol; ++c) {
+            const std::vector<uint32_t>& L = cls[c];
+            parallel(uint32_t(L.size()), [&](uint32_t li) {
+                const uint32_t v = L[li];
+                // The ring as (b, c) pairs, v's triangles turned to start at v, and each triangle's
+                // floor: a triangle under kAnglePolishFloor may not get worse, the others not go under
+                // it; the ring's normal and mean edge length at v.
+                // (Local arrays, not thread_local vectors: their access and growth checks were a good
+                // part of the cost; rings over kMaxRing triangles stay.)
+                const V3 p = pos(v);
+                const uint32_t kr = vt_off[v + 1] - vt_off[v];
+                if (kr > kMaxRing) return;
+                V3 ring[2 * kMaxRing];
+                double old_m[kMaxRing];
+                V3 n{0, 0, 0};
+                double sl = 0;
+                for (uint32_t j = 0; j < kr; ++j) {
+                    const uint32_t t = vt[vt_off[v] + j];
+                    const uint32_t* tv = &T[3 * t];
+                    const int k = tv[0] == v ? 0 : tv[1] == v ? 1 : 2;
+                    const V3 b = pos(tv[(k + 1) % 3]), c = pos(tv[(k + 2) % 3]);
+                    ring[2 * j] = b, ring[2 * j + 1] = c;
+                    old_m[j] = std::min(kAnglePolishFloor, tmin[t]);
+                    n = n + cross(b - p, c - p);
+                    sl += norm(b - p) + norm(c - p);
+                }
+                const double ln = norm(n);
+                if (!(ln > 0)) return;
+                n = (1.0 / ln) * n;
+                const double edge = sl / (2.0 * double(kr));
+                auto score = [&](V3 x) {
+                    double f = 0;
+                    for (uint32_t i = 0; i < kr; ++i) {
+                        const V3 b = ring[2 * i], c = ring[2 * i + 1];
+                        const V3 u = b - x, w = c - x, bc = c - b;
+                        const V3 nn = cross(u, w);
+                        const double dn = dot(nn, n), a2 = dot(nn, nn);
+                        if (!(dn > 0) || !(4 * dn * dn > a2)) return -1.0;
+                        const double lu = dot(u, u), lw = dot(w, w), lb = dot(bc, bc);
+                        // min_angle(): the smallest angle is opposite the shortest edge.
+                        const double pr = lu <= lw && lu <= lb ? lw * lb : lw <= lb ? lu * lb : lu * lw;
+                        const double s2 = a2 / pr;
+                        const double m = s2 >= 1 ? 1.0 : sqrt_nr(s2);
+                        if (m < old_m[i]) return -1.0;
+                        // Q of Frey and Borouchaki (quality.hpp): 2 sqrt(3) |n| / (perimeter * longest edge).
+                        const double eu = sqrt_nr(lu), ew = sqrt_nr(lw), eb = sqrt_nr(lb);
+                        f += m + kAnglePolishQ * 2 * kSqrt3 * sqrt_nr(a2) / ((eu + ew + eb) * std::max(eu, std::max(ew, eb)));
+                    }
+                    return f;
+                };
+                const double f0 = score(p);
+                if (f0 < 0) return;
+                V3 g{0, 0, 0};
+                // The objective's gradient at p: per triangle (p, b, c) with u = b - p, w = c - p, the
+                // sine of the smallest angle is |u x w| / (the product of the two longer edges) and Q
+                // is 2 sqrt(3) |u x w| / (perimeter * longest edge); d|u x w|/dp = n^ x (c - b),
+                // d|u|/dp = -u / |u|, d|w|/dp = -w / |w| (bc does not move).
+                for (uint32_t i = 0; i < kr; ++i) {
+                    const V3 b = ring[2 * i], c = ring[2 * i + 1];
+                    const V3 u = b - p, w = c - p, bc = c - b;
+                    const V3 nn = cross(u, w);
+                    const double an = norm(nn);
+                    if (!(an > 0)) continue;
+                    const double eu = norm(u), ew = norm(w), eb = norm(bc);
+                    if (!(eu > 0) || !(ew > 0)) continue;
+                    const V3 dn = (1.0 / an) * cross(nn, bc), du = (-1.0 / eu) * u, dw = (-1.0 / ew) * w;
+                    const V3 dlog_n = (1.0 / an) * dn;
+                    // sine: the shortest edge is opposite the smallest angle
+                    V3 ds;
+                    double sv;
+                    if (eb <= eu && eb <= ew) sv = an / (eu * ew), ds = dlog_n - (1.0 / eu) * du - (1.0 / ew) * dw;
+                    else if (ew <= eu) sv = an / (eu * eb), ds = dlog_n - (1.0 / eu) * du;
+                    else sv = an / (ew * eb), ds = dlog_n - (1.0 / ew) * dw;
+                    if (sv > 1) sv = 1;
+                    const double per = eu + ew + eb, lmax = std::max(eu, std::max(ew, eb));
+                    const double q = 2 * kSqrt3 * an / (per * lmax);
+                    V3 dq = dlog_n - (1.0 / per) * (du + dw);
+                    if (lmax == eu) dq = dq - (1.0 / eu) * du;
+                    else if (lmax == ew) dq = dq - (1.0 / ew) * dw;
+                    g = g + sv * ds + (kAnglePolishQ * q) * dq;
+                }
+                g = g - dot(g, n) * n;  // in the tangent plane
+                // A step of the size a quadratic of curvature (ring size) / edge^2 along the gradient
+                // would take, at most 0.2 edge, halved up to twice until the sum grows.
+                const double gl = norm(g);
+                if (!(gl > 0)) return;
+                const V3 dir = (1.0 / gl) * g;
+                V3 x = p;
+                double fx = f0;
+                double h = std::min(0.5 * gl * edge * edge / double(kr), kAnglePolishStep * edge);
+                for (int tr = 0; tr < 3; ++tr, h *= 0.5) {
+                    const V3 y = p + h * dir;
+                    const double fy = score(y);
+                    if (fy > f0 + 1e-9) {
+                        x = y, fx = fy;
+                        break;
+                    }
+                }
+                if (!(fx > f0 + 1e-5)) return;
+                double qd[3] = {x.x, x.y, x.z};
+                ClosestPointIndex::HitD hit = index_.closest_walk(qd, last_tri_[v], edge);
+                if (hit.triangle == kInvalid) return;
+                V3 y{hit.point[0], hit.point[1], hit.point[2]};
+                if (!(score(y) > f0 + 1e-5)) return;
+                float* q = m_.positions.data() + 3 * std::size_t(v);
+                for (int k = 0; k < 3; ++k) q[k] = static_cast<float>(hit.point[k]);
+                last_tri_[v] = hit.triangle;
+                nmoved.fetch_add(1, std::memory_order_relaxed);
+            });
+        }
+        return nmoved.load();
+    }
+
     // Middle eigenvalue of the area-weighted spread of the unit normals of v's triangles (0: flat).
     double ring_spread(const std::vector<uint32_t>& T, const std::vector<uint32_t>& vt_off,
                        const std::vector<uint32_t>& vt, uint32_t v, double below = -1) const {
@@ -2012,6 +2199,16 @@ public:
             if (moved == 0 && !more) break;
             if (moved > 0) flips(between, &polish_moved_);
         }
+        // Then the mean-angle polish (angle_polish()), which never lowers a triangle under
+        // kAnglePolishFloorDeg nor moves a vertex near one under polish_angle_deg: the worst triangles
+        // stay those the polish above left.
+        for (uint32_t r = 0; r < opt_.angle_polish_rounds; ++r) {
+            double p0 = clock();
+            const uint64_t moved = angle_polish(ct);
+            st.seconds_polish += clock() - p0;
+            st.angle_polished += moved;
+            if (moved == 0) break;
+        }
         st.judged_edges = judged_;
         return st;
     }
@@ -2051,6 +2248,8 @@ private:
         std::vector<uint8_t> bad;
         std::vector<float> next;
     } pb_;
+    std::vector<uint8_t> ap_col_;  // angle_polish(): greedy colours of the vertices, at flip epoch ap_epoch_
+    uint64_t ap_epoch_ = ~uint64_t(0);
     std::vector<uint32_t> last_tri_;  // input triangle of each vertex's last projection (warm start)
     // Flips since sb_'s vertex -> triangle lists were built: (vertex << 32 | triangle it gained, or
     // kInvalid for one that lost a triangle); and the refresh's output buffers.

@@ -116,6 +116,10 @@ struct ImproveOptions {
     /// ring's smallest angle is largest.
     uint32_t polish_rounds = 8;
     double polish_angle_deg = 35.0;
+    /// Rounds of the mean-angle polish after it (improve.cpp angle_polish()): every free vertex away
+    /// from the triangles under polish_angle_deg takes a gradient step, in its tangent plane, up its
+    /// ring's sum of smallest-angle sines plus half its Q, then goes onto the input. MEASURED: see below.
+    uint32_t angle_polish_rounds = 2;
     /// After the smoothing, an edge whose pair bends by more than flip_max_normal_angle_deg may still
     /// flip when the pair's worse triangle is under this angle (degrees; 0: never), the new pair is
     /// flat and gains clearly, and the new edge's middle is no farther from the input than the old
@@ -179,6 +183,7 @@ struct ImproveStats {
     uint32_t smoothing_steps = 0;
     uint64_t reverted_moves = 0;  ///< smoothing moves undone because a triangle would fold
     uint64_t polished = 0;        ///< vertex moves of the smallest-angle polish
+    uint64_t angle_polished = 0;  ///< vertex moves of the mean-angle polish
     uint64_t judged_edges = 0;    ///< edge flip judgements, over all flip rounds (flip_rejection_cache)
     /// Vertices held in place in the last smoothing step: boundary, locked, crease ends and junctions
     /// (every crease vertex when !slide_creases).
