@@ -1834,7 +1834,10 @@ public:
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1]; ++i) worst[v] = std::min(worst[v], tmin[vt[i]]);
         });
         parallel(nv, [&](uint32_t v) {
-            bool free = kind_[v] == 0 && !ct.locked[v] && vt_off[v + 1] - vt_off[v] >= 3 && col[v] < 63;
+            // (Not ridge vertices, which the smoothing slides along their ridge's axis: freed in the
+            // tangent plane they leave the ridge, as test RidgeVerticesSlideAlongTheRidge saw.)
+            bool free = kind_[v] == 0 && !ct.locked[v] && vt_off[v + 1] - vt_off[v] >= 3 && col[v] < 63 &&
+                        !(sb_.ridge.size() == nv && sb_.ridge[v]);
             for (uint32_t i = vt_off[v]; i < vt_off[v + 1] && free; ++i)
                 for (int k = 0; k < 3; ++k) free = free && !(worst[T[3 * vt[i] + k]] < near);
             ok[v] = free;

@@ -1025,3 +1025,28 @@ TEST(Improve, CreaseVertexGetsThreeTrianglesOnEachSide) {
     for (uint32_t i = 1; i < n; ++i) split += ridge_sides(out0, vid(i, jr)) != std::make_pair(3, 3);
     EXPECT_GT(split, 5);
 }
+
+TEST(Improve, AnglePolishRaisesTheMeanMinimumAngle) {
+    // After flips, smoothing and the smallest-angle polish, the mean-angle polish moves the free
+    // vertices up their rings' sum of smallest angles (plus Q): the mean minimum angle must rise, the
+    // smallest angle must not drop, the vertices stay on the input and the topology is kept; the
+    // result is the same at one and two threads (colour classes).
+    const BadSphere s;
+    ImproveOptions with;
+    ImproveOptions none = with;
+    none.angle_polish_rounds = 0;
+    Mesh a = s.coarse, b = s.coarse, c = s.coarse;
+    const ImproveStats sa = improve_mesh(a, s.index, none, 2);
+    const ImproveStats sb = improve_mesh(b, s.index, with, 2);
+    EXPECT_EQ(sa.angle_polished, 0u);
+    EXPECT_GT(sb.angle_polished, 0u);
+    EXPECT_EQ(a.triangles, b.triangles);  // no flip after it
+    const Check ca = check(a), cb = check(b);
+    EXPECT_TRUE(cb.manifold_oriented);
+    EXPECT_EQ(cb.euler, 2);
+    EXPECT_GT(cb.mean_min_angle_deg, ca.mean_min_angle_deg + 0.5) << ca.mean_min_angle_deg;  // 53.02 -> 53.91
+    EXPECT_GE(cb.min_min_angle_deg, ca.min_min_angle_deg - 1e-3);
+    expect_on_input(s.index, b);
+    improve_mesh(c, s.index, with, 1);
+    EXPECT_EQ(c.positions, b.positions);
+}
