@@ -116,9 +116,25 @@ struct ImproveOptions {
     /// ring's smallest angle is largest.
     uint32_t polish_rounds = 8;
     double polish_angle_deg = 35.0;
-    /// Rounds of the mean-angle polish after it (improve.cpp angle_polish()): every free vertex away
-    /// from the triangles under polish_angle_deg takes a gradient step, in its tangent plane, up its
-    /// ring's sum of smallest-angle sines plus half its Q, then goes onto the input. MEASURED: see below.
+    /// Rounds of the mean-angle polish after it (improve.cpp angle_polish()): every free vertex (not
+    /// crease, ridge, boundary or held) with no triangle under 40 degrees in its ring or its
+    /// neighbours' takes a gradient step (at most 0.05 mean edge), in its tangent plane, up its ring's
+    /// sum of smallest-angle sines plus half its Q, then goes onto the input; no triangle under 40
+    /// degrees gets worse, none goes under it. Measured, whole command, seed 0 (min angle / mean min /
+    /// Q avg / Hausdorff %, 0 -> 2 rounds): elephant -> 2000 35.04 / 52.40 / .911 / .766 -> 35.04 /
+    /// 53.02 / .913 / .773, Dragon -> 20000 29.89 / 53.59 / .926 / .771 -> 29.88 / 54.19 / .928 /
+    /// .771, bunny_zipper -> 300 mean 51.46 -> 51.80, max_planck 53.41 -> 53.96 (H .862 -> .874),
+    /// fandisk 35.30 -> 35.37 / 52.22 -> 52.71 (H .956 -> .958), igea 53.96 -> 54.54 (H .307 ->
+    /// .321), horse 53.41 -> 53.98; no min angle lower by more than 0.01, Q avg +0.001 to +0.002.
+    /// Seeds 1 / 2: elephant mean 52.41 -> 52.92 / 52.27 -> 52.87, Dragon 53.56 -> 54.16 / 53.62 ->
+    /// 54.22 (seed 2 Hausdorff .767 -> .863, the untangled tubes' output-to-input half, which the
+    /// polish does not move: untangle's offsets scale with the mean edge). 1 round: elephant 52.85.
+    /// Tried: the sum of the angles themselves (asin): 0.05 degree less; without the Q term: Q avg
+    /// -0.003; a compass search for the best point: the same figures at 5x the cost; steps up to 0.2
+    /// edge: Hausdorff up to +0.06% (fandisk), no gain; moving vertices next to poor triangles: the
+    /// later stages (untangle, crease relocations) then lose up to 3 degrees of min angle (fandisk).
+    /// Cost: improve stage instructions (callgrind, 1 thread, improve_mesh + untangle + crease
+    /// relocations): Dragon -> 20000 1.471G -> 1.682G (+14%), torus 1M -> 10000 383M -> 501M (+31%).
     uint32_t angle_polish_rounds = 2;
     /// After the smoothing, an edge whose pair bends by more than flip_max_normal_angle_deg may still
     /// flip when the pair's worse triangle is under this angle (degrees; 0: never), the new pair is
