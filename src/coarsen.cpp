@@ -557,7 +557,7 @@ Result coarsen_impl(const Mesh& input, Mesh* owned, const Options& options) {
     std::vector<uint32_t> walk_offsets = std::move(adj.vt_offsets), walk_tris = std::move(adj.vt_tris);
     adj = Adjacency();
     clustering = Clustering();
-    release_free_memory();
+    if (options.trim_heap) release_free_memory();
     st.seconds_dual = since(t);
 
     // place vertices (6.1 or better)

@@ -91,6 +91,11 @@ void cluster_colour(uint32_t id, uint8_t* rgb) {
 //   process (~20 ms here: loading libstdc++, oneTBB and Embree again). Page faults of a run, torus 1M
 //   -> 10 000: 2 500-3 900 with the re-exec, 2 700-4 600 with this; 7 500-11 000 with neither. Blocks
 //   past kReserve (inputs of about 12M triangles and more) come on 4 KiB pages.
+// - Freed heap pages kept, not trimmed after the dual (Options::trim_heap off): the later stages reuse
+//   them (torus 1M -> 10 000 / 100 000, Dragon -> 20 000: peaks within 1 MB of the trimmed ones),
+//   where trimming handed the advised top back and they faulted fresh 4 KiB pages (page faults
+//   3 500-5 100 -> 600-1 000 at 10 000, 2 700 -> 900 at 100 000).
+// Returns true when all of this is in place (then the trim may go).
 // MESHCVD_HUGE_PAGES=0 turns all this off: under valgrind (bench/callgrind.sh) a heap that never maps
 // large blocks overflows valgrind's brk segment. Sanitizer builds have their own allocator: off there.
 #if defined(__SANITIZE_ADDRESS__)
@@ -100,9 +105,9 @@ void cluster_colour(uint32_t id, uint8_t* rgb) {
 #define MESHCVD_SANITIZED 1
 #endif
 #endif
-void configure_malloc() {
+bool configure_malloc() {
     const char* off = std::getenv("MESHCVD_HUGE_PAGES");
-    if (off && std::string(off) == "0") return;
+    if (off && std::string(off) == "0") return false;
 #if defined(__GLIBC__) && defined(M_ARENA_MAX) && defined(M_MMAP_MAX) && !defined(MESHCVD_SANITIZED)
     mallopt(M_ARENA_MAX, 1);
     mallopt(M_MMAP_MAX, 0);
@@ -112,7 +117,7 @@ void configure_malloc() {
     if (FILE* f = std::fopen("/proc/sys/vm/overcommit_memory", "r")) {
         const int mode = std::fgetc(f);
         std::fclose(f);
-        if (mode == '2') return;
+        if (mode == '2') return false;
     }
     mallopt(M_TRIM_THRESHOLD, INT_MAX);
     constexpr std::size_t kReserve = std::size_t(1536) << 20;
@@ -122,9 +127,11 @@ void configure_malloc() {
         const auto ab = (b + kHuge - 1) & ~(kHuge - 1), ae = (b + kReserve) & ~(kHuge - 1);
         if (ae > ab) madvise(reinterpret_cast<void*>(ab), ae - ab, MADV_HUGEPAGE);
         std::free(block);
+        return true;
     }
 #endif
 #endif
+    return false;
 }
 
 int fail(const std::string& message) {
@@ -135,7 +142,7 @@ int fail(const std::string& message) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    configure_malloc();
+    const bool heap_tuned = configure_malloc();
     CLI::App app{"meshcvd " MESHCVD_VERSION
                  ": uniform coarsening and remeshing of triangle meshes with Approximated Centroidal Voronoi "
                  "Diagrams (Valette & Chassery 2004).\n"
@@ -153,6 +160,7 @@ int main(int argc, char** argv) {
     bool quiet = false, json = false, demo = false, stats = false, ascii = false;
     std::string items = "triangles", placement = "qem";
     meshcvd::Options opt;
+    opt.trim_heap = !heap_tuned;
     uint64_t samples = 300000;
 
     app.add_option("input", input, "Input mesh (.ply .obj .off .stl, optionally .gz)");

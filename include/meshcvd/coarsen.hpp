@@ -44,6 +44,13 @@ struct Options {
     /// kept; the items follow, see src/relocate.hpp), then a shorter clean-up (4 flip sweeps, 4
     /// smoothing steps). 0 (off): measured no gain of its own on the shared cases (src/coarsen.cpp).
     double relocate_angle_deg = 0.0;
+    /// Hand malloc's free heap pages back to the system after the dual (glibc's malloc_trim), so
+    /// the closest-point index and the clean-up do not sit on top of the clustering's freed arrays
+    /// (with glibc's default arenas: torus 1M -> 100 000, peak 250 -> 184 MB). The command turns it
+    /// off: its heap is one arena advised for huge pages (tools/meshcvd.cpp), where the later stages
+    /// reuse the freed pages instead (same peak within 1 MB), and trimming made them fault in fresh
+    /// 4 KiB pages: torus 1M -> 10 000, 3 500-5 100 page faults against 600-1 000.
+    bool trim_heap = true;
     ProgressFn progress;                 ///< optional; the library never prints
 };
 
