@@ -92,9 +92,9 @@ void cluster_colour(uint32_t id, uint8_t* rgb) {
 //   -> 10 000: 2 500-3 900 with the re-exec, 2 700-4 600 with this; 7 500-11 000 with neither. Blocks
 //   past kReserve (inputs of about 12M triangles and more) come on 4 KiB pages.
 // - Freed heap pages kept, not trimmed after the dual (Options::trim_heap off): the later stages reuse
-//   them (torus 1M -> 10 000 / 100 000, Dragon -> 20 000: peaks within 1 MB of the trimmed ones),
-//   where trimming handed the advised top back and they faulted fresh 4 KiB pages (page faults
-//   3 500-5 100 -> 600-1 000 at 10 000, 2 700 -> 900 at 100 000).
+//   them, where trimming handed the advised top back and they faulted fresh 4 KiB pages (page faults
+//   3 000 -> 740 at torus 1M -> 10 000, 3 100 -> 800 at -> 100 000; peaks +2 to +4 MB there, +20 %
+//   at 4M and 16M triangles: see Options::trim_heap).
 // Returns true when all of this is in place (then the trim may go).
 // MESHCVD_HUGE_PAGES=0 turns all this off: under valgrind (bench/callgrind.sh) a heap that never maps
 // large blocks overflows valgrind's brk segment. Sanitizer builds have their own allocator: off there.

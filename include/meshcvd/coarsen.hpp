@@ -48,8 +48,11 @@ struct Options {
     /// the closest-point index and the clean-up do not sit on top of the clustering's freed arrays
     /// (with glibc's default arenas: torus 1M -> 100 000, peak 250 -> 184 MB). The command turns it
     /// off: its heap is one arena advised for huge pages (tools/meshcvd.cpp), where the later stages
-    /// reuse the freed pages instead (same peak within 1 MB), and trimming made them fault in fresh
-    /// 4 KiB pages: torus 1M -> 10 000, 3 500-5 100 page faults against 600-1 000.
+    /// reuse the freed pages instead, and trimming made them fault in fresh 4 KiB pages (torus 1M ->
+    /// 10 000: 3 000 page faults against 740, 0.636 -> 0.596 s). The peak then holds the freed
+    /// clustering under the index: +2 MB at 1M triangles, 444 -> 521 MB at 4M, 1.70 -> 2.04 GB at 16M
+    /// (134 B per triangle). Releasing the pages but keeping the heap mapped (madvise) gave 1.81 GB
+    /// there but the faults back (4 000 at 1M), the freed ranges refaulting on 4 KiB pages.
     bool trim_heap = true;
     ProgressFn progress;                 ///< optional; the library never prints
 };
