@@ -41,6 +41,21 @@ TEST(Coarsen, HandingTheInputOverGivesTheSameResult) {
     EXPECT_EQ(by_vertex.cluster_of_item.size(), torus.num_vertices());
 }
 
+// Keeping the heap untrimmed (the command's setting) changes memory only, never the result.
+TEST(Coarsen, TrimHeapChangesNothingButMemory) {
+    const Mesh torus = make_torus(20000, 0.35, 0.8, 4);
+    Options o;
+    o.num_vertices = 500;
+    ASSERT_TRUE(o.trim_heap);  // the library's default
+    const Result trimmed = coarsen(torus, o);
+    o.trim_heap = false;
+    const Result kept = coarsen(torus, o);
+    EXPECT_EQ(kept.mesh.positions, trimmed.mesh.positions);
+    EXPECT_EQ(kept.mesh.triangles, trimmed.mesh.triangles);
+    EXPECT_EQ(kept.cluster_of_item, trimmed.cluster_of_item);
+    EXPECT_EQ(kept.mesh.num_vertices(), 500u);
+}
+
 // The same with something to clean (a triangle dropped, a vertex unused): the maps back to the input
 // are no longer the identity, and the overloads must still agree.
 TEST(Coarsen, HandingOverADirtyInputGivesTheSameResult) {
