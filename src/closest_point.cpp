@@ -156,7 +156,8 @@ struct ClosestPointIndex::Impl {
                 for (int i = 0; i < 3; ++i) {
                     // Two distinct corners of a triangle always share an edge: {a, b} occurs again
                     // exactly where another triangle holds both (or where t repeats a or b).
-                    const uint32_t a = tris[3 * t + i], b = tris[3 * t + (i + 1) % 3], o = tris[3 * t + (i + 2) % 3];
+                    const uint32_t a = tris[3 * t + i], b = tris[3 * t + (i + 1) % 3],
+                                   o = tris[3 * t + (i + 2) % 3];
                     if (a == b || o == a || o == b) continue;
                     const bool a_shorter = vt_off[a + 1] - vt_off[a] <= vt_off[b + 1] - vt_off[b];
                     const uint32_t v = a_shorter ? a : b, w = a_shorter ? b : a;

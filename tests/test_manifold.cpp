@@ -602,17 +602,13 @@ namespace {
 /// The unit grid with small holes punched at the given centres (the stars of the grid vertices within
 /// `r` of a centre: a convex block, so each hole's boundary is one simple loop), vertices compacted: one
 /// boundary loop per hole plus the outer one.
-Mesh grid_with_holes(uint32_t res, const std::vector<std::array<float, 2>>& centres, float r) {
-    Mesh g = make_grid(res, res);
+// The triangles t of g with keep(t), and the vertices they use (numbered in order of first use).
+template <class Keep>
+Mesh sub_mesh(const Mesh& g, Keep keep) {
     Mesh m;
     std::vector<uint32_t> id(g.num_vertices(), kInvalid);
     for (std::size_t t = 0; t < g.num_triangles(); ++t) {
-        bool in_hole = false;
-        for (int k = 0; k < 3; ++k) {
-            const float x = g.positions[3 * g.triangles[3 * t + k]], y = g.positions[3 * g.triangles[3 * t + k] + 1];
-            for (const auto& c : centres) in_hole |= std::hypot(x - c[0], y - c[1]) < r;
-        }
-        if (in_hole) continue;
+        if (!keep(t)) continue;
         for (int k = 0; k < 3; ++k) {
             uint32_t& v = id[g.triangles[3 * t + k]];
             if (v == kInvalid) {
@@ -624,6 +620,18 @@ Mesh grid_with_holes(uint32_t res, const std::vector<std::array<float, 2>>& cent
         }
     }
     return m;
+}
+
+Mesh grid_with_holes(uint32_t res, const std::vector<std::array<float, 2>>& centres, float r) {
+    const Mesh g = make_grid(res, res);
+    return sub_mesh(g, [&](std::size_t t) {
+        for (int k = 0; k < 3; ++k) {
+            const float x = g.positions[3 * g.triangles[3 * t + k]], y = g.positions[3 * g.triangles[3 * t + k] + 1];
+            for (const auto& c : centres)
+                if (std::hypot(x - c[0], y - c[1]) < r) return false;
+        }
+        return true;
+    });
 }
 
 }  // namespace
@@ -664,29 +672,17 @@ namespace {
 /// rim on two sides.
 Mesh grid_with_strips() {
     const uint32_t res = 60;
-    Mesh g = make_grid(res, res);
+    const Mesh g = make_grid(res, res);
     auto removed = [](uint32_t i, uint32_t j) {
         const bool a = i >= 15 && i < 24 && j >= 15 && j < 45;
         const bool b = i >= 25 && i < 34 && j >= 15 && j < 45;
         const bool c = i >= 38 && i < 59 && j >= 48 && j < 59;
         return a || b || c;
     };
-    Mesh m;
-    std::vector<uint32_t> id(g.num_vertices(), kInvalid);
-    for (std::size_t t = 0; t < g.num_triangles(); ++t) {
+    return sub_mesh(g, [&](std::size_t t) {
         const uint32_t cell = static_cast<uint32_t>(t / 2);  // make_grid: two triangles per cell, row by row
-        if (removed(cell % res, cell / res)) continue;
-        for (int k = 0; k < 3; ++k) {
-            uint32_t& v = id[g.triangles[3 * t + k]];
-            if (v == kInvalid) {
-                v = static_cast<uint32_t>(m.positions.size() / 3);
-                m.positions.insert(m.positions.end(), &g.positions[3 * g.triangles[3 * t + k]],
-                                   &g.positions[3 * g.triangles[3 * t + k]] + 3);
-            }
-            m.triangles.push_back(v);
-        }
-    }
-    return m;
+        return !removed(cell % res, cell / res);
+    });
 }
 
 }  // namespace
