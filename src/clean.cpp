@@ -604,25 +604,30 @@ bool single_fan_no_duplicates(uint32_t v, const uint32_t* T, const uint32_t* off
     return count == d;
 }
 
+// With at most two triangles per edge: some later triangle has an earlier one's vertex set (it then
+// has that triangle across all three of its edges).
+bool has_duplicates(const Adjacency& a) {
+    const uint32_t* nb = a.tri_neighbors.data();
+    std::atomic<bool> dup{false};
+    for_chunks(a.num_triangles, [=, &dup](uint32_t, uint32_t begin, uint32_t end) {
+        bool d = false;
+        for (uint32_t t = begin; t < end; ++t)
+            d |= nb[3 * t] != kInvalid && nb[3 * t] == nb[3 * t + 1] && nb[3 * t] == nb[3 * t + 2];
+        if (d) dup = true;
+    });
+    return dup;
+}
+
 // The fast path of clean(): the mesh (welded, without degenerate triangles) already is manifold with
 // no duplicate, which is what nearly every real mesh is. Then the neighbour relation build_neighbours
 // would give is the adjacency's own (every edge with at most two triangles, paired as they are), and
 // nothing is to be cut. Deterministic: the answer is a yes/no over fixed chunks.
 // Given at most two triangles per edge (AdjacencyChecks).
 bool manifold_without_duplicates(const Adjacency& a, const std::vector<uint32_t>& tris, bool check_duplicates) {
+    if (check_duplicates && has_duplicates(a)) return false;
     const uint32_t* T = tris.data();
     const uint32_t* nb = a.tri_neighbors.data();
     std::atomic<bool> ok{true};
-    // Duplicates: with at most two triangles per edge, a later triangle with an earlier one's vertex
-    // set has that triangle across all three of its edges (and vice versa).
-    if (check_duplicates)
-        for_chunks(a.num_triangles, [=, &ok](uint32_t, uint32_t begin, uint32_t end) {
-            bool dup = false;
-            for (uint32_t t = begin; t < end; ++t)
-                dup |= nb[3 * t] != kInvalid && nb[3 * t] == nb[3 * t + 1] && nb[3 * t] == nb[3 * t + 2];
-            if (dup) ok = false;
-        });
-    if (!ok) return false;
     const uint32_t* off = a.vt_offsets.data();
     const uint32_t* vt = a.vt_tris.data();
     const uint32_t nv = a.num_vertices;
@@ -647,33 +652,20 @@ bool manifold_without_duplicates(const Adjacency& a, const std::vector<uint32_t>
     return ok;
 }
 
-// With at most two triangles per edge: some later triangle has an earlier one's vertex set (it then
-// has that triangle across all three of its edges).
-bool has_duplicates(const Adjacency& a) {
-    const uint32_t* nb = a.tri_neighbors.data();
-    std::atomic<bool> dup{false};
-    for_chunks(a.num_triangles, [=, &dup](uint32_t, uint32_t begin, uint32_t end) {
-        bool d = false;
-        for (uint32_t t = begin; t < end; ++t)
-            d |= nb[3 * t] != kInvalid && nb[3 * t] == nb[3 * t + 1] && nb[3 * t] == nb[3 * t + 2];
-        if (d) dup = true;
-    });
-    return dup;
-}
-
-// The vertices with more than one fan (ascending) and their fan counts, through n's neighbours (no
-// triangle with a repeated index, no duplicate, at most two triangles per edge: single_fan_no_duplicates
-// screens, vertex_fans counts the few it rejects).
-void multi_fan_vertices(const std::vector<uint32_t>& tris, const Neighbours& n, std::vector<uint32_t>& split,
-                        std::vector<uint32_t>& fans) {
+// The vertices with more than one fan (ascending) and their fan counts, through n's neighbours, corners
+// grouped by iso (as vertex_fans). `screened`: no triangle with a repeated index, no duplicate, at most
+// two triangles per edge (the fast path's case), where single_fan_no_duplicates screens the vertices
+// and vertex_fans counts only the few it rejects.
+void multi_fan_vertices(const std::vector<uint32_t>& tris, const Neighbours& n, const std::vector<uint32_t>& iso,
+                        bool screened, std::vector<uint32_t>& split, std::vector<uint32_t>& fans) {
     const uint32_t nv = static_cast<uint32_t>(n.off.size() - 1);
     std::vector<std::vector<uint32_t>> found(num_chunks(nv));
     for_chunks(nv, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
         std::vector<uint32_t> parent;
-        const std::vector<uint32_t> no_iso;
         for (uint32_t v = begin; v < end; ++v) {
-            if (single_fan_no_duplicates(v, tris.data(), n.off.data(), n.vt.data(), n.nb.data())) continue;
-            const uint32_t f = vertex_fans(v, tris.data(), n, no_iso, parent, nullptr);
+            if (screened && single_fan_no_duplicates(v, tris.data(), n.off.data(), n.vt.data(), n.nb.data()))
+                continue;
+            const uint32_t f = vertex_fans(v, tris.data(), n, iso, parent, nullptr);
             if (f > 1) found[chunk].insert(found[chunk].end(), {v, f});
         }
     });
@@ -1011,7 +1003,7 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
             nbr.vt = std::move(adj.vt_tris);
             nbr.nb = std::move(adj.tri_neighbors);
             adj = Adjacency();
-            multi_fan_vertices(T, nbr, split, fans);
+            multi_fan_vertices(T, nbr, {}, true, split, fans);
             uint64_t extra = 0;
             for (uint32_t f : fans) extra += f - 1;
             if (uint64_t(ncur) + extra >= kInvalid) throw JobError("", "too many vertices after cutting");
@@ -1080,24 +1072,14 @@ CleanResult detail::clean(const Mesh& mesh, const CleanOptions& o, Adjacency* ad
                 }
             }
             if (round == 0) rep.nonmanifold_edges_cut = nm_edges;
-            // Vertices with several fans (rare), found per chunk and joined in order.
-            std::vector<std::vector<uint32_t>> found(num_chunks(ncur));
-            for_chunks(ncur, [&](uint32_t chunk, uint32_t begin, uint32_t end) {
-                std::vector<uint32_t> parent;
-                for (uint32_t v = begin; v < end; ++v) {
-                    const uint32_t f = vertex_fans(v, T.data(), nbr, iso, parent, nullptr);
-                    if (f > 1) found[chunk].insert(found[chunk].end(), {v, f});
-                }
-            });
+            // Vertices with several fans (rare).
+            std::vector<uint32_t> split, fans;
+            multi_fan_vertices(T, nbr, iso, false, split, fans);
             uint64_t extra = 0;
-            std::vector<uint32_t> split, fans;  // vertices with several fans, ascending; their fan counts
-            for (const auto& f : found)
-                for (std::size_t i = 0; i < f.size(); i += 2) {
-                    split.push_back(f[i]);
-                    fans.push_back(f[i + 1]);
-                    extra += f[i + 1] - 1;
-                    if (round == 0 && !on_nm[f[i]]) ++rep.nonmanifold_vertices_cut;
-                }
+            for (std::size_t i = 0; i < split.size(); ++i) {
+                extra += fans[i] - 1;
+                if (round == 0 && !on_nm[split[i]]) ++rep.nonmanifold_vertices_cut;
+            }
             if (extra == 0 && nm_edges == 0) break;
             if (uint64_t(ncur) + extra >= kInvalid) throw JobError("", "too many vertices after cutting");
             cut_fans(split, fans, iso, nbr);

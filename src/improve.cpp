@@ -108,9 +108,10 @@ constexpr double kRidgeSpread = 0.5;
 // keeps it at 35.04 and every other figure within 0.01 degree of 0.3.
 constexpr double kCreaseClamp = 0.4;
 
-// angle_polish(): the weight of Q against the smallest angle's sine in its objective, and the sine
-// under which a triangle may not get worse (nor another go below it). Measured below (ImproveOptions::
-// angle_polish_rounds).
+// angle_polish(): the weight of Q against the smallest angle's sine in its objective; the sine under
+// which a triangle may not get worse (nor another go below it); the sine under which a triangle holds
+// its three vertices and their neighbours (both 40 degrees, not polish_angle_deg's 35). Measured below
+// (ImproveOptions::angle_polish_rounds).
 constexpr double kAnglePolishQ = 0.5;
 const double kAnglePolishFloor = std::sin(40.0 * kPi / 180.0);
 const double kAnglePolishNear = std::sin(40.0 * kPi / 180.0);
@@ -1788,7 +1789,7 @@ public:
     // only approaches: it evens the neighbours out, not the angles), with a backtracking line search,
     // then goes onto the input; the move is kept if the sum still grew there. No triangle under
     // kAnglePolishFloor may get worse, no other go under it, and vertices of a triangle under
-    // polish_angle_deg or next to one stay (the stages after improve, untangle and the crease
+    // kAnglePolishNear or next to one stay (the stages after improve, untangle and the crease
     // relocations, work from those spots: moving their neighbours changed what they made of them).
     // The classes of a greedy colouring move one after another (no two vertices of a class share a
     // triangle, so their moves do not interact): the result does not depend on the thread count.
@@ -1932,7 +1933,7 @@ public:
                 }
                 g = g - dot(g, n) * n;  // in the tangent plane
                 // A step of the size a quadratic of curvature (ring size) / edge^2 along the gradient
-                // would take, at most 0.2 edge, halved up to twice until the sum grows.
+                // would take, at most kAnglePolishStep edges, halved up to twice until the sum grows.
                 const double gl = norm(g);
                 if (!(gl > 0)) return;
                 const V3 dir = (1.0 / gl) * g;
@@ -2203,7 +2204,7 @@ public:
             if (moved > 0) flips(between, &polish_moved_);
         }
         // Then the mean-angle polish (angle_polish()), which never lowers a triangle under
-        // kAnglePolishFloorDeg nor moves a vertex near one under polish_angle_deg: the worst triangles
+        // kAnglePolishFloor nor moves a vertex near one under kAnglePolishNear: the worst triangles
         // stay those the polish above left.
         for (uint32_t r = 0; r < opt_.angle_polish_rounds; ++r) {
             double p0 = clock();

@@ -162,7 +162,7 @@ ViolationCounts find_violations(const Mesh& mesh, const Adjacency& adj, const st
             continue;
         }
         const bool closed = ordered_fan(mesh, adj, v, fan);
-        // At a boundary vertex (boundary_fan_rule): with the cap as the apex of its fan, the sequence
+        // At a boundary vertex (paper_rule_at_boundary()): with the cap as the apex of its fan, the sequence
         // starts with the cap of the loop (omega, one more cluster) and the vertex gives no triangle; with
         // the paper's rule, the open fan is read cyclically and the cap meets only the clusters of the two
         // boundary edges at v: it sits between the fan's last and first cluster (the ear omega, last,
@@ -370,7 +370,7 @@ DualScan scan_dual(const Mesh& mesh, const Adjacency& adj, const std::vector<uin
             }
             bool paper = false;
             if (!closed) {
-                // A boundary vertex (boundary_fan_rule): with the paper's rule its open fan's sequence
+                // A boundary vertex (paper_rule_at_boundary()): with the paper's rule its open fan's sequence
                 // is read cyclically; else from the fan's first cluster to its last, and no triangle.
                 closed = ordered_fan(mesh, adj, v, fan);
                 paper = !closed && paper_rule_at_boundary(mesh, adj, v, fan);
